@@ -1,0 +1,83 @@
+"""The project's own exception family.
+
+Every error a user can cause (bad input, bad configuration, a broken or busy database) is a
+:class:`MotionError`. The command line turns one into a single line on stderr and exit code 2
+(input, usage or configuration) or 1 (a run that failed); library callers can catch the
+specific subclass. Subclasses also derive from the closest built-in type so that generic
+``except ValueError`` code keeps working.
+"""
+
+from __future__ import annotations
+
+
+class MotionError(Exception):
+    """Base of every error raised on purpose by this project."""
+
+    exit_code = 2
+
+
+class InvalidMotionError(MotionError, ValueError):
+    """A motion that cannot be used: empty, wrong shape, NaN or infinite values."""
+
+
+class SkeletonError(MotionError, ValueError):
+    """A skeleton definition that is inconsistent (unknown parent, cycle, bad axes)."""
+
+
+class SkeletonMismatchError(MotionError, ValueError):
+    """A motion whose skeleton or feature layout does not match the database's."""
+
+
+class UnknownMotionError(MotionError, KeyError):
+    """A motion id that is not in the database."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else "unknown motion"
+
+
+class FormatError(MotionError, ValueError):
+    """A motion file that cannot be read; the message names the file and line."""
+
+
+class ConfigError(MotionError, ValueError):
+    """A configuration value or key that is not valid; the message lists valid ones."""
+
+
+class UnknownBackendError(ConfigError):
+    """A search back-end name that is not registered."""
+
+
+class BackendUnavailableError(MotionError, ImportError):
+    """A registered back-end whose library cannot be imported."""
+
+
+class IndexFileError(MotionError):
+    """An index file that is missing, corrupt, stale or from another database."""
+
+
+class DatabaseError(MotionError):
+    """A database file that cannot be used."""
+
+    exit_code = 1
+
+
+class DatabaseNotFoundError(DatabaseError, FileNotFoundError):
+    """The database file does not exist (and creating it was not asked for)."""
+
+    exit_code = 2
+
+
+class NotADatabaseError(DatabaseError):
+    """The file exists but is not a motion database (or is corrupt)."""
+
+    exit_code = 2
+
+
+class SchemaVersionError(DatabaseError):
+    """The database was written by a newer (or unknown) version of the schema."""
+
+    exit_code = 2
+
+
+class DatabaseBusyError(DatabaseError):
+    """Another process holds the write lock longer than the configured wait."""

@@ -1,0 +1,70 @@
+"""Motions: a skeleton, keyframe times, and one pose (state vector) per keyframe.
+
+A pose is a row of joint angles in degrees, one per degree of freedom of the skeleton, in the
+skeleton's column order. Angles are kept wrapped to [-180, 180) so that a value and the same
+value plus 360 compare equal. Construction validates everything once: an empty clip, a wrong
+column count, NaN or infinite values, or keyframe times that do not increase raise
+:class:`~engine.errors.InvalidMotionError`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from engine.errors import InvalidMotionError
+from engine.skeleton import Skeleton
+
+
+def wrap_degrees(angles_deg: np.ndarray) -> np.ndarray:
+    """Map angles to [-180, 180)."""
+    return (np.asarray(angles_deg, dtype=np.float64) + 180.0) % 360.0 - 180.0
+
+
+@dataclass(frozen=True)
+class Motion:
+    """One clip. ``angles_deg`` has shape (keyframes, skeleton.dof)."""
+
+    skeleton: Skeleton
+    times_s: np.ndarray
+    angles_deg: np.ndarray
+    name: str = ""
+    label: str = ""
+    source: str = ""
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        what = f"motion {self.name!r}" if self.name else "motion"
+        angles = np.asarray(self.angles_deg, dtype=np.float64)
+        times = np.asarray(self.times_s, dtype=np.float64)
+        if angles.ndim != 2 or angles.shape[0] == 0:
+            raise InvalidMotionError(f"{what} is empty: it needs at least one keyframe (got shape {angles.shape})")
+        if angles.shape[1] != self.skeleton.dof:
+            raise InvalidMotionError(
+                f"{what} has {angles.shape[1]} values per keyframe but skeleton"
+                f" {self.skeleton.name!r} has {self.skeleton.dof} DOF")
+        bad = ~np.isfinite(angles)
+        if bad.any():
+            row, col = map(int, np.argwhere(bad)[0])
+            raise InvalidMotionError(
+                f"{what} has a non-finite value ({angles[row, col]}) at keyframe {row},"
+                f" {self.skeleton.dof_names[col]}; {int(bad.sum())} such values in all")
+        if times.shape != (angles.shape[0],):
+            raise InvalidMotionError(f"{what} has {times.size} keyframe times for {angles.shape[0]} keyframes")
+        if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+            raise InvalidMotionError(f"{what}: keyframe times must be finite and strictly increasing")
+        wrapped = wrap_degrees(angles)
+        wrapped.setflags(write=False)
+        times = times.copy()
+        times.setflags(write=False)
+        object.__setattr__(self, "angles_deg", wrapped)
+        object.__setattr__(self, "times_s", times)
+
+    @property
+    def n_keyframes(self) -> int:
+        return int(self.angles_deg.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.times_s[-1] - self.times_s[0])

@@ -1,0 +1,47 @@
+"""Back-end names mapped to their classes, imported on first use.
+
+A back-end whose library is not installed fails only when it is asked for, with
+:class:`~engine.errors.BackendUnavailableError` naming the package to install.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from engine.errors import BackendUnavailableError, UnknownBackendError
+from indexes.base import CodewordIndex
+
+# name -> (module, class, PyPI package whose absence makes the back-end unavailable)
+_BACKENDS: dict[str, tuple[str, str, str | None]] = {
+    "fastscan": ("indexes.fastscan", "FastScanIndex", None),
+}
+
+
+def register(name: str, module: str, class_name: str, package: str | None = None) -> None:
+    """Make a back-end available under ``name`` (used by the built-in back-ends and plug-ins)."""
+    _BACKENDS[name] = (module, class_name, package)
+
+
+def available_backends() -> list[str]:
+    """Registered back-end names, sorted (whether or not their library imports)."""
+    return sorted(_BACKENDS)
+
+
+def backend_class(name: str) -> type[CodewordIndex]:
+    """The class registered as ``name``; imports its module now."""
+    try:
+        module_name, class_name, package = _BACKENDS[name]
+    except KeyError:
+        raise UnknownBackendError(
+            f"unknown back-end {name!r}; available: {', '.join(available_backends())}") from None
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        hint = f"; install it with: pip install {package}" if package else ""
+        raise BackendUnavailableError(f"back-end {name!r} cannot be used: {exc}{hint}") from None
+    return getattr(module, class_name)
+
+
+def create_index(name: str, dim: int, **options) -> CodewordIndex:
+    """A new, empty index of back-end ``name`` for ``dim``-dimensional codewords."""
+    return backend_class(name)(dim, **options)
