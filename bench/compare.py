@@ -1,0 +1,165 @@
+"""``bench compare``: every back-end on one data set, the way the paper evaluates.
+
+Each repetition quantizes every motion with its own quantizer seed and stores them in a real
+(in-memory SQLite) motion database; then, for every back-end, the index is built from the
+database's codebooks and every motion queries the others (leave-one-out): a top-k query, a
+threshold query, and a full ranking for mean average precision. Every answer is compared
+with a float64 brute force over the stored codebooks. Latencies are medians and 95th
+percentiles over all queries of all repetitions, measured side by side in one run.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections import Counter
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from bench.datasets import load_motions
+from bench.metrics import average_precision, percentile_ms, precision_at, same_ranking
+from engine import progress
+from engine.config import Settings
+from engine.database import MotionDatabase
+from engine.distances import get_distance
+from engine.errors import BackendUnavailableError
+from engine.search import brute_force, top_k, within_radius
+from indexes import available_backends, backend_class
+
+
+@dataclass
+class CompareConfig:
+    """What ``bench compare`` runs: data set, repetitions and query parameters."""
+
+    dataset: str = "30motions"
+    repeats: int = 100
+    k: int = 5
+    radius: float = 15.0
+    distance: str = "hausdorff"
+    backends: list[str] = field(default_factory=available_backends)
+    settings: Settings = field(default_factory=Settings)
+
+
+@dataclass
+class _Tally:
+    build_s: list[float] = field(default_factory=list)
+    topk_s: list[float] = field(default_factory=list)
+    radius_s: list[float] = field(default_factory=list)
+    agree: int = 0
+    queries: int = 0
+    retrieved: int = 0
+    relevant_retrieved: int = 0
+    relevant: int = 0
+    precision_k: list[float] = field(default_factory=list)
+    ap: list[float] = field(default_factory=list)
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and of the libraries behind the back-ends."""
+    found = {"python": platform.python_version(), "numpy": np.__version__}
+    for module in ("scipy", "rtree", "faiss"):
+        try:
+            found[module] = __import__(module).__version__
+        except (ImportError, AttributeError):
+            found[module] = "missing"
+    return found
+
+
+def run_compare(config: CompareConfig) -> dict:
+    """Run the comparison; returns the JSON-ready result document."""
+    motions = load_motions(config.dataset)
+    distance = get_distance(config.distance)
+    classes = [backend_class_or_reason(name) for name in config.backends]
+    usable = [(name, cls) for name, cls in zip(config.backends, classes) if not isinstance(cls, str)]
+    skipped = [{"backend": name, "reason": cls} for name, cls in zip(config.backends, classes) if isinstance(cls, str)]
+    tallies = {name: _Tally() for name, _ in usable}
+    codeword_counts = []
+    labels = [m.label for m in motions]
+    with progress.progress(config.repeats * max(len(usable), 1), "compare") as bar:
+        for repeat in range(config.repeats):
+            settings = replace(config.settings, quantizer=replace(config.settings.quantizer, seed=repeat))
+            with MotionDatabase.open(":memory:", settings) as db:
+                ids = db.add_many(motions)
+                codebooks = dict(db.store.codebooks())
+            codeword_counts.append(sum(len(c) for c in codebooks.values()))
+            label_of = dict(zip(ids, labels))
+            reference = {q: brute_force(codebooks, codebooks[q], distance, frozenset({q})) for q in ids}
+            for name, cls in usable:
+                _run_backend(cls, codebooks, ids, label_of, reference, distance, config, tallies[name])
+                bar.update(1)
+    rows = _rows(usable, tallies)
+    return {
+        "dataset": config.dataset, "motions": len(motions), "classes": dict(Counter(labels)),
+        "codewords_per_repeat": float(np.mean(codeword_counts)) if codeword_counts else 0.0,
+        "dof": int(motions[0].skeleton.dof), "queries_per_repeat": len(motions), "repeats": config.repeats,
+        "k": config.k, "radius": config.radius, "distance": config.distance,
+        "quantizer": replace(config.settings.quantizer, seed=-1).to_dict() | {"seed": "0..repeats-1"},
+        "versions": versions(), "rows": rows, "skipped": skipped,
+    }
+
+
+def backend_class_or_reason(name: str):
+    """The back-end's class, or the reason it cannot be used (a string)."""
+    try:
+        return backend_class(name)
+    except BackendUnavailableError as exc:
+        return str(exc)
+
+
+def _run_backend(cls, codebooks, ids, label_of, reference, distance, config: CompareConfig, tally: _Tally) -> None:
+    dim = next(iter(codebooks.values())).shape[1]
+    started = time.perf_counter()
+    index = cls(dim, **(config.settings.backend_options if cls.name == config.settings.backend else {}))
+    index.build(list(codebooks.items()))
+    tally.build_s.append(time.perf_counter() - started)
+    everyone = len(ids) - 1
+    for q in ids:
+        query, exclude = codebooks[q], frozenset({q})
+        started = time.perf_counter()
+        best = top_k(index, query, config.k, distance, exclude)
+        tally.topk_s.append(time.perf_counter() - started)
+        started = time.perf_counter()
+        near = within_radius(index, query, config.radius, distance, exclude)
+        tally.radius_s.append(time.perf_counter() - started)
+        ranking = top_k(index, query, everyone, distance, exclude) if everyone else []
+        expected = reference[q]
+        expected_near = [m for m in expected if m.distance <= config.radius]
+        tally.queries += 1
+        tally.agree += all(same_ranking([m.distance for m in got], [m.motion_id for m in got],
+                                        [m.distance for m in want], [m.motion_id for m in want])
+                           for got, want in ((best, expected[: config.k]), (near, expected_near),
+                                             (ranking, expected)))
+        relevant = [label_of[m] == label_of[q] for m in ids if m != q]
+        tally.relevant += sum(relevant)
+        tally.retrieved += len(near)
+        tally.relevant_retrieved += sum(label_of[m.motion_id] == label_of[q] for m in near)
+        ranked = [label_of[m.motion_id] == label_of[q] for m in ranking]
+        tally.precision_k.append(precision_at(ranked, config.k))
+        tally.ap.append(average_precision(ranked, sum(relevant)))
+
+
+def _rows(usable, tallies: dict[str, _Tally]) -> list[dict]:
+    rows = []
+    baseline = None
+    for name, cls in usable:
+        t = tallies[name]
+        row = {
+            "backend": name, "exact": cls.capabilities.exact,
+            "build_ms_p50": percentile_ms(t.build_s, 50),
+            "topk_ms_p50": percentile_ms(t.topk_s, 50), "topk_ms_p95": percentile_ms(t.topk_s, 95),
+            "radius_ms_p50": percentile_ms(t.radius_s, 50), "radius_ms_p95": percentile_ms(t.radius_s, 95),
+            "agreement": t.agree / t.queries if t.queries else float("nan"),
+            "precision_at_radius": t.relevant_retrieved / t.retrieved if t.retrieved else float("nan"),
+            "recall_at_radius": t.relevant_retrieved / t.relevant if t.relevant else float("nan"),
+            "retrieved_per_query": t.retrieved / t.queries if t.queries else float("nan"),
+            "precision_at_k": float(np.mean(t.precision_k)) if t.precision_k else float("nan"),
+            "map": float(np.nanmean(t.ap)) if t.ap else float("nan"),
+            "queries": t.queries,
+        }
+        if name == "fastscan":
+            baseline = row
+        rows.append(row)
+    for row in rows:
+        row["speedup_vs_fastscan"] = (baseline["topk_ms_p50"] / row["topk_ms_p50"]) if baseline else float("nan")
+    return rows

@@ -1,0 +1,353 @@
+"""The library API: a motion database you can add to, query, list and remove from.
+
+>>> from engine import MotionDatabase, synthetic
+>>> with MotionDatabase.open(":memory:") as db:
+...     ids = db.add_many(synthetic.named_set("30motions"))
+...     hits = db.query_id(ids[0], k=3).hits
+>>> [hit.label for hit in hits]  # doctest: +SKIP
+['walk', 'walk', 'walk']
+
+A :class:`MotionDatabase` joins three parts: the SQLite store (:mod:`engine.store`), the
+quantizer that turns state vectors into codebooks (:mod:`engine.quantize`), and a codeword
+index (:mod:`indexes`) rebuilt from the store when the database is opened. Every change goes
+to the store first, in one transaction, and reaches the index only once it is committed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from engine.config import Settings
+from engine.distances import get_distance
+from engine.errors import IndexFileError, InvalidMotionError, SkeletonMismatchError, UnknownMotionError
+from engine.features import state_vectors
+from engine.motion import Motion
+from engine.quantize import Codebook, quantize
+from engine.search import Match, SearchStats, top_k, within_radius
+from engine.store import MotionRecord, MotionRow, MotionStore, StoredMotion
+from indexes import CodewordIndex, backend_class, create_index
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Hit:
+    """One retrieved motion."""
+
+    id: int
+    name: str
+    label: str
+    distance: float
+
+    def to_dict(self) -> dict:
+        return {"id": self.id, "name": self.name, "label": self.label, "distance": self.distance}
+
+
+@dataclass(frozen=True)
+class QueryResult:
+    """Ranked hits of one query, the back-end that answered, and how long it took."""
+
+    hits: list[Hit]
+    backend: str
+    elapsed_ms: float
+    stats: SearchStats
+
+    def to_dict(self) -> dict:
+        return {"hits": [h.to_dict() for h in self.hits], "backend": self.backend,
+                "elapsed_ms": self.elapsed_ms}
+
+
+class MotionDatabase:
+    """A motion database on one SQLite file, searched through a codeword index."""
+
+    def __init__(self, store: MotionStore, settings: Settings | None = None) -> None:
+        self.store = store
+        self.settings = settings or Settings()
+        self.distance = get_distance(self.settings.distance)
+        self._rows: dict[int, MotionRow] = {}
+        self.index_status = ""
+        self._index_dirty = False
+        self._generation = -1
+        self.index: CodewordIndex | None = None
+        self._sync_index()
+
+    @classmethod
+    def open(cls, path: str | Path, settings: Settings | None = None, *, create: bool = False) -> MotionDatabase:
+        """Open (or with ``create``, create) the database at ``path``; ``":memory:"`` works."""
+        store = MotionStore.open(path, create=create)
+        try:
+            return cls(store, settings)
+        except BaseException:
+            store.close()
+            raise
+
+    def close(self) -> None:
+        """Save the index beside the database if it changed, then close the file."""
+        try:
+            self.save_index()
+        finally:
+            self.store.close()
+
+    def __enter__(self) -> MotionDatabase:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- layout -------------------------------------------------------------------------
+    @property
+    def dimension(self) -> int | None:
+        layout = self.store.layout()
+        return None if layout is None else int(layout["dimension"])
+
+    def _layout_of(self, motion: Motion) -> dict:
+        return {"skeleton": motion.skeleton.name, "layout_hash": motion.skeleton.layout_hash,
+                "dof": motion.skeleton.dof, "feature": self.settings.feature.to_dict(),
+                "dimension": self.settings.feature.dimension(motion.skeleton.dof)}
+
+    def _check_layout(self, motion: Motion, what: str) -> None:
+        if not isinstance(motion, Motion):
+            raise InvalidMotionError(f"{what} must be an engine.motion.Motion, got {type(motion).__name__}")
+        stored = self.store.layout()
+        if stored is None:
+            return
+        mine = self._layout_of(motion)
+        if mine["dof"] != stored["dof"]:
+            raise SkeletonMismatchError(
+                f"{what} has {mine['dof']} DOF but the database skeleton {stored['skeleton']!r} has {stored['dof']}")
+        if mine["layout_hash"] != stored["layout_hash"]:
+            raise SkeletonMismatchError(
+                f"{what} uses skeleton {motion.skeleton.name!r}, whose joints or axes differ from the"
+                f" database skeleton {stored['skeleton']!r}")
+        if mine["feature"] != stored["feature"]:
+            raise SkeletonMismatchError(
+                f"{what} would use feature {mine['feature']} but the database holds {stored['feature']}")
+
+    # -- writes -------------------------------------------------------------------------
+    def codebook(self, motion: Motion) -> Codebook:
+        """The codebook of a motion under this database's quantizer settings."""
+        return quantize(state_vectors(motion, self.settings.feature), self.settings.quantizer)
+
+    def _record(self, motion: Motion) -> MotionRecord:
+        vectors = state_vectors(motion, self.settings.feature)
+        book = quantize(vectors, self.settings.quantizer)
+        return MotionRecord(
+            name=motion.name or "unnamed", label=motion.label, file=motion.source, skeleton=motion.skeleton,
+            feature=self.settings.feature.to_dict(), times_s=motion.times_s, state_vectors=vectors,
+            content_hash=content_hash(motion), codewords=book.codewords, index_sequence=book.assignment,
+            distortion=book.distortion, quantizer=book.params.to_dict())
+
+    def add(self, motion: Motion) -> int:
+        """Store one motion and its codebook; returns its id (``number_animation``)."""
+        return self.add_many([motion])[0]
+
+    def add_many(self, motions: Iterable[Motion], *, progress: Callable[[int], None] | None = None) -> list[int]:
+        """Store several motions in one transaction (all or none); returns their ids."""
+        motions = list(motions)
+        if not motions:
+            return []
+        first = motions[0]
+        self._check_layout(first, f"motion {first.name!r}" if isinstance(first, Motion) else "motion")
+        layout = self.store.layout() or self._layout_of(first)
+        records = []
+        for motion in motions:
+            self._check_layout(motion, f"motion {motion.name!r}" if isinstance(motion, Motion) else "motion")
+            if self._layout_of(motion)["layout_hash"] != layout["layout_hash"]:
+                raise SkeletonMismatchError(f"motion {motion.name!r} uses a skeleton layout that differs from the others in this batch")
+            records.append(self._record(motion))
+            if progress:
+                progress(1)
+        self._check_fresh()
+        previous = self._generation
+        ids = self.store.add_many(records, layout=layout)
+        for motion_id, record in zip(ids, records):
+            self._index_add(motion_id, record.codewords)
+        self._after_write(previous)
+        return ids
+
+    def remove(self, motion_id: int) -> None:
+        """Delete one motion (its codebook and codewords go with it)."""
+        self._check_fresh()
+        previous = self._generation
+        self.store.remove(int(motion_id))
+        if self.index is not None and int(motion_id) in self.index.table:
+            self.index.remove(int(motion_id))
+        self._after_write(previous)
+
+    def _index_add(self, motion_id: int, codewords: np.ndarray) -> None:
+        if self.index is None:
+            self.index = create_index(self.settings.backend, codewords.shape[1], **self.settings.backend_options)
+        self.index.add(motion_id, codewords)
+
+    def _after_write(self, previous_generation: int) -> None:
+        """Our change is in the index; if another process wrote in between, re-sync."""
+        self._index_dirty = True
+        self._rows.clear()
+        if self.store.written_generation == previous_generation + 1:
+            self._generation = self.store.written_generation
+        else:
+            self._sync_index()
+
+    # -- the index file -----------------------------------------------------------------
+    @property
+    def index_path(self) -> Path | None:
+        """Where this back-end's index is saved: beside the database (None for :memory:)."""
+        if self.store.path == ":memory:":
+            return None
+        return Path(f"{self.store.path}.{self.settings.backend}.index")
+
+    def _token(self, generation: int) -> str:
+        options = json.dumps(self.settings.backend_options, sort_keys=True)
+        return f"{self.store.database_id}:{generation}:{options}"
+
+    def save_index(self) -> Path | None:
+        """Write the index file now if it is newer than the saved one; returns its path."""
+        path = self.index_path
+        if path is None or self.index is None or not self._index_dirty:
+            return None
+        if self.store.generation != self._generation:
+            return None  # someone else wrote since: the next open rebuilds anyway
+        try:
+            self.index.save(path, token=self._token(self._generation))
+        except OSError as exc:
+            log.warning("could not save the index to %s (%s); it will be rebuilt next time", path, exc)
+            return None
+        self._index_dirty = False
+        return path
+
+    def _sync_index(self) -> None:
+        """Make the in-memory index match the database: load the saved index file if it is
+        current and sound, otherwise rebuild it from the database (saying why)."""
+        generation = self.store.generation
+        dimension = self.dimension
+        self._rows.clear()
+        if dimension is None:
+            # validate the back-end name now, not at the first add
+            create_index(self.settings.backend, 1, **self.settings.backend_options)
+            self.index, self._generation, self.index_status = None, generation, "empty"
+            return
+        cls = backend_class(self.settings.backend)
+        path = self.index_path
+        if path is not None and path.exists():
+            try:
+                index = cls.load(path, token=self._token(generation))
+                if index.dim != dimension or index.n_motions != self.store.count():
+                    raise IndexFileError(f"index file {path} does not match the database")
+                self.index, self._generation, self.index_status = index, generation, "loaded"
+                self._index_dirty = False
+                return
+            except IndexFileError as exc:
+                log.warning("%s; rebuilding it from the database", exc)
+                self.index_status = "rebuilt"
+        else:
+            self.index_status = "built"
+        started = time.perf_counter()
+        index = cls(dimension, **self.settings.backend_options)
+        index.build(list(self.store.codebooks()))
+        log.debug("built %s index over %d motions in %.1f ms", self.settings.backend, index.n_motions,
+                  1e3 * (time.perf_counter() - started))
+        self.index, self._generation = index, generation
+        self._index_dirty = True
+
+    def _check_fresh(self) -> None:
+        if self.store.generation != self._generation:
+            log.info("the database changed since the index was read; re-reading it")
+            self._sync_index()
+
+    # -- reads --------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return self.store.count()
+
+    def list(self) -> list[MotionRow]:
+        """Every stored motion, in id order."""
+        return self.store.rows()
+
+    def find(self, motion: Motion) -> int | None:
+        """The id of a stored motion with the same content (skeleton, times, angles), if any."""
+        return self.store.find_by_hash(content_hash(motion))
+
+    def get(self, motion_id: int) -> StoredMotion:
+        """One stored motion with its state vectors and codebook."""
+        return self.store.get(int(motion_id))
+
+    def query(self, motion: Motion, *, k: int | None = None, radius: float | None = None) -> QueryResult:
+        """Motions nearest to ``motion``: the top ``k``, or all within ``radius`` (default:
+        top-k with the configured k)."""
+        self._check_layout(motion, "query")
+        self._check_fresh()
+        started = time.perf_counter()
+        book = self.codebook(motion)
+        return self._search(book.codewords, k, radius, frozenset(), started)
+
+    def query_id(self, motion_id: int, *, k: int | None = None, radius: float | None = None,
+                 include_self: bool = False) -> QueryResult:
+        """Query with a stored motion's own codebook; the motion itself is left out of the
+        hits unless ``include_self``."""
+        motion_id = int(motion_id)
+        self._check_fresh()
+        if self.index is None or motion_id not in self.index.table:
+            raise UnknownMotionError(f"no motion with id {motion_id} in {self.store.path}")
+        started = time.perf_counter()
+        exclude = frozenset() if include_self else frozenset({motion_id})
+        return self._search(np.array(self.index.codewords(motion_id)), k, radius, exclude, started)
+
+    def search_codebook(self, codewords: np.ndarray, *, k: int | None = None, radius: float | None = None,
+                        exclude: frozenset[int] = frozenset()) -> list[Match]:
+        """Raw matches (id, distance) for a query codebook, without names: the benchmark path."""
+        if self.index is None:
+            return []
+        if radius is not None:
+            return within_radius(self.index, codewords, radius, self.distance, exclude)
+        return top_k(self.index, codewords, k or self.settings.k, self.distance, exclude)
+
+    def _search(self, codewords: np.ndarray, k: int | None, radius: float | None,
+                exclude: frozenset[int], started: float) -> QueryResult:
+        if k is not None and radius is not None:
+            raise InvalidMotionError("give k or radius, not both")
+        stats = SearchStats()
+        if self.index is None:
+            matches = []
+        elif radius is not None:
+            matches = within_radius(self.index, codewords, radius, self.distance, exclude, stats)
+        else:
+            matches = top_k(self.index, codewords, k or self.settings.k, self.distance, exclude, stats)
+        elapsed_ms = 1e3 * (time.perf_counter() - started)
+        rows = self._row_cache()
+        hits = [Hit(m.motion_id, rows[m.motion_id].name, rows[m.motion_id].label, m.distance) for m in matches]
+        return QueryResult(hits, self.settings.backend, elapsed_ms, stats)
+
+    def _row_cache(self) -> dict[int, MotionRow]:
+        if not self._rows:
+            self._rows = {row.id: row for row in self.store.rows()}
+        return self._rows
+
+    def info(self) -> dict:
+        """Counts, layout and settings of the database (what ``biped info`` prints)."""
+        rows = self.list()
+        labels: dict[str, int] = {}
+        for row in rows:
+            labels[row.label] = labels.get(row.label, 0) + 1
+        return {
+            "path": self.store.path, "database_id": self.store.database_id, "generation": self.store.generation,
+            "motions": len(rows), "codewords": sum(r.n_codewords for r in rows),
+            "keyframes": sum(r.n_keyframes for r in rows), "labels": labels, "layout": self.store.layout(),
+            "backend": self.settings.backend,
+            "index": self.index.describe() if self.index is not None else f"{self.settings.backend}: empty",
+            "index_file": str(self.index_path) if self.index_path else None, "index_status": self.index_status,
+        }
+
+
+def content_hash(motion: Motion) -> str:
+    """Digest of what makes a motion: skeleton layout, keyframe times and angles."""
+    digest = hashlib.sha256(motion.skeleton.layout_hash.encode())
+    digest.update(np.ascontiguousarray(motion.times_s, dtype=np.float64).tobytes())
+    digest.update(np.ascontiguousarray(motion.angles_deg, dtype=np.float64).tobytes())
+    return digest.hexdigest()

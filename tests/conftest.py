@@ -1,0 +1,19 @@
+"""Shared fixtures: small synthetic motion sets and database files in a temporary folder."""
+
+from pathlib import Path
+
+import pytest
+
+SHARED_DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def thirty():
+    from engine.synthetic import named_set
+
+    return named_set("30motions")
+
+
+@pytest.fixture
+def db_path(tmp_path):
+    return tmp_path / "motions.db"

@@ -1,0 +1,59 @@
+"""Codebook distances against scipy, and the metric properties of symmetric Hausdorff."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.distance import directed_hausdorff as scipy_directed
+
+from engine.distances import DISTANCES, directed_hausdorff, get_distance, hausdorff, modified_hausdorff
+from engine.errors import ConfigError, InvalidMotionError
+
+
+def _sets(rng, dim):
+    return rng.normal(size=(rng.integers(1, 30), dim)) * 10, rng.normal(size=(rng.integers(1, 30), dim)) * 10
+
+
+@pytest.mark.parametrize("dim", [1, 2, 4, 36, 70])
+def test_directed_and_symmetric_match_scipy(dim):
+    rng = np.random.default_rng(dim)
+    for _ in range(20):
+        a, b = _sets(rng, dim)
+        assert directed_hausdorff(a, b) == pytest.approx(scipy_directed(a, b)[0], rel=1e-12)
+        assert hausdorff(a, b) == pytest.approx(max(scipy_directed(a, b)[0], scipy_directed(b, a)[0]), rel=1e-12)
+
+
+def test_modified_hausdorff_is_max_of_directed_means():
+    rng = np.random.default_rng(7)
+    a, b = _sets(rng, 5)
+    d = np.linalg.norm(a[:, None] - b[None], axis=2)
+    assert modified_hausdorff(a, b) == pytest.approx(max(d.min(1).mean(), d.min(0).mean()))
+    assert modified_hausdorff(a, b) <= hausdorff(a, b)
+
+
+finite = st.floats(-1e3, 1e3, allow_nan=False)
+point_sets = st.integers(1, 6).flatmap(
+    lambda dim: st.tuples(*[arrays(np.float64, st.tuples(st.integers(1, 8), st.just(dim)), elements=finite)
+                            for _ in range(3)]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(point_sets)
+def test_symmetric_hausdorff_is_a_metric_on_finite_sets(sets):
+    a, b, c = sets
+    assert hausdorff(a, b) == hausdorff(b, a)
+    assert hausdorff(a, a) == 0.0
+    assert hausdorff(a, b) >= 0
+    assert hausdorff(a, c) <= hausdorff(a, b) + hausdorff(b, c) + 1e-9 * (1 + hausdorff(a, c))
+    assert modified_hausdorff(a, b) == modified_hausdorff(b, a)
+
+
+def test_registry_and_errors():
+    assert set(DISTANCES) == {"hausdorff", "modified_hausdorff"}
+    assert get_distance("hausdorff").aggregate == "max"
+    with pytest.raises(ConfigError, match="unknown distance 'emd'; valid: hausdorff, modified_hausdorff"):
+        get_distance("emd")
+    with pytest.raises(InvalidMotionError, match="equal width"):
+        hausdorff(np.zeros((2, 3)), np.zeros((2, 4)))
+    with pytest.raises(InvalidMotionError):
+        hausdorff(np.zeros((0, 3)), np.zeros((2, 3)))
