@@ -1,0 +1,438 @@
+"""BVH (Biovision Hierarchy) motion files: reader and writer.
+
+A BVH file is a HIERARCHY of joints (ROOT, nested JOINTs and End Sites, each with an OFFSET
+and, except End Sites, a CHANNELS line naming any of X/Y/Z position and X/Y/Z rotation in any
+order) followed by a MOTION block: ``Frames:``, ``Frame Time:`` and one line of numbers per
+frame, the channels of every joint in declaration order. Rotations are in degrees and compose
+in the order listed (``Zrotation Xrotation Yrotation`` is R = Rz Rx Ry). See
+``shared/formats/bvh.md``.
+
+The reader is tolerant on layout (tabs, runs of spaces, CRLF, blank lines, any capitalisation
+of keywords and channel names, names with spaces, colons and dots: the rest of the line after
+``ROOT``/``JOINT`` is the name) and strict on content: every problem is a
+:class:`~engine.errors.FormatError` whose message starts with ``"FILE line N:"``. The MOTION
+block is parsed by numpy's C reader in one pass (about 2 s for 100k frames of 132 values);
+only when that fails is the block re-read line by line to say where and why.
+
+Tolerances: the writer prints OFFSETs and the frame time exactly (shortest round-trip text)
+and frame values with ``digits=10`` significant digits, so reading a written file back gives
+every value within a relative 5e-10 (exactly, for values that had at most 10 significant
+digits, as files written by exporters do).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from engine.errors import FormatError, MotionError
+from engine.formats.clip import (
+    CHANNELS,
+    DEFAULT_MAX_BYTES,
+    POSITION_CHANNELS,
+    ROTATION_CHANNELS,
+    Clip,
+    decode_line,
+    format_exact,
+    load_source,
+    replace_file,
+)
+from engine.skeleton import Joint, Skeleton
+
+_CHANNEL_BY_LOWER = {c.lower(): c for c in CHANNELS}
+_WRITE_CHUNK_ROWS = 4096
+
+
+@dataclass
+class _JointEntry:
+    name: str
+    parent: int
+    line: int
+    offset: tuple[float, float, float] | None = None
+    channels: tuple[str, ...] | None = None
+    end_site: tuple[float, float, float] | None = None
+    children: list[int] = field(default_factory=list)
+
+
+class _Lines:
+    """Non-blank lines of the header, stripped, with their 1-based line numbers; keeps the
+    byte position so the MOTION data can be handed to numpy without splitting it."""
+
+    def __init__(self, data: bytes, label: str) -> None:
+        self.data, self.label = data, label
+        self.pos = 0
+        self.line = 0
+
+    def error(self, line: int, message: str) -> FormatError:
+        return FormatError(f"{self.label} line {line}: {message}")
+
+    def next(self, expecting: str) -> tuple[int, str]:
+        data = self.data
+        while self.pos < len(data):
+            end = data.find(b"\n", self.pos)
+            if end < 0:
+                end = len(data)
+            raw = data[self.pos:end]
+            self.pos = end + 1
+            self.line += 1
+            if b"\x00" in raw:
+                raise self.error(self.line, "binary data (NUL bytes); this is not a BVH text file")
+            text = decode_line(raw)
+            if self.line == 1:
+                text = text.lstrip("\ufeff")
+            text = text.strip()
+            if text:
+                return self.line, text
+        raise self.error(max(self.line, 1), f"the file ends where {expecting} was expected")
+
+
+def _shown(text: str, limit: int = 40) -> str:
+    return repr(text if len(text) <= limit else text[:limit] + "...")
+
+
+def _floats(lines: _Lines, line: int, fields: list[str], count: int, what: str) -> tuple[float, ...]:
+    if len(fields) != count:
+        raise lines.error(line, f"{what} needs {count} numbers, found {len(fields)}")
+    values = []
+    for text in fields:
+        try:
+            value = float(text)
+        except ValueError:
+            raise lines.error(line, f"{what}: {_shown(text)} is not a number") from None
+        if not math.isfinite(value):
+            raise lines.error(line, f"{what}: {text} is not a finite number")
+        values.append(value)
+    return tuple(values)
+
+
+def _parse_channels(lines: _Lines, line: int, fields: list[str], joint: _JointEntry) -> tuple[str, ...]:
+    if not fields:
+        raise lines.error(line, f"CHANNELS of joint {joint.name!r} needs a count")
+    try:
+        count = int(fields[0])
+    except ValueError:
+        raise lines.error(line, f"CHANNELS count {_shown(fields[0])} is not a whole number") from None
+    names = fields[1:]
+    if count < 0 or count != len(names):
+        raise lines.error(line, f"CHANNELS declares {count} channels but lists {len(names)}")
+    channels = []
+    for name in names:
+        canonical = _CHANNEL_BY_LOWER.get(name.lower())
+        if canonical is None:
+            raise lines.error(line, f"unknown channel {_shown(name)} in joint {joint.name!r};"
+                                    f" valid: {', '.join(CHANNELS)}")
+        if canonical in channels:
+            raise lines.error(line, f"channel {canonical} is listed twice in joint {joint.name!r}")
+        channels.append(canonical)
+    return tuple(channels)
+
+
+def _parse_hierarchy(lines: _Lines) -> list[_JointEntry]:
+    line, text = lines.next("HIERARCHY")
+    if text.upper() != "HIERARCHY":
+        raise lines.error(line, f"expected HIERARCHY, found {_shown(text)}; this is not a BVH file")
+    line, text = lines.next("ROOT")
+    fields = text.split(None, 1)
+    if fields[0].upper() != "ROOT":
+        raise lines.error(line, f"expected ROOT, found {_shown(text)}")
+
+    joints: list[_JointEntry] = []
+    first_line: dict[str, int] = {}
+
+    def open_joint(name: str, parent: int, line: int) -> None:
+        if not name:
+            raise lines.error(line, "ROOT/JOINT without a name")
+        if name in first_line:
+            raise lines.error(line, f"joint name {name!r} is repeated (first on line {first_line[name]});"
+                                    " joint names must be unique")
+        first_line[name] = line
+        if parent >= 0:
+            joints[parent].children.append(len(joints))
+        joints.append(_JointEntry(name, parent, line))
+        expect_open(name)
+
+    def expect_open(what: str) -> None:
+        line, text = lines.next(f"'{{' opening {what!r}")
+        if text != "{":
+            raise lines.error(line, f"expected '{{' to open {what!r}, found {_shown(text)}")
+
+    open_joint(fields[1].strip() if len(fields) > 1 else "", -1, line)
+    # The stack holds the open blocks: a joint index, or ("end", joint index, line) for an End Site.
+    stack: list = [0]
+    while stack:
+        top = stack[-1]
+        in_end_site = isinstance(top, tuple)
+        owner = joints[top[1]] if in_end_site else joints[top]
+        what = f"End Site of {owner.name!r}" if in_end_site else f"joint {owner.name!r}"
+        line, text = lines.next(f"'}}' closing {what}")
+        fields = text.split()
+        keyword = fields[0].upper()
+        if text == "}":
+            stack.pop()
+            if in_end_site:
+                if owner.end_site is None:
+                    raise lines.error(line, f"{what} (line {top[2]}) has no OFFSET")
+            else:
+                if owner.offset is None:
+                    raise lines.error(line, f"{what} (line {owner.line}) has no OFFSET")
+                if owner.channels is None:
+                    raise lines.error(line, f"{what} (line {owner.line}) has no CHANNELS line")
+        elif keyword == "OFFSET":
+            offset = _floats(lines, line, fields[1:], 3, f"OFFSET of {what}")
+            if (owner.end_site if in_end_site else owner.offset) is not None:
+                raise lines.error(line, f"a second OFFSET in {what}")
+            if in_end_site:
+                owner.end_site = offset
+            else:
+                owner.offset = offset
+        elif keyword == "CHANNELS":
+            if in_end_site:
+                raise lines.error(line, f"{what} has CHANNELS; an End Site carries no motion data")
+            if owner.channels is not None:
+                raise lines.error(line, f"a second CHANNELS line in {what}")
+            owner.channels = _parse_channels(lines, line, fields[1:], owner)
+        elif keyword == "JOINT" and not in_end_site:
+            open_joint(text.split(None, 1)[1].strip() if len(fields) > 1 else "", top, line)
+            stack.append(len(joints) - 1)
+        elif keyword == "END" and len(fields) == 2 and fields[1].upper() == "SITE" and not in_end_site:
+            if owner.end_site is not None:
+                raise lines.error(line, f"joint {owner.name!r} has a second End Site")
+            expect_open(f"End Site of {owner.name}")
+            stack.append(("end", top, line))
+        elif keyword == "MOTION":
+            raise lines.error(line, f"MOTION before the '}}' that closes {what}: a brace is missing")
+        elif keyword == "ROOT":
+            raise lines.error(line, f"ROOT inside {what}: a '}}' is missing")
+        else:
+            raise lines.error(line, f"unexpected {_shown(text)} in {what}")
+    return joints
+
+
+def _parse_motion_header(lines: _Lines) -> tuple[int, float, int]:
+    line, text = lines.next("MOTION")
+    keyword = text.split()[0].upper()
+    if keyword == "ROOT":
+        raise lines.error(line, "a second ROOT; only one skeleton per file is supported")
+    if text.upper() != "MOTION":
+        raise lines.error(line, f"expected MOTION after the hierarchy, found {_shown(text)}")
+    frames = frame_time = None
+    frames_line = 0
+    while frames is None or frame_time is None:
+        line, text = lines.next("'Frames:' and 'Frame Time:'")
+        key, colon, value = text.partition(":")
+        key = " ".join(key.split()).lower()
+        value = value.strip()
+        if colon and key == "frames" and frames is None:
+            try:
+                frames = int(value)
+            except ValueError:
+                raise lines.error(line, f"Frames: {_shown(value)} is not a whole number") from None
+            if frames <= 0:
+                raise lines.error(line, f"Frames: {frames}; a clip needs at least one frame")
+            frames_line = line
+        elif colon and key == "frame time" and frame_time is None:
+            try:
+                frame_time = float(value)
+            except ValueError:
+                raise lines.error(line, f"Frame Time: {_shown(value)} is not a number") from None
+            if not math.isfinite(frame_time) or frame_time <= 0:
+                raise lines.error(line, f"Frame Time: {value}; expected a positive number of seconds")
+        else:
+            missing = "Frames:" if frames is None else "Frame Time:"
+            raise lines.error(line, f"expected {missing!r}, found {_shown(text)}")
+    return frames, frame_time, frames_line
+
+
+def _parse_motion_data(lines: _Lines, frames: int, frames_line: int, n_channels: int) -> np.ndarray:
+    """All frame values as (frames, n_channels): numpy's C reader first, then, only if it
+    fails or the shape is wrong, a line-by-line pass that names the line."""
+    block = memoryview(lines.data)[lines.pos:]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            values = np.loadtxt(io.BytesIO(block), dtype=np.float64, comments=None, ndmin=2, encoding="latin-1")
+        if values.shape == (frames, n_channels) and np.isfinite(values).all():
+            return values
+    except ValueError:
+        pass
+    _diagnose_motion_data(lines, bytes(block), frames, frames_line, n_channels)
+    raise lines.error(lines.line + 1, "cannot parse the MOTION data")  # not reached in practice
+
+
+def _diagnose_motion_data(lines: _Lines, block: bytes, frames: int, frames_line: int, n_channels: int) -> None:
+    line = lines.line
+    found = 0
+    for raw in block.split(b"\n"):
+        line += 1
+        tokens = raw.split()
+        if not tokens:
+            continue
+        found += 1
+        if found > frames:
+            raise lines.error(line, f"more frame lines than the {frames} declared by 'Frames:' on line {frames_line}")
+        if len(tokens) != n_channels:
+            raise lines.error(line, f"expected {n_channels} values per frame, found {len(tokens)}")
+        for k, token in enumerate(tokens):
+            text = token.decode("latin-1")
+            try:
+                value = float(text) if "_" not in text else float("x")
+            except ValueError:
+                raise lines.error(line, f"value {k + 1} of frame {found}, {_shown(text)}, is not a number") from None
+            if not math.isfinite(value):
+                raise lines.error(line, f"value {k + 1} of frame {found} is {text}; values must be finite")
+    if found < frames:
+        if block.endswith(b"\n"):
+            line -= 1  # the empty piece after the last line break is not a line
+        raise lines.error(max(line, 1), f"the file ends after {found} of {frames} frames (declared on line {frames_line}):"
+                                f" expected {frames * n_channels} values, found {found * n_channels}")
+
+
+def read_bvh(path_or_text: str | os.PathLike | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> Clip:
+    """Read a BVH file into a :class:`~engine.formats.clip.Clip`.
+
+    Parameters
+    ----------
+    path_or_text
+        A path, or the file's text itself (a ``str`` with a line break, or ``bytes``).
+    max_bytes
+        Files larger than this are refused from their size alone, before any reading,
+        so that a stray multi-gigabyte file cannot exhaust memory.
+
+    Returns
+    -------
+    Clip
+        Joints in file order with their rotation channels as axes, the frame time, rotation
+        angles (degrees, as in the file), root translation, other joints' position channels,
+        the channel layout and End Sites, so :func:`write_bvh` can reproduce the file.
+
+    Raises
+    ------
+    FormatError
+        For anything that is not a well-formed BVH file; the message names the file and line
+        (``"walk.bvh line 212: expected 132 values per frame, found 131"``).
+    """
+    data, label, name, source = load_source(path_or_text, max_bytes)
+    lines = _Lines(data, label)
+    entries = _parse_hierarchy(lines)
+    frames, frame_time, frames_line = _parse_motion_header(lines)
+    n_channels = sum(len(e.channels) for e in entries)
+    if n_channels == 0:
+        raise lines.error(frames_line, "no joint has any channel, so there is no motion data")
+    if not any(c in ROTATION_CHANNELS for e in entries for c in e.channels):
+        raise lines.error(entries[0].line, "no joint has a rotation channel, so the clip has no degrees of freedom")
+    values = _parse_motion_data(lines, frames, frames_line, n_channels)
+
+    rotation_columns: list[int] = []
+    root_positions = np.zeros((frames, 3))
+    positions: dict[str, np.ndarray] = {}
+    column = 0
+    for index, entry in enumerate(entries):
+        for channel in entry.channels:
+            if channel in ROTATION_CHANNELS:
+                rotation_columns.append(column)
+            else:
+                axis = POSITION_CHANNELS.index(channel)
+                target = root_positions if index == 0 else positions.setdefault(entry.name, np.zeros((frames, 3)))
+                target[:, axis] = values[:, column]
+            column += 1
+    joints = tuple(
+        Joint(e.name, None if e.parent < 0 else entries[e.parent].name,
+              "".join(c[0] for c in e.channels if c in ROTATION_CHANNELS), e.offset)
+        for e in entries)
+    try:
+        skeleton = Skeleton(name or entries[0].name, joints)
+        return Clip(skeleton=skeleton, frame_time_s=frame_time, rotations_deg=values[:, rotation_columns],
+                    root_positions=root_positions, positions_channels=positions,
+                    channel_layout=tuple(e.channels for e in entries),
+                    end_sites={e.name: e.end_site for e in entries if e.end_site is not None},
+                    name=name, source=source)
+    except MotionError as exc:
+        raise FormatError(f"{label} line {entries[0].line}: {exc}") from None
+
+
+def _check_name(name: str, path: str | os.PathLike) -> None:
+    if not name or name != name.strip() or any(c in name for c in "\r\n\x00"):
+        raise FormatError(f"{os.fspath(path)}: joint name {name!r} cannot be written to BVH"
+                          " (it must be non-empty, on one line, without leading or trailing whitespace)")
+
+
+def _frame_matrix(clip: Clip) -> np.ndarray:
+    """All channel values in file order, shape (frames, channels)."""
+    skeleton = clip.skeleton
+    total = sum(len(channels) for channels in clip.channel_layout)
+    matrix = np.empty((clip.n_frames, total))
+    column = dof = 0
+    for index, (joint, channels) in enumerate(zip(skeleton.joints, clip.channel_layout)):
+        for channel in channels:
+            if channel in ROTATION_CHANNELS:
+                matrix[:, column] = clip.rotations_deg[:, dof + joint.axes.index(channel[0])]
+            else:
+                source = clip.root_positions if index == 0 else clip.positions_channels[joint.name]
+                matrix[:, column] = source[:, POSITION_CHANNELS.index(channel)]
+            column += 1
+        dof += joint.dof
+    return matrix
+
+
+def write_bvh(clip: Clip, path: str | os.PathLike, *, digits: int = 10) -> None:
+    """Write ``clip`` as a standard BVH file (tab indentation, LF line ends).
+
+    The channel layout and End Sites come from the clip, so a clip read from a BVH file is
+    written back with the same structure. OFFSETs and the frame time are printed exactly;
+    frame values with ``digits`` significant digits (10: relative error at most 5e-10).
+    The file is written beside ``path`` and moved into place when complete.
+
+    Raises
+    ------
+    FormatError
+        If a joint name cannot be represented (empty, multi-line, or with leading or
+        trailing whitespace, which the format cannot keep).
+    """
+    if not 1 <= digits <= 17:
+        raise ValueError(f"digits must be between 1 and 17, got {digits}")
+    skeleton = clip.skeleton
+    for joint in skeleton.joints:
+        _check_name(joint.name, path)
+    parents = skeleton.parent_indices
+    header = ["HIERARCHY"]
+    open_joints: list[int] = []
+
+    def close(index: int) -> None:
+        depth = len(open_joints)
+        end_site = clip.end_sites.get(skeleton.joints[index].name)
+        if end_site is not None:
+            pad = "\t" * depth
+            header.extend([f"{pad}End Site", f"{pad}{{",
+                           f"{pad}\tOFFSET {' '.join(format_exact(v) for v in end_site)}", f"{pad}}}"])
+        header.append("\t" * (depth - 1) + "}")
+
+    for index, (joint, channels) in enumerate(zip(skeleton.joints, clip.channel_layout)):
+        while open_joints and open_joints[-1] != parents[index]:
+            close(open_joints[-1])
+            open_joints.pop()
+        pad = "\t" * len(open_joints)
+        header.append(f"{pad}{'ROOT' if index == 0 else 'JOINT'} {joint.name}")
+        header.append(f"{pad}{{")
+        header.append(f"{pad}\tOFFSET {' '.join(format_exact(v) for v in joint.offset)}")
+        header.append(f"{pad}\tCHANNELS {len(channels)}{''.join(' ' + c for c in channels)}")
+        open_joints.append(index)
+    while open_joints:
+        close(open_joints[-1])
+        open_joints.pop()
+    header += ["MOTION", f"Frames: {clip.n_frames}", f"Frame Time: {format_exact(clip.frame_time_s)}"]
+
+    matrix = _frame_matrix(clip)
+    row_format = " ".join([f"%.{digits}g"] * matrix.shape[1]) + "\n"
+
+    def write(handle) -> None:
+        handle.write("\n".join(header) + "\n")
+        for start in range(0, matrix.shape[0], _WRITE_CHUNK_ROWS):
+            rows = matrix[start:start + _WRITE_CHUNK_ROWS].tolist()
+            handle.write("".join([row_format % tuple(row) for row in rows]))
+
+    replace_file(path, write)

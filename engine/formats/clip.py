@@ -1,0 +1,296 @@
+"""The data type every motion-file reader returns: what the file says, before any features.
+
+A :class:`Clip` keeps a file's skeleton (joints in depth-first order, each joint's rotation
+axes in the order the file lists its rotation channels), its frame time, one row of rotation
+angles per frame in the skeleton's DOF column order, the root's translation, the position
+channels of other joints (kept so a writer can reproduce the file; they are not degrees of
+freedom), the channel layout of every joint and the End Sites. Nothing is wrapped, resampled
+or converted: angles are in degrees exactly as read.
+
+Translations, where a file gives them, are the joint's full translation from its parent (BVH
+exporters write position channels that replace the OFFSET), so ``root_positions`` is where the
+root is, not a displacement from its offset.
+
+This module also holds the small input helper the readers share: it refuses files above a
+size limit before reading them and turns every I/O failure into a
+:class:`~engine.errors.FormatError` naming the file.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from engine.errors import FormatError, InvalidMotionError
+from engine.skeleton import Skeleton
+
+#: Channel names in their canonical spelling; readers map any capitalisation onto these.
+POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
+ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
+CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
+
+#: Files larger than this are refused before reading (readers take ``max_bytes=``).
+DEFAULT_MAX_BYTES = 512 * 2**20
+
+
+def default_channel_layout(skeleton: Skeleton, with_positions: set[str] | frozenset[str] = frozenset(),
+                           root_positions: bool = True) -> tuple[tuple[str, ...], ...]:
+    """Channel layout a writer uses when a clip does not carry one: position channels
+    (X, Y, Z) for the root and for the joints in ``with_positions``, then each joint's
+    rotation channels in its axes order."""
+    layout = []
+    for position, joint in enumerate(skeleton.joints):
+        channels: list[str] = []
+        if (position == 0 and root_positions) or (position > 0 and joint.name in with_positions):
+            channels += POSITION_CHANNELS
+        channels += [f"{axis}rotation" for axis in joint.axes]
+        layout.append(tuple(channels))
+    return tuple(layout)
+
+
+def _frozen_array(values, shape: tuple[int, ...], what: str) -> np.ndarray:
+    array = np.array(values, dtype=np.float64, copy=True)
+    if array.shape != shape:
+        raise InvalidMotionError(f"clip {what} has shape {array.shape}; expected {shape}")
+    if not np.all(np.isfinite(array)):
+        index = tuple(int(i) for i in np.argwhere(~np.isfinite(array))[0])
+        raise InvalidMotionError(f"clip {what} has a non-finite value at index {index}")
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class Clip:
+    """One motion file's content: skeleton, frame time, angles and translations per frame.
+
+    Parameters
+    ----------
+    skeleton
+        Joints in depth-first order; each joint's ``axes`` are its rotation channels in file
+        order (``"ZXY"`` for ``Zrotation Xrotation Yrotation``); offsets as in the file.
+    frame_time_s
+        Seconds per frame.
+    rotations_deg
+        Shape (frames, skeleton.dof), degrees, in the skeleton's DOF column order.
+    root_positions
+        Shape (frames, 3), the root's X, Y, Z translation (zeros when the file has none).
+    positions_channels
+        Joint name -> shape (frames, 3) X, Y, Z translation, for non-root joints whose file
+        entry has position channels (a component the file does not give is zero).
+    channel_layout
+        Per joint, the channel names in file order (``"Xposition"``, ..., ``"Zrotation"``).
+        Empty means :func:`default_channel_layout`.
+    end_sites
+        Joint name -> offset of the joint's End Site (BVH leaves without channels).
+    name, source
+        A display name (the file stem) and the path read.
+
+    Equality is identity; use :meth:`allclose` to compare contents.
+    """
+
+    skeleton: Skeleton
+    frame_time_s: float
+    rotations_deg: np.ndarray
+    root_positions: np.ndarray | None = None
+    positions_channels: Mapping[str, np.ndarray] = field(default_factory=dict)
+    channel_layout: tuple[tuple[str, ...], ...] = ()
+    end_sites: Mapping[str, tuple[float, float, float]] = field(default_factory=dict)
+    name: str = ""
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        skeleton = self.skeleton
+        if not isinstance(skeleton, Skeleton):
+            raise InvalidMotionError(f"clip skeleton must be an engine.skeleton.Skeleton, not {type(skeleton).__name__}")
+        _check_depth_first(skeleton)
+        frame_time = float(self.frame_time_s)
+        if not math.isfinite(frame_time) or frame_time <= 0:
+            raise InvalidMotionError(f"clip frame time must be a positive number of seconds, got {self.frame_time_s!r}")
+        object.__setattr__(self, "frame_time_s", frame_time)
+
+        rotations = np.asarray(self.rotations_deg, dtype=np.float64)
+        if rotations.ndim != 2 or rotations.shape[0] == 0:
+            raise InvalidMotionError(f"clip is empty: it needs at least one frame (rotations have shape {rotations.shape})")
+        frames = rotations.shape[0]
+        object.__setattr__(self, "rotations_deg", _frozen_array(rotations, (frames, skeleton.dof), "rotations_deg"))
+        root = np.zeros((frames, 3)) if self.root_positions is None else self.root_positions
+        object.__setattr__(self, "root_positions", _frozen_array(root, (frames, 3), "root_positions"))
+
+        names = {j.name for j in skeleton.joints}
+        root_name = skeleton.joints[0].name
+        positions: dict[str, np.ndarray] = {}
+        for joint_name, values in dict(self.positions_channels).items():
+            if joint_name not in names:
+                raise InvalidMotionError(f"clip positions_channels names joint {joint_name!r}, which is not in the skeleton")
+            if joint_name == root_name:
+                raise InvalidMotionError(f"clip positions_channels holds the root {joint_name!r}; use root_positions")
+            positions[joint_name] = _frozen_array(values, (frames, 3), f"positions_channels[{joint_name!r}]")
+        object.__setattr__(self, "positions_channels", positions)
+
+        layout = self.channel_layout
+        if not layout:
+            layout = default_channel_layout(skeleton, frozenset(positions))
+        layout = tuple(tuple(str(c) for c in channels) for channels in layout)
+        if len(layout) != len(skeleton.joints):
+            raise InvalidMotionError(f"clip channel_layout has {len(layout)} entries for {len(skeleton.joints)} joints")
+        for position, (joint, channels) in enumerate(zip(skeleton.joints, layout)):
+            unknown = [c for c in channels if c not in CHANNELS]
+            if unknown:
+                raise InvalidMotionError(f"joint {joint.name!r} has unknown channel {unknown[0]!r}; valid: {', '.join(CHANNELS)}")
+            if len(set(channels)) != len(channels):
+                raise InvalidMotionError(f"joint {joint.name!r} lists a channel twice: {' '.join(channels)}")
+            axes = "".join(c[0] for c in channels if c in ROTATION_CHANNELS)
+            if axes != joint.axes:
+                raise InvalidMotionError(
+                    f"joint {joint.name!r}: rotation channels {axes!r} do not match the skeleton's axes {joint.axes!r}")
+            has_positions = any(c in POSITION_CHANNELS for c in channels)
+            values = self.root_positions if position == 0 else positions.get(joint.name)
+            for axis, channel in enumerate(POSITION_CHANNELS):
+                if values is not None and channel not in channels and np.any(values[:, axis] != 0):
+                    raise InvalidMotionError(
+                        f"joint {joint.name!r} has non-zero {channel[0]} translations but its channel layout"
+                        f" has no {channel}, so a file could not keep them")
+            if position > 0 and has_positions != (joint.name in positions):
+                raise InvalidMotionError(
+                    f"joint {joint.name!r}: channel_layout {'has' if has_positions else 'has no'} position channels"
+                    f" but positions_channels {'lacks' if has_positions else 'has'} it")
+        object.__setattr__(self, "channel_layout", layout)
+
+        ends: dict[str, tuple[float, float, float]] = {}
+        for joint_name, offset in dict(self.end_sites).items():
+            if joint_name not in names:
+                raise InvalidMotionError(f"clip end_sites names joint {joint_name!r}, which is not in the skeleton")
+            offset = tuple(float(v) for v in offset)
+            if len(offset) != 3 or not all(math.isfinite(v) for v in offset):
+                raise InvalidMotionError(f"End Site of joint {joint_name!r} needs a finite 3-vector offset")
+            ends[joint_name] = offset
+        object.__setattr__(self, "end_sites", ends)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.rotations_deg.shape[0])
+
+    @property
+    def times_s(self) -> np.ndarray:
+        """Time of every frame in seconds, the first at 0."""
+        return np.arange(self.n_frames) * self.frame_time_s
+
+    @property
+    def duration_s(self) -> float:
+        return (self.n_frames - 1) * self.frame_time_s
+
+    def allclose(self, other: Clip, *, rtol: float = 1e-9, atol: float = 0.0) -> bool:
+        """True when both clips hold the same content: joints (names, parents, axes, offsets
+        exactly), channel layout, End Sites, frame time and every value within ``rtol`` and
+        ``atol``. ``name``, ``source`` and the skeleton's name are not compared."""
+        if (self.skeleton.joints != other.skeleton.joints or self.channel_layout != other.channel_layout
+                or self.end_sites != other.end_sites or self.positions_channels.keys() != other.positions_channels.keys()
+                or self.n_frames != other.n_frames or not math.isclose(self.frame_time_s, other.frame_time_s, rel_tol=rtol)):
+            return False
+        pairs = [(self.rotations_deg, other.rotations_deg), (self.root_positions, other.root_positions)]
+        pairs += [(values, other.positions_channels[k]) for k, values in self.positions_channels.items()]
+        return all(np.allclose(a, b, rtol=rtol, atol=atol) for a, b in pairs)
+
+    def __repr__(self) -> str:
+        return (f"Clip(name={self.name!r}, frames={self.n_frames}, frame_time_s={self.frame_time_s!r},"
+                f" joints={len(self.skeleton.joints)}, dof={self.skeleton.dof}, source={self.source!r})")
+
+
+def _check_depth_first(skeleton: Skeleton) -> None:
+    """Reject joint orders that a BVH file cannot express (each joint must follow its
+    parent's subtree in pre-order)."""
+    parents = skeleton.parent_indices
+    chain: list[int] = [0]
+    for j in range(1, len(parents)):
+        parent = int(parents[j])
+        while chain and chain[-1] != parent:
+            chain.pop()
+        if not chain:
+            joint = skeleton.joints[j]
+            raise InvalidMotionError(
+                f"skeleton {skeleton.name!r}: joint {joint.name!r} comes after joints outside its parent"
+                f" {joint.parent!r}'s subtree; a clip needs joints in depth-first order"
+                " (Skeleton.from_unordered builds one)")
+        chain.append(j)
+
+
+# -- input helper shared by the readers ------------------------------------------------------
+
+def _format_size(n_bytes: int) -> str:
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n_bytes >= size:
+            return f"{n_bytes / size:.3g} {unit}"
+    return f"{n_bytes} bytes"
+
+
+def load_source(path_or_text: str | os.PathLike | bytes, max_bytes: int) -> tuple[bytes, str, str, str]:
+    """Bytes of a file (or of text given directly) with the label used in messages.
+
+    A ``str`` that contains a line break is taken as the file's text, any other ``str`` or
+    path-like as a path; ``bytes`` are the content. Returns ``(data, label, name, source)``:
+    the label is the file's base name (``"<text>"`` for text), the name its stem, the source
+    its path. A file larger than ``max_bytes`` is refused from its size alone, before reading.
+    """
+    if isinstance(path_or_text, (bytes, bytearray, memoryview)):
+        data = bytes(path_or_text)
+        label, name, source = "<text>", "", ""
+    elif isinstance(path_or_text, str) and ("\n" in path_or_text or "\r" in path_or_text):
+        data = path_or_text.encode("utf-8")
+        label, name, source = "<text>", "", ""
+    elif isinstance(path_or_text, (str, os.PathLike)):
+        path = Path(path_or_text)
+        label, name, source = path.name or str(path), path.stem, str(path)
+        try:
+            size = os.stat(path).st_size
+            if not path.is_file():
+                raise FormatError(f"{label}: not a regular file")
+            if size > max_bytes:
+                raise FormatError(
+                    f"{label}: the file is {_format_size(size)}, larger than the limit of"
+                    f" {_format_size(max_bytes)} (max_bytes={max_bytes})")
+            with open(path, "rb") as handle:
+                data = handle.read(max_bytes + 1)
+        except OSError as exc:
+            raise FormatError(f"{label}: cannot read the file: {exc.strerror or exc}") from None
+        if len(data) > max_bytes:  # the file grew between stat and read
+            raise FormatError(f"{label}: the file is larger than the limit of {_format_size(max_bytes)} (max_bytes={max_bytes})")
+        return data, label, name, source
+    else:
+        raise FormatError(f"expected a path or the file's text, got {type(path_or_text).__name__}")
+    if len(data) > max_bytes:
+        raise FormatError(f"{label}: the text is {_format_size(len(data))}, larger than the limit of"
+                          f" {_format_size(max_bytes)} (max_bytes={max_bytes})")
+    return data, label, name, source
+
+
+def decode_line(raw: bytes) -> str:
+    """One line of a text file as str: UTF-8 if it is valid, else Latin-1 (never fails)."""
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return raw.decode("latin-1")
+
+
+def format_exact(value: float) -> str:
+    """Shortest text that reads back as exactly ``value`` (offsets, frame time)."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def replace_file(path: str | os.PathLike, writer) -> None:
+    """Write through ``writer(handle)`` into a temporary file beside ``path``, then move it
+    into place, so a failed write never leaves half a file under the real name."""
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(temporary, "w", encoding="utf-8", newline="\n") as handle:
+            writer(handle)
+        os.replace(temporary, path)
+    finally:
+        if temporary.exists():
+            temporary.unlink()
