@@ -10,20 +10,25 @@ percentiles over all queries of all repetitions, measured side by side in one ru
 
 from __future__ import annotations
 
+import argparse
+import json
 import platform
+import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
 from bench.datasets import load_motions
 from bench.metrics import average_precision, percentile_ms, precision_at, same_ranking
+from bench.report import PLOT_HINT, format_table, plot_latency_bars, write_results
 from engine import progress
-from engine.config import Settings
+from engine.config import Settings, load_settings
 from engine.database import MotionDatabase
 from engine.distances import get_distance
-from engine.errors import BackendUnavailableError
+from engine.errors import BackendUnavailableError, MotionError
 from engine.search import brute_force, top_k, within_radius
 from indexes import available_backends, backend_class
 
@@ -163,3 +168,66 @@ def _rows(usable, tallies: dict[str, _Tally]) -> list[dict]:
     for row in rows:
         row["speedup_vs_fastscan"] = (baseline["topk_ms_p50"] / row["topk_ms_p50"]) if baseline else float("nan")
     return rows
+
+
+# -- command line ----------------------------------------------------------------------------
+COMPARE_COLUMNS = [
+    ("backend", "backend", ""), ("exact", "exact", ""), ("build_ms_p50", "build ms", ".3f"),
+    ("topk_ms_p50", "top-k p50 ms", ".3f"), ("topk_ms_p95", "p95", ".3f"),
+    ("radius_ms_p50", "thr p50 ms", ".3f"), ("radius_ms_p95", "p95", ".3f"),
+    ("speedup_vs_fastscan", "speed-up", ".2f"), ("agreement", "agree", ".3f"),
+    ("retrieved_per_query", "hits@thr", ".1f"), ("precision_at_radius", "P@thr", ".3f"),
+    ("recall_at_radius", "R@thr", ".3f"), ("precision_at_k", "P@k", ".3f"), ("map", "mAP", ".3f"),
+]
+
+
+
+def add_arguments(compare: argparse.ArgumentParser) -> None:
+    """The flags of ``bench compare``."""
+    compare.add_argument("--db", default="30motions", metavar="DATASET", help="data set name (default 30motions)")
+    compare.add_argument("--repeats", type=int, default=100, help="quantizer seeds to repeat over (default 100)")
+    compare.add_argument("-k", type=int, default=5, help="k of the top-k query and of P@k (default 5)")
+    compare.add_argument("--radius", type=float, help="threshold of the threshold query (default from config: 15)")
+    compare.add_argument("--distance", help="hausdorff or modified_hausdorff (default from config)")
+    compare.add_argument("--backends", help=f"comma-separated (default all: {','.join(available_backends())})")
+    compare.add_argument("--config", metavar="FILE", help="TOML settings (quantizer parameters and more)")
+    compare.add_argument("--out", type=Path, help="results folder (default results/compare-DATASET)")
+    compare.add_argument("--json", action="store_true", help="print only the JSON document")
+
+
+def command(args: argparse.Namespace) -> int:
+    """Run ``bench compare`` from parsed flags; returns the exit code."""
+    if args.repeats < 1 or args.k < 1:
+        raise MotionError("--repeats and -k must be at least 1")
+    settings = load_settings(args.config, distance=args.distance)
+    backends = args.backends.split(",") if args.backends else available_backends()
+    config = CompareConfig(dataset=args.db, repeats=args.repeats, k=args.k,
+                           radius=settings.radius if args.radius is None else args.radius,
+                           distance=settings.distance, backends=backends, settings=settings)
+    document = run_compare(config)
+    folder = args.out or Path("results") / f"compare-{args.db}"
+    written = write_results(document, folder)
+    plot = plot_latency_bars(document["rows"], folder / "latency.png",
+                             f"{args.db}: latency per query ({document['repeats']} repetitions)")
+    if plot:
+        written.append(plot)
+    if args.json:
+        print(json.dumps(document))
+    else:
+        v = document["versions"]
+        print(f"dataset {document['dataset']}: {document['motions']} motions {document['classes']},"
+              f" {document['codewords_per_repeat']:.0f} codewords, {document['dof']} DOF,"
+              f" {document['queries_per_repeat']} queries x {document['repeats']} repetitions,"
+              f" k={document['k']}, radius={document['radius']:g}, {document['distance']};"
+              f" " + ", ".join(f"{key} {value}" for key, value in v.items()))
+        print(format_table(COMPARE_COLUMNS, document["rows"]))
+        for skip in document["skipped"]:
+            print(f"skipped {skip['backend']}: {skip['reason']}")
+        if not plot:
+            print(PLOT_HINT)
+        print(f"results written to {folder}/ ({', '.join(p.name for p in written)})")
+    failed = [r["backend"] for r in document["rows"] if r["exact"] and r["agreement"] < 1.0]
+    if failed:
+        print(f"bench: error: exact back-end(s) {', '.join(failed)} disagreed with brute force", file=sys.stderr)
+        return 1
+    return 0
