@@ -16,8 +16,8 @@ def write_results(document: dict, folder: Path, rows_key: str = "rows") -> list[
     rows = document.get(rows_key, [])
     csv_path = folder / "results.csv"
     with open(csv_path, "w", newline="") as out:
-        columns = list(rows[0]) if rows else []
-        writer = csv.DictWriter(out, fieldnames=columns)
+        columns = list(dict.fromkeys(key for row in rows for key in row))
+        writer = csv.DictWriter(out, fieldnames=columns, restval="")
         writer.writeheader()
         writer.writerows(rows)
     return [json_path, csv_path]

@@ -123,14 +123,23 @@ class CodewordTable:
     def codewords(self, motion_id: int) -> np.ndarray:
         return self._vectors[self.rows_of(motion_id)]
 
+    def reserve(self, rows: int) -> None:
+        """Make room for ``rows`` more codewords at once (a bulk build allocates once)."""
+        needed = self._used + rows
+        if needed > len(self._vectors):
+            self._vectors = _grown(self._vectors, needed)
+            self._ids = _grown(self._ids, needed)
+            self._alive = _grown(self._alive, needed)
+
+    @property
+    def nbytes(self) -> int:
+        return self._vectors.nbytes + self._ids.nbytes + self._alive.nbytes
+
     def append(self, motion_id: int, codewords: np.ndarray) -> slice:
         count = len(codewords)
         needed = self._used + count
         if needed > len(self._vectors):
-            capacity = max(needed, 2 * len(self._vectors), 64)
-            self._vectors = _grown(self._vectors, capacity)
-            self._ids = _grown(self._ids, capacity)
-            self._alive = _grown(self._alive, capacity)
+            self.reserve(max(needed, 2 * len(self._vectors), 64) - self._used)
         rows = slice(self._used, needed)
         self._vectors[rows] = codewords
         self._ids[rows] = codeword_ids(motion_id, count)
@@ -219,7 +228,8 @@ class CodewordIndex(ABC):
 
     def build(self, codebooks: dict[int, np.ndarray] | list[tuple[int, np.ndarray]]) -> None:
         """Add many codebooks at once (faster than repeated :meth:`add` for tree back-ends)."""
-        items = codebooks.items() if isinstance(codebooks, dict) else codebooks
+        items = list(codebooks.items() if isinstance(codebooks, dict) else codebooks)
+        self.table.reserve(sum(len(codewords) for _, codewords in items))
         for motion_id, codewords in items:
             motion_id = int(motion_id)
             if motion_id in self.table:
@@ -284,6 +294,10 @@ class CodewordIndex(ABC):
     def __len__(self) -> int:
         """Number of codewords held."""
         return len(self.table)
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the index: the codeword table plus the back-end's own structures."""
+        return self.table.nbytes + self._structure_bytes()
 
     def describe(self) -> str:
         """One line: what this back-end is, whether it is exact, and its size."""
@@ -374,6 +388,10 @@ class CodewordIndex(ABC):
     @abstractmethod
     def _within(self, queries: np.ndarray, radius: float) -> list[Neighbours]:
         ...
+
+    def _structure_bytes(self) -> int:
+        """Bytes of the back-end's search structures beyond the codeword table."""
+        return 0
 
     def _state(self) -> dict[str, np.ndarray]:
         """Arrays worth saving beside the codewords (a serialized structure); default none."""

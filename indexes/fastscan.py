@@ -1,18 +1,20 @@
 """Exact linear scan (the paper's "FastScan"; not FAISS's 4-bit FastScan quantizers).
 
-Good at: small and medium collections, any dimension, instant incremental add and remove, no
-build step. Motion search scans per-motion summaries (centroid, covering radius, probe
-codewords) with a few matrix products and refines only motions whose lower bound can still
-win, so most codebooks are never touched. Bad at: very large collections, where even the
-summary scan grows linearly with the number of motions.
+Good at: any dimension, instant incremental add and remove, no build step beyond one
+summary per motion, memory close to the raw codewords. Motion search does not scan codewords:
+it scans per-motion summaries (centroid, covering radius, probe codewords) in stages of a few
+float32 matrix products and hands only motions whose lower bound can still win to the exact
+refinement. Bad at: very large collections, since the summary scan is linear in the number of
+motions; codeword-level k-nearest and radius queries, which scan every codeword.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
-from indexes.bounds import MotionSummaries, exact_knn, exact_within
+from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours, split_codeword_ids
+from indexes.bounds import exact_knn, exact_within
+from indexes.summaries import MotionSummaries
 
 
 class FastScanIndex(CodewordIndex):
@@ -21,21 +23,29 @@ class FastScanIndex(CodewordIndex):
     name = "fastscan"
     capabilities = Capabilities(
         exact=True, incremental_add=True, incremental_remove=True,
-        good_at="any dimension; no build step; instant add and remove",
-        bad_at="cost grows linearly with the number of motions")
+        good_at="any dimension; instant add and remove; memory near the raw codewords",
+        bad_at="cost grows linearly with the number of motions; codeword queries scan every codeword")
 
     def __init__(self, dim: int, probes: int = 4) -> None:
         super().__init__(dim, probes=int(probes))
         self.summaries = MotionSummaries(dim, probes=int(probes))
 
     def _rebuild(self) -> None:
-        self.summaries.rebuild([(int(m), self.table.codewords(int(m))) for m in self.table.motion_ids()])
+        vectors, ids = self.table.live()
+        motions, numbers = split_codeword_ids(ids)
+        starts = np.flatnonzero(numbers == 0)
+        offsets = np.r_[starts, len(ids)].astype(np.int64)
+        self.summaries.rebuild(motions[starts], vectors, offsets)
 
     def _added(self, motion_id: int, rows: slice) -> None:
-        self.summaries.extend([(motion_id, self.table.codewords(motion_id))])
+        codewords = self.table.codewords(motion_id)
+        self.summaries.extend(np.array([motion_id]), codewords, np.array([0, len(codewords)]))
 
     def _removed(self, motion_id: int, rows: slice) -> None:
         self.summaries.discard(motion_id)
+
+    def _structure_bytes(self) -> int:
+        return self.summaries.nbytes()
 
     def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
         vectors, ids = self.table.live()
@@ -47,8 +57,7 @@ class FastScanIndex(CodewordIndex):
         return [Neighbours(d, i) for d, i in exact_within(queries, vectors, ids, radius)]
 
     def _seeds(self, query: np.ndarray, count: int) -> np.ndarray:
-        # The summary bounds rank motions well enough to find the top-k directly.
-        return np.empty(0, dtype=np.int64)
+        return self.summaries.nearest(query, count, "max")
 
     def _candidates(self, query: np.ndarray, radius: float, aggregate: Aggregate):
         return self.summaries.lower_bounds(query, radius, aggregate)

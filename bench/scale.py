@@ -1,0 +1,268 @@
+"""``bench scale``: the back-ends side by side as the database grows, up to a million motions.
+
+For each size N, synthetic codebooks (bench/codebooks.py) are generated once and every
+back-end builds its index from them. The same queries (fresh codebooks from the same
+generator) go to every back-end: a top-10 query and a threshold query whose radius is set per
+query so that about 30 motions fall inside it. Every answer is checked against a float64
+numpy brute force; the float32 numpy brute force (one matrix product against all codewords,
+then per-motion reductions) is timed in the same run, and speed-ups are ratios of medians
+from that one run. A back-end whose extrapolated cost at the next N exceeds the time budget
+is skipped with the reason printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bench.codebooks import brute_force_hausdorff, make_codebooks
+from bench.compare import backend_class_or_reason, versions
+from bench.metrics import percentile_ms, same_ranking
+from bench.report import PLOT_HINT, format_table, plot_available, write_results
+from engine.distances import get_distance
+from engine.errors import MotionError
+from engine.search import top_k, within_radius
+from indexes import available_backends
+
+DEFAULT_SIZES = (30, 1_000, 10_000, 100_000, 1_000_000)
+THRESHOLD_HITS = 30
+
+
+@dataclass
+class ScaleConfig:
+    """What ``bench scale`` runs."""
+
+    sizes: tuple[int, ...] = DEFAULT_SIZES
+    dim: int = 48
+    queries: int = 20
+    k: int = 10
+    backends: list[str] = field(default_factory=available_backends)
+    budget_s: float = 600.0
+    threads: int = 1
+    seed: int = 0
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def _brute_force(query: np.ndarray, data, squared_norms: np.ndarray, dtype, chunk_rows: int = 2_000_000) -> np.ndarray:
+    """Brute-force Hausdorff to every motion, in motion-aligned chunks of codewords."""
+    out = np.empty(data.n_motions)
+    starts = data.offsets
+    motion = 0
+    while motion < data.n_motions:
+        stop = int(np.searchsorted(starts, starts[motion] + chunk_rows, side="right")) - 1
+        stop = max(stop, motion + 1)
+        rows = slice(starts[motion], starts[stop])
+        out[motion:stop] = brute_force_hausdorff(query, data.vectors[rows], starts[motion: stop + 1] - starts[motion],
+                                                 squared_norms[rows], dtype=dtype)
+        motion = stop
+    return out
+
+
+def run_scale(config: ScaleConfig, log=print) -> dict:
+    """Run the scaling benchmark; returns the JSON-ready document."""
+    from threadpoolctl import threadpool_limits
+
+    distance = get_distance("hausdorff")
+    rows: list[dict] = []
+    skipped: list[dict] = []
+    last: dict[str, dict] = {}
+    classes = {name: backend_class_or_reason(name) for name in config.backends}
+    for name, cls in classes.items():
+        if isinstance(cls, str):
+            skipped.append({"backend": name, "n": None, "reason": cls})
+            log(f"skipped {name}: {cls}")
+    with threadpool_limits(limits=config.threads):
+        for n in config.sizes:
+            started = time.perf_counter()
+            data = make_codebooks(n, config.dim, seed=config.seed)
+            queries = make_codebooks(config.queries, config.dim, seed=config.seed, stream=1)
+            norms = np.einsum("ij,ij->i", data.vectors.astype(np.float64), data.vectors.astype(np.float64))
+            log(f"N={n}: {len(data.vectors)} codewords of {config.dim} dims generated in {time.perf_counter() - started:.1f} s")
+            reference, brute_s = [], []
+            for i in range(queries.n_motions):
+                q = queries.codebook(i)
+                t = time.perf_counter()
+                _brute_force(q, data, norms, np.float32)
+                brute_s.append(time.perf_counter() - t)
+                exact = _brute_force(q, data, norms, np.float64)
+                order = np.lexsort((np.arange(n), exact))
+                reference.append((exact, order))
+            brute_p50 = percentile_ms(brute_s, 50)
+            rows.append({"n": n, "backend": "numpy-brute-force", "exact": True, "build_s": 0.0,
+                         "memory_mb": data.vectors.nbytes / 2**20, "memory_ratio": 1.0,
+                         "topk_ms_p50": brute_p50, "topk_ms_p95": percentile_ms(brute_s, 95),
+                         "radius_ms_p50": brute_p50, "radius_ms_p95": percentile_ms(brute_s, 95),
+                         "speedup_topk": 1.0, "speedup_radius": 1.0, "agreement": 1.0, "recall": 1.0})
+            for name, cls in classes.items():
+                if isinstance(cls, str):
+                    continue
+                reason = _too_slow(last.get(name), n, config)
+                if reason:
+                    skipped.append({"backend": name, "n": n, "reason": reason})
+                    log(f"N={n}: skipped {name}: {reason}")
+                    continue
+                row = _measure(cls, data, queries, reference, distance, config, brute_p50)
+                rows.append(row)
+                last[name] = row
+                log(f"N={n}: {name} built in {row['build_s']:.2f} s, top-{config.k} p50 {row['topk_ms_p50']:.2f} ms"
+                    f" ({row['speedup_topk']:.1f}x brute force), agreement {row['agreement']:.3f}")
+            del data, norms, reference
+            gc.collect()
+    return {"benchmark": "scale", "dataset": "synthetic-codebooks", "dim": config.dim, "queries": config.queries,
+            "k": config.k, "threshold_hits": THRESHOLD_HITS, "threads": config.threads, "sizes": list(config.sizes),
+            "budget_s": config.budget_s, "versions": versions(), "rows": rows, "skipped": skipped}
+
+
+def _too_slow(previous: dict | None, n: int, config: ScaleConfig) -> str | None:
+    """Why a back-end is skipped at size n, extrapolating linearly from its last size."""
+    if previous is None:
+        return None
+    growth = n / previous["n"]
+    estimate = growth * (previous["build_s"] + config.queries * (previous["topk_ms_p50"] + previous["radius_ms_p50"]) / 1e3)
+    if estimate > config.budget_s:
+        return (f"estimated {estimate:.0f} s at N={n} (from {previous['build_s']:.1f} s build and"
+                f" {previous['topk_ms_p50']:.0f} ms per query at N={previous['n']}) exceeds the {config.budget_s:.0f} s budget")
+    return None
+
+
+def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute_p50: float) -> dict:
+    gc.collect()
+    rss_before = _rss_bytes()
+    started = time.perf_counter()
+    index = cls(config.dim)
+    index.build(data.items())
+    build_s = time.perf_counter() - started
+    memory = index.memory_bytes()
+    rss_growth = _rss_bytes() - rss_before
+    topk_s, radius_s, agree, found = [], [], 0, 0
+    for i in range(queries.n_motions):
+        q = queries.codebook(i)
+        exact, order = reference[i]
+        t = time.perf_counter()
+        best = top_k(index, q, config.k, distance)
+        topk_s.append(time.perf_counter() - t)
+        # halfway between the 30th and 31st distances, so no motion sits on the boundary
+        if len(order) > THRESHOLD_HITS:
+            radius = float(exact[order[THRESHOLD_HITS - 1]] + exact[order[THRESHOLD_HITS]]) / 2
+        else:
+            radius = float(exact.max()) * 1.01
+        t = time.perf_counter()
+        near = within_radius(index, q, radius, distance)
+        radius_s.append(time.perf_counter() - t)
+        want_top = order[: config.k]
+        want_near = order[exact[order] <= radius]
+        ok_top = same_ranking([m.distance for m in best], [m.motion_id for m in best], exact[want_top], want_top + 1, rtol=1e-6)
+        ok_near = same_ranking([m.distance for m in near], [m.motion_id for m in near], exact[want_near], want_near + 1, rtol=1e-6)
+        agree += ok_top and ok_near
+        found += len({m.motion_id for m in best} & set((want_top + 1).tolist()))
+    row = {"n": data.n_motions, "backend": cls.name, "exact": cls.capabilities.exact, "build_s": build_s,
+           "build_codewords_per_s": len(data.vectors) / build_s if build_s else float("nan"),
+           "memory_mb": memory / 2**20, "memory_ratio": memory / data.vectors.nbytes,
+           "rss_growth_mb": rss_growth / 2**20,
+           "topk_ms_p50": percentile_ms(topk_s, 50), "topk_ms_p95": percentile_ms(topk_s, 95),
+           "radius_ms_p50": percentile_ms(radius_s, 50), "radius_ms_p95": percentile_ms(radius_s, 95),
+           "agreement": agree / queries.n_motions, "recall": found / (queries.n_motions * min(config.k, data.n_motions))}
+    row["speedup_topk"] = brute_p50 / row["topk_ms_p50"]
+    row["speedup_radius"] = brute_p50 / row["radius_ms_p50"]
+    del index
+    return row
+
+
+def plot_scale(document: dict, path: Path) -> Path | None:
+    """Log-log plot of top-10 and threshold latency against N, one line per back-end."""
+    if not plot_available():
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    names = sorted({r["backend"] for r in document["rows"]}, key=lambda b: (b != "numpy-brute-force", b))
+    for ax, key, title in ((axes[0], "topk_ms_p50", f"top-{document['k']}"),
+                           (axes[1], "radius_ms_p50", f"threshold (~{document['threshold_hits']} hits)")):
+        for name in names:
+            points = sorted((r["n"], r[key]) for r in document["rows"] if r["backend"] == name)
+            style = "k--" if name == "numpy-brute-force" else "-o"
+            ax.plot([p[0] for p in points], [p[1] for p in points], style, label=name, markersize=4)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("motions in the database (N)")
+        ax.set_title(f"{title}: median latency per query")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("ms (one thread)" if document["threads"] == 1 else f"ms ({document['threads']} threads)")
+    axes[1].legend(fontsize=8)
+    fig.savefig(path, bbox_inches="tight", dpi=144)
+    plt.close(fig)
+    return path
+
+
+# -- command line ----------------------------------------------------------------------------
+SCALE_COLUMNS = [
+    ("n", "N", ""), ("backend", "backend", ""), ("exact", "exact", ""), ("build_s", "build s", ".2f"),
+    ("memory_ratio", "mem/raw", ".2f"), ("topk_ms_p50", "top-k p50 ms", ".2f"), ("topk_ms_p95", "p95", ".2f"),
+    ("radius_ms_p50", "thr p50 ms", ".2f"), ("radius_ms_p95", "p95", ".2f"),
+    ("speedup_topk", "top-k x", ".1f"), ("speedup_radius", "thr x", ".1f"), ("agreement", "agree", ".3f"),
+    ("recall", "recall@k", ".3f"),
+]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``bench scale``."""
+    parser.add_argument("--sizes", default=",".join(str(s) for s in DEFAULT_SIZES),
+                        help="comma-separated database sizes (default 30,...,1000000)")
+    parser.add_argument("--dim", type=int, default=48, help="codeword dimension (default 48)")
+    parser.add_argument("--queries", type=int, default=20, help="queries per size (default 20)")
+    parser.add_argument("-k", type=int, default=10, help="k of the top-k query (default 10)")
+    parser.add_argument("--backends", help=f"comma-separated (default all: {','.join(available_backends())})")
+    parser.add_argument("--budget-s", type=float, default=600.0,
+                        help="skip a back-end whose estimated time at a size exceeds this (default 600)")
+    parser.add_argument("--threads", type=int, default=1, help="BLAS/OpenMP threads per query (default 1)")
+    parser.add_argument("--out", type=Path, default=Path("results") / "scale", help="results folder")
+    parser.add_argument("--json", action="store_true", help="print only the JSON document")
+
+
+def command(args: argparse.Namespace) -> int:
+    """Run ``bench scale`` from parsed flags; returns the exit code."""
+    try:
+        sizes = tuple(sorted(int(s) for s in args.sizes.split(",") if s))
+    except ValueError:
+        raise MotionError(f"--sizes must be comma-separated integers, got {args.sizes!r}") from None
+    if not sizes or min(sizes) < 1 or args.queries < 1 or args.k < 1 or args.dim < 1 or args.threads < 1:
+        raise MotionError("--sizes, --queries, -k, --dim and --threads must be positive")
+    backends = args.backends.split(",") if args.backends else available_backends()
+    config = ScaleConfig(sizes=sizes, dim=args.dim, queries=args.queries, k=args.k, backends=backends,
+                         budget_s=args.budget_s, threads=args.threads)
+    quiet_log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
+    document = run_scale(config, log=quiet_log)
+    written = write_results(document, args.out)
+    plot = plot_scale(document, args.out / "latency-vs-n.png")
+    if plot:
+        written.append(plot)
+    if args.json:
+        print(json.dumps(document))
+    else:
+        print(f"bench scale: synthetic codebooks, D={config.dim}, {config.queries} queries per size, top-{config.k}"
+              f" and threshold (~{THRESHOLD_HITS} hits), {config.threads} thread(s); "
+              + ", ".join(f"{k} {v}" for k, v in document["versions"].items()))
+        print(format_table(SCALE_COLUMNS, document["rows"]))
+        if not plot:
+            print(PLOT_HINT)
+        print(f"results written to {args.out}/ ({', '.join(p.name for p in written)})")
+    failed = sorted({r["backend"] for r in document["rows"] if r["exact"] and r["agreement"] < 1.0})
+    if failed:
+        print(f"bench: error: exact back-end(s) {', '.join(failed)} disagreed with brute force", flush=True)
+        return 1
+    return 0
