@@ -40,12 +40,19 @@ class SearchStats:
     refined: int = 0
 
 
+def as_stored(query: np.ndarray) -> np.ndarray:
+    """The query codebook rounded to the storage type (float32), once, so that the bounds of
+    the index and the exact distances measured here see the same numbers."""
+    return np.asarray(query, dtype=np.float32)
+
+
 def top_k(index: CodewordIndex, query: np.ndarray, k: int, distance: CodebookDistance,
           exclude: frozenset[int] = frozenset(), stats: SearchStats | None = None) -> list[Match]:
     """The ``k`` motions nearest to the query codebook (fewer if the index holds fewer)."""
     if not isinstance(k, (int, np.integer)) or k < 1:
         raise InvalidMotionError(f"k must be a positive integer, got {k!r}")
     stats = stats if stats is not None else SearchStats()
+    query = as_stored(query)
     available = index.n_motions - sum(1 for m in exclude if m in index.table)
     k = min(int(k), available)
     if k <= 0:
@@ -85,6 +92,7 @@ def within_radius(index: CodewordIndex, query: np.ndarray, radius: float, distan
                   exclude: frozenset[int] = frozenset(), stats: SearchStats | None = None) -> list[Match]:
     """Every motion whose codebook distance to the query is at most ``radius``, nearest first."""
     stats = stats if stats is not None else SearchStats()
+    query = as_stored(query)
     ids, bounds = index.candidates(query, radius, distance.aggregate)
     stats.candidates += len(ids)
     found = []

@@ -232,9 +232,14 @@ class CodewordIndex(ABC):
         self.table.reserve(sum(len(codewords) for _, codewords in items))
         for motion_id, codewords in items:
             motion_id = int(motion_id)
+            if not 0 <= motion_id <= MAX_MOTION_ID:
+                raise InvalidMotionError(f"motion id must be in 0..{MAX_MOTION_ID}, got {motion_id}")
             if motion_id in self.table:
                 raise InvalidMotionError(f"motion {motion_id} is already in the index")
-            self.table.append(motion_id, self._check_vectors(codewords, "codewords"))
+            vectors = self._check_vectors(codewords, "codewords")
+            if len(vectors) > MAX_CODEWORDS_PER_MOTION:
+                raise InvalidMotionError(f"a codebook may hold at most {MAX_CODEWORDS_PER_MOTION} codewords, got {len(vectors)}")
+            self.table.append(motion_id, vectors)
         self._rebuild()
 
     # -- queries ------------------------------------------------------------------------

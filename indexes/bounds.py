@@ -1,23 +1,17 @@
-"""Exact distance kernels and per-motion summaries that give valid lower bounds.
+"""Exact distance kernels and the helpers that make shortlisting back-ends exact.
 
-A motion's summary is its codebook's centroid ``c`` with covering radius ``r`` and a few
-*probe* codewords ``p_j`` (farthest-point order) with the radius ``r_j`` and share ``w_j`` of
-the codewords nearest to each. For a query codebook ``Q`` and a motion ``M``:
-
-* ``d(q, M) >= |q - c| - r`` and ``d(q, M) >= min_j (|q - p_j| - r_j)`` (the cells cover M);
-* ``d(p_j, Q)`` is an exact point-to-set distance of a member of M, and every member ``m``
-  of cell ``j`` has ``d(m, Q) >= d(p_j, Q) - r_j``.
-
-Combined by max (Hausdorff) or mean (modified Hausdorff) these bound the symmetric set
-distance from below without touching the codebook, for all motions in a few matrix products.
-The matrix products round, so every computed distance is lowered by a rigorous error term.
+A structure (a tree, a FAISS index, a scan) proposes rows or motions; these functions measure
+them exactly in float64 and bound what they cannot measure, with rigorous allowances for the
+rounding of matrix products, so every back-end returns exactly what a float64 brute force
+over the stored codewords returns. Per-motion summary bounds live in
+:mod:`indexes.summaries`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from indexes.base import Aggregate, deflate
+from indexes.base import Aggregate, deflate, split_codeword_ids
 
 GEMM_ERROR = 1e-12
 """Bound on the relative error of a squared distance computed as |a|^2 + |b|^2 - 2 a.b, as a
@@ -55,119 +49,6 @@ def approximate_squared(a: np.ndarray, b: np.ndarray, b_sq: np.ndarray) -> tuple
     a_sq = squared_norms(a)
     scale = a_sq[:, None] + b_sq[None, :]
     return scale - 2.0 * (a @ np.asarray(b, dtype=np.float64).T), GEMM_ERROR * scale
-
-
-class MotionSummaries:
-    """Centroid, covering radius and probes of every motion, in arrays for vectorized bounds."""
-
-    def __init__(self, dim: int, probes: int = 4) -> None:
-        self.dim = dim
-        self.probes = max(1, int(probes))
-        self.clear()
-
-    def clear(self) -> None:
-        self.motion_ids = np.empty(0, dtype=np.int64)
-        self.centroids = np.empty((0, self.dim))
-        self.centroid_sq = np.empty(0)
-        self.radii = np.empty(0)
-        self.probe_vectors = np.empty((0, self.probes, self.dim))
-        self.probe_sq = np.empty((0, self.probes))
-        self.probe_radii = np.empty((0, self.probes))
-        self.probe_weights = np.empty((0, self.probes))
-        self._slots: dict[int, int] = {}
-
-    def __len__(self) -> int:
-        return len(self._slots)
-
-    def rebuild(self, codebooks: list[tuple[int, np.ndarray]]) -> None:
-        self.clear()
-        self.extend(codebooks)
-
-    def extend(self, codebooks: list[tuple[int, np.ndarray]]) -> None:
-        """Add summaries of ``(motion_id, codewords)`` pairs."""
-        if not codebooks:
-            return
-        parts = [summarize(codewords, self.probes) for _, codewords in codebooks]
-        start = len(self.motion_ids)
-        self.motion_ids = np.r_[self.motion_ids, [m for m, _ in codebooks]].astype(np.int64)
-        self.centroids = np.vstack([self.centroids] + [p[0][None] for p in parts])
-        self.radii = np.r_[self.radii, [p[1] for p in parts]]
-        self.probe_vectors = np.concatenate([self.probe_vectors] + [p[2][None] for p in parts])
-        self.probe_radii = np.vstack([self.probe_radii] + [p[3][None] for p in parts])
-        self.probe_weights = np.vstack([self.probe_weights] + [p[4][None] for p in parts])
-        self.centroid_sq = squared_norms(self.centroids)
-        self.probe_sq = np.einsum("ijk,ijk->ij", self.probe_vectors, self.probe_vectors)
-        for offset, (motion_id, _) in enumerate(codebooks):
-            self._slots[int(motion_id)] = start + offset
-
-    def discard(self, motion_id: int) -> None:
-        """Drop one motion's summary (rows are compacted at once: summaries are small)."""
-        slot = self._slots.pop(int(motion_id))
-        keep = np.ones(len(self.motion_ids), dtype=bool)
-        keep[slot] = False
-        for name in ("motion_ids", "centroids", "centroid_sq", "radii", "probe_vectors", "probe_sq",
-                     "probe_radii", "probe_weights"):
-            setattr(self, name, getattr(self, name)[keep])
-        self._slots = {int(m): i for i, m in enumerate(self.motion_ids)}
-
-    def lower_bounds(self, query: np.ndarray, radius: float, aggregate: Aggregate
-                     ) -> tuple[np.ndarray, np.ndarray]:
-        """``(motion_ids, bounds)`` of motions whose bound is at most ``radius``."""
-        query = np.asarray(query, dtype=np.float64)
-        query_sq = squared_norms(query)
-        n_query = len(query)
-        # stage 1: centroid bound, one product against all centroids
-        to_centroid = lower_distances(self.centroids, query, self.centroid_sq, query_sq)  # (N, n)
-        gap = np.maximum(to_centroid - self.radii[:, None], 0.0)
-        if aggregate == "max":
-            bound = np.maximum(gap.max(axis=1), np.maximum(to_centroid.min(axis=1) - self.radii, 0.0))
-        else:
-            bound = np.maximum(gap.mean(axis=1), np.maximum(to_centroid.min(axis=1) - self.radii, 0.0))
-        keep = np.flatnonzero(deflate(bound) <= radius)
-        if len(keep) == 0:
-            return self.motion_ids[keep], bound[keep]
-        # stage 2: probe bounds for the survivors
-        probes = self.probe_vectors[keep].reshape(-1, self.dim)
-        to_probe = lower_distances(probes, query, self.probe_sq[keep].ravel(), query_sq)
-        to_probe = to_probe.reshape(len(keep), self.probes, n_query)        # (N', P, n)
-        cell_gap = np.maximum(to_probe - self.probe_radii[keep][:, :, None], 0.0).min(axis=1)  # d(q, M) >= this
-        probe_to_query = to_probe.min(axis=2)                               # d(p_j, Q) >= this
-        if aggregate == "max":
-            forward = cell_gap.max(axis=1)
-            backward = probe_to_query.max(axis=1)
-        else:
-            forward = cell_gap.mean(axis=1)
-            backward = (np.maximum(probe_to_query - self.probe_radii[keep], 0.0) * self.probe_weights[keep]).sum(axis=1)
-        bound = deflate(np.maximum(bound[keep], np.maximum(forward, backward)))
-        inside = bound <= radius
-        return self.motion_ids[keep][inside], bound[inside]
-
-
-def summarize(codewords: np.ndarray, probes: int) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
-    """``(centroid, radius, probe_vectors, probe_radii, probe_weights)`` of one codebook;
-    probe arrays padded to ``probes`` rows by repeating the first probe with weight 0."""
-    vectors = np.asarray(codewords, dtype=np.float64)
-    centroid = vectors.mean(axis=0)
-    to_centroid = np.sqrt(((vectors - centroid) ** 2).sum(axis=1))
-    chosen = [int(np.argmin(to_centroid))]
-    nearest = np.sqrt(((vectors - vectors[chosen[0]]) ** 2).sum(axis=1))
-    owner = np.zeros(len(vectors), dtype=np.int64)
-    while len(chosen) < min(probes, len(vectors)) and nearest.max() > 0:
-        pick = int(np.argmax(nearest))
-        to_pick = np.sqrt(((vectors - vectors[pick]) ** 2).sum(axis=1))
-        owner[to_pick < nearest] = len(chosen)
-        nearest = np.minimum(nearest, to_pick)
-        chosen.append(pick)
-    count = len(chosen)
-    radii = np.zeros(probes)
-    weights = np.zeros(probes)
-    for j in range(count):
-        members = owner == j
-        radii[j] = nearest[members].max()
-        weights[j] = members.sum() / len(vectors)
-    padded = np.array(chosen + [chosen[0]] * (probes - count))
-    radii[count:] = radii[0]
-    return centroid, float(to_centroid.max()), vectors[padded], radii, weights
 
 
 def exact_knn(queries: np.ndarray, vectors: np.ndarray, ids: np.ndarray, k: int,
@@ -213,3 +94,171 @@ def exact_within(queries: np.ndarray, vectors: np.ndarray, ids: np.ndarray, radi
         order = np.lexsort((ids[chosen], distance))
         results.append((distance[order], ids[chosen][order]))
     return results
+
+
+# -- helpers for back-ends that shortlist codewords by a lower bound ---------------------
+# (kdtree, rtree, faiss: a structure proposes rows, these functions make the answer exact)
+
+PROJECTION_SLACK = 1e-9
+"""Absolute error allowed for a projected distance, as a fraction of |q - centre| + the
+largest |x - centre| of the stored rows (the rounding is below 1e-12 of that up to D ~ 1000)."""
+
+
+def pca_basis(vectors: np.ndarray, dims: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(centre, basis)``: mean and ``dims`` orthonormal principal axes (columns) of
+    ``vectors``, so ``|(x - centre) @ basis - (y - centre) @ basis| <= |x - y|``. With
+    ``dims >= dim`` (or too few rows) the basis is the identity and the centre is zero."""
+    vectors = np.asarray(vectors, dtype=np.float64)
+    dim = vectors.shape[1]
+    if dims >= dim or len(vectors) < 2:
+        return np.zeros(dim), np.eye(dim)[:, : min(dims, dim)]
+    centre = vectors.mean(axis=0)
+    centred = vectors - centre
+    _, axes = np.linalg.eigh(centred.T @ centred)  # ascending eigenvalues
+    return centre, np.ascontiguousarray(axes[:, ::-1][:, :dims])
+
+
+def project_rows(vectors: np.ndarray, centre: np.ndarray, basis: np.ndarray, block: int = 1 << 16
+                 ) -> tuple[np.ndarray, float]:
+    """``((vectors - centre) @ basis, largest |vector - centre|)`` in float64, a block of rows
+    at a time (no full-size float64 copy); an identity basis is applied exactly."""
+    identity = basis.shape[0] == basis.shape[1]
+    projected = np.empty((len(vectors), basis.shape[1]))
+    spread = 0.0
+    for start in range(0, len(vectors), block):
+        part = np.asarray(vectors[start: start + block], dtype=np.float64) - centre
+        spread = max(spread, float(np.sqrt(np.einsum("ij,ij->i", part, part).max())))
+        projected[start: start + block] = part if identity else part @ basis
+    return projected, spread
+
+
+class CodebookRows:
+    """Which codebook each row of a :class:`~indexes.base.CodewordTable` belongs to (dead rows
+    included), kept beside a back-end's structure: codebooks are numbered in row order."""
+
+    def __init__(self, ids: np.ndarray | None = None) -> None:
+        self.reset(np.empty(0, dtype=np.int64) if ids is None else ids)
+
+    def reset(self, ids: np.ndarray) -> None:
+        """Recompute from the table's row ids (a codebook starts at codeword number 0)."""
+        _, numbers = split_codeword_ids(ids)
+        self._starts = np.flatnonzero(numbers == 0)
+        self._groups = np.cumsum(numbers == 0) - 1
+        self._added: list[tuple[int, int]] = []
+
+    def append(self, rows: slice) -> None:
+        self._added.append((rows.start, rows.stop))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(starts, groups)``: first row of each codebook, and each row's codebook number."""
+        if self._added:
+            first = len(self._starts)
+            self._starts = np.r_[self._starts, [start for start, _ in self._added]]
+            self._groups = np.r_[self._groups, np.repeat(np.arange(first, len(self._starts)),
+                                                         [stop - start for start, stop in self._added])]
+            self._added = []
+        return self._starts, self._groups
+
+
+def rank_rows(query: np.ndarray, vectors: np.ndarray, ids: np.ndarray, rows: np.ndarray,
+              k: int | None = None, radius: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ``(distances, ids)`` of ``vectors[rows]`` from one query vector, ascending, ties
+    by lower id; only rows within ``radius`` (when given), at most ``k`` of them."""
+    rows = np.asarray(rows, dtype=np.int64)
+    distances = exact_distances(query[None, :], vectors[rows])[0]
+    if radius is not None:
+        inside = distances <= radius
+        rows, distances = rows[inside], distances[inside]
+    found = ids[rows]
+    order = np.lexsort((found, distances))[:k]
+    return distances[order], found[order]
+
+
+def seed_motions(query: np.ndarray, rows: np.ndarray, vectors: np.ndarray, ids: np.ndarray,
+                 codebooks: CodebookRows, count: int) -> np.ndarray:
+    """Up to ``count`` motions likely nearest to ``query``, from table rows found near some of
+    its codewords (any shape; negative entries ignored): the owners found most often are
+    measured (Hausdorff, one matrix product) and returned nearest first."""
+    rows = np.asarray(rows, dtype=np.int64).ravel()
+    rows = rows[rows >= 0]
+    if len(rows) == 0:
+        return np.empty(0, dtype=np.int64)
+    _, groups = codebooks.arrays()
+    numbers, votes = np.unique(groups[rows], return_counts=True)
+    shortlist = numbers[np.argsort(-votes, kind="stable")][: 4 * count]
+    motions, bounds = codebook_bounds(query, np.inf, "max", shortlist, vectors, ids, codebooks)
+    return motions[np.lexsort((motions, bounds))][:count]
+
+
+def candidate_probes(query: np.ndarray, aggregate: Aggregate, count: int) -> np.ndarray:
+    """Query codewords whose radius hits decide the candidates. Max aggregate: a motion
+    within r has a codeword within r of *every* query codeword, so a few spread-out ones
+    (farthest-point order) filter well. Mean aggregate: a motion within r has *some*
+    codeword within r of some query codeword, so all of them are needed. (Seeds use the
+    max rule: a few spread-out codewords find the owners near all of the query.)"""
+    if aggregate != "max" or len(query) <= count:
+        return np.arange(len(query))
+    chosen = [0]
+    nearest = np.sqrt(((query - query[0]) ** 2).sum(axis=1))
+    while len(chosen) < count and nearest.max() > 0:
+        pick = int(np.argmax(nearest))
+        chosen.append(pick)
+        nearest = np.minimum(nearest, np.sqrt(((query - query[pick]) ** 2).sum(axis=1)))
+    return np.array(chosen)
+
+
+def motions_hit(codebooks: CodebookRows, rows: np.ndarray, probe: np.ndarray, n_probes: int,
+                aggregate: Aggregate) -> np.ndarray:
+    """Codebook numbers with a row hit by every probe (max aggregate) or by any (mean), from
+    the rows each probe's radius search returned (``probe[i]`` made hit ``rows[i]``)."""
+    starts, groups = codebooks.arrays()
+    hit = groups[np.asarray(rows, dtype=np.int64)]
+    if aggregate != "max" or n_probes == 1:
+        return np.flatnonzero(np.bincount(hit, minlength=len(starts)))
+    pairs = np.bincount(hit * n_probes + probe, minlength=len(starts) * n_probes)
+    return np.flatnonzero((pairs.reshape(len(starts), n_probes) > 0).all(axis=1))
+
+
+def live_codebooks(codebooks: CodebookRows, alive: np.ndarray) -> np.ndarray:
+    """Numbers of the codebooks whose rows are alive."""
+    starts, _ = codebooks.arrays()
+    return np.flatnonzero(alive[starts])
+
+
+def codebook_bounds(query: np.ndarray, radius: float, aggregate: Aggregate, numbers: np.ndarray,
+                    vectors: np.ndarray, ids: np.ndarray, codebooks: CodebookRows,
+                    batch_rows: int = 1 << 16) -> tuple[np.ndarray, np.ndarray]:
+    """``(motion_ids, lower_bounds)`` of codebooks ``numbers`` whose set distance to ``query``
+    may be at most ``radius``: every pair measured by one matrix product (about centred data,
+    with its rounding bound), so the bounds are the exact distances up to rounding."""
+    starts, _ = codebooks.arrays()
+    numbers = np.asarray(numbers, dtype=np.int64)
+    first = starts[numbers]
+    count = np.r_[starts, len(vectors)][numbers + 1] - first
+    centre = query.mean(axis=0)
+    centred = query - centre
+    centred_sq = squared_norms(centred)
+    found, bounds = [], []
+    ends = np.cumsum(count)
+    begin = 0
+    while begin < len(numbers):
+        stop = max(int(np.searchsorted(ends, ends[begin] - count[begin] + batch_rows, side="right")), begin + 1)
+        part_first, part_count = first[begin:stop], count[begin:stop]
+        offsets = np.r_[0, np.cumsum(part_count)[:-1]]
+        rows = np.repeat(part_first - offsets, part_count) + np.arange(int(part_count.sum()))
+        d = lower_distances(centred, vectors[rows].astype(np.float64) - centre, centred_sq)  # (n, rows)
+        forward = np.minimum.reduceat(d, offsets, axis=1)   # d(q, M) per query codeword, motion
+        backward = d.min(axis=0)                              # d(m, Q) per stored codeword
+        if aggregate == "max":
+            bound = np.maximum(forward.max(axis=0), np.maximum.reduceat(backward, offsets))
+        else:
+            bound = np.maximum(forward.mean(axis=0), np.add.reduceat(backward, offsets) / part_count)
+        bound = deflate(bound)
+        inside = bound <= radius
+        found.append(part_first[inside])
+        bounds.append(bound[inside])
+        begin = stop
+    if not found:
+        return np.empty(0, dtype=np.int64), np.empty(0)
+    motions, _ = split_codeword_ids(ids[np.concatenate(found)])
+    return motions, np.concatenate(bounds)

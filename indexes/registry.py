@@ -14,6 +14,10 @@ from indexes.base import CodewordIndex
 # name -> (module, class, PyPI package whose absence makes the back-end unavailable)
 _BACKENDS: dict[str, tuple[str, str, str | None]] = {
     "fastscan": ("indexes.fastscan", "FastScanIndex", None),
+    "kdtree": ("indexes.kdtree", "KDTreeIndex", "scipy"),
+    "faiss": ("indexes.faiss_index", "FaissIndex", "faiss-cpu"),
+    "faiss-hnsw": ("indexes.faiss_index", "FaissHNSWIndex", "faiss-cpu"),
+    "rtree": ("indexes.rtree_index", "RTreeIndex", "rtree"),
 }
 
 

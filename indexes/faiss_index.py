@@ -1,0 +1,267 @@
+"""FAISS search (``faiss-cpu``): exact brute force in float32 (``"faiss"``), or HNSW graphs,
+approximate (``"faiss-hnsw"``, also reached as ``mode="hnsw"``).
+
+Good at: raw float32 throughput (SIMD and BLAS, one matrix product per batch of queries),
+cheap incremental add, and a compact serialized form saved with the index. The exact mode
+shortlists with float32 squared distances widened by a rigorous rounding margin (vectors are
+centred first, which keeps the margin small) and re-measures the shortlist in float64, so it
+returns exactly what brute force returns, ties by lower id. Motion search range-searches a
+few spread-out query codewords (``query_probes``, default 2; with the Hausdorff distance a
+motion within r has a codeword within r of each) and measures the motions hit by all of them
+with one matrix product. Bad at: pruning: the flat index compares every query vector with
+every stored codeword, so each probe costs a full scan, and the mean aggregate needs every
+query codeword. HNSW answers k-NN in far less time but misses neighbours (its recall falls
+as the collection grows, and radius and motion queries built on it miss more); its class
+declares ``exact=False``. Removed codewords are masked with an id selector until the table
+compacts. FAISS's thread count is process-wide: it is set (default 1) before every search.
+"""
+
+from __future__ import annotations
+
+import faiss
+import numpy as np
+
+from engine.errors import ConfigError
+from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
+from indexes.bounds import (CodebookRows, candidate_probes, codebook_bounds, live_codebooks, motions_hit,
+                            rank_rows, seed_motions)
+
+_UNIT = 2.0 ** -24  # float32 unit roundoff
+_SEED_PROBES = 4     # query codewords whose nearest rows propose seed motions (each is a full scan)
+
+
+class FaissIndex(CodewordIndex):
+    """Exact FAISS flat (float32 brute force) search, re-measured in float64."""
+
+    name = "faiss"
+    capabilities = Capabilities(
+        exact=True, incremental_add=True, incremental_remove=True,
+        good_at="raw float32 throughput; cheap add; any dimension; serialized with the index",
+        bad_at="no pruning: every query codeword is compared with every stored codeword")
+    mode = "flat"
+
+    def __new__(cls, dim: int, mode: str = "flat", **options):
+        if cls is FaissIndex and mode == "hnsw":
+            cls = FaissHNSWIndex  # its class declares the approximate capabilities
+        return super().__new__(cls)
+
+    def __init__(self, dim: int, mode: str = "flat", threads: int = 1, query_probes: int = 2) -> None:
+        self._setup(dim, mode=mode, threads=threads, query_probes=query_probes)
+
+    def _setup(self, dim: int, mode: str, threads: int, query_probes: int, **extra) -> None:
+        if mode not in ("flat", "hnsw"):
+            raise ConfigError(f"faiss option mode must be 'flat' or 'hnsw', got {mode!r}")
+        if mode != self.mode:
+            raise ConfigError(f"back-end {self.name!r} has mode {self.mode!r}, not {mode!r}")
+        for option, value in (("threads", threads), ("query_probes", query_probes)):
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise ConfigError(f"faiss option {option} must be a positive integer, got {value!r}")
+        super().__init__(dim, mode=mode, threads=int(threads), query_probes=int(query_probes), **extra)
+        faiss.omp_set_num_threads(self.options["threads"])
+        self._rebuild()
+
+    # -- maintenance --------------------------------------------------------------------
+    def _new_faiss(self):
+        return faiss.IndexFlatL2(self.dim)
+
+    def _rebuild(self) -> None:
+        vectors, ids, alive = self.table.arrays()
+        self._fitted = len(self.table)
+        self._centre = vectors[alive].mean(axis=0, dtype=np.float64) if alive.any() else np.zeros(self.dim)
+        self._spread = 0.0
+        self._faiss = self._new_faiss()
+        self._reset_derived()
+        self._append(vectors)
+
+    def _reset_derived(self) -> None:
+        self._codebooks = CodebookRows(self.table.arrays()[1])
+        self._selector = None
+
+    def _append(self, vectors: np.ndarray) -> None:
+        """Add rows to the FAISS index (centred, float32); FAISS ids are table rows."""
+        for start in range(0, len(vectors), 1 << 16):
+            centred = np.asarray(vectors[start: start + (1 << 16)], dtype=np.float64) - self._centre
+            self._spread = max(self._spread, float(np.sqrt(np.einsum("ij,ij->i", centred, centred).max())))
+            self._faiss.add(np.ascontiguousarray(centred, dtype=np.float32))
+
+    def _added(self, motion_id: int, rows: slice) -> None:
+        if len(self.table) > 2 * self._fitted or self._faiss.ntotal != rows.start:
+            self._rebuild()  # re-centre once the data has doubled
+            return
+        self._append(self.table.arrays()[0][rows])
+        self._codebooks.append(rows)
+        self._selector = None
+
+    def _removed(self, motion_id: int, rows: slice) -> None:
+        self._selector = None  # rows stay in FAISS, masked until the table compacts (then: rebuild)
+
+    def _state(self) -> dict[str, np.ndarray]:
+        if len(self.table) != self._faiss.ntotal:
+            return {}  # masked rows are not saved: the loaded table is compacted, so rebuild
+        return {"faiss": faiss.serialize_index(self._faiss),
+                "geometry": np.r_[self._centre, self._spread, self._fitted]}
+
+    def _restore(self, state: dict[str, np.ndarray]) -> bool:
+        try:
+            restored = faiss.deserialize_index(np.ascontiguousarray(state["faiss"], dtype=np.uint8))
+        except (KeyError, RuntimeError, ValueError):
+            return False
+        expected = type(self._new_faiss())
+        geometry = state.get("geometry", np.empty(0))
+        if (type(restored) is not expected or restored.d != self.dim or restored.ntotal != len(self.table)
+                or geometry.shape != (self.dim + 2,)):
+            return False
+        self._faiss = restored
+        self._centre, self._spread, self._fitted = geometry[: self.dim], float(geometry[-2]), int(geometry[-1])
+        self._configure()
+        self._reset_derived()
+        return True
+
+    def _configure(self) -> None:
+        """Settings not kept by serialization (none for the flat index)."""
+
+    # -- searching FAISS ----------------------------------------------------------------
+    def _params(self):
+        """Search parameters masking dead rows (None when every row is alive)."""
+        _, _, alive = self.table.arrays()
+        if alive.all():
+            return self._search_params(None)
+        if self._selector is None:
+            bitmap = np.packbits(alive, bitorder="little")
+            self._selector = (bitmap, faiss.IDSelectorBitmap(len(alive), faiss.swig_ptr(bitmap)))
+        return self._search_params(self._selector[1])
+
+    def _search_params(self, selector):
+        return None if selector is None else faiss.SearchParameters(sel=selector)
+
+    def _margins(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per query ``(e1, e2)``: a row's true distance d and FAISS's squared float32 one s
+        satisfy |d - sqrt(s +- e2)| <= e1 (rounding of the centred vectors, and of the
+        float32 |x|^2 + |y|^2 - 2 x.y FAISS may compute)."""
+        scale = np.sqrt(((queries - self._centre) ** 2).sum(axis=1)) + self._spread
+        return 4 * _UNIT * scale + 1e-30, 8 * (self.dim + 4) * _UNIT * scale ** 2 + 1e-30
+
+    def _search(self, queries: np.ndarray, k: int):
+        faiss.omp_set_num_threads(self.options["threads"])
+        centred = np.ascontiguousarray(queries - self._centre, dtype=np.float32)
+        return self._faiss.search(centred, k, params=self._params())
+
+    def _range(self, queries: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(query index, row, lower bound)`` of every live row within ``reach`` (and more)."""
+        faiss.omp_set_num_threads(self.options["threads"])
+        e1, e2 = self._margins(queries)
+        limit = (reach + e1) ** 2 + e2
+        centred = np.ascontiguousarray(queries - self._centre, dtype=np.float32)
+        lims, squared, rows = self._faiss.range_search(centred, float(limit.max()) * (1 + 1e-6),
+                                                       params=self._params())
+        which = np.repeat(np.arange(len(queries)), np.diff(lims).astype(np.int64))
+        keep = squared <= limit[which]
+        which, rows, squared = which[keep], rows[keep], squared[keep].astype(np.float64)
+        lower = np.maximum(np.sqrt(np.maximum(squared - e2[which], 0.0)) - e1[which], 0.0)
+        return which, rows.astype(np.int64), lower
+
+    # -- codeword queries ---------------------------------------------------------------
+    def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
+        vectors, ids, alive = self.table.arrays()
+        distances = np.full((len(queries), k), np.inf)
+        found = np.full((len(queries), k), -1, dtype=np.int64)
+        total = self._faiss.ntotal
+        if len(self.table) == 0:
+            return Neighbours(distances, found)
+        e1, e2 = self._margins(queries)
+        want = min(k + 8, total)
+        batch_squared, batch_rows = self._search(queries, want)
+        for q, query in enumerate(queries):
+            size, squared, rows = want, batch_squared[q], batch_rows[q]
+            while True:
+                returned = rows[rows >= 0]
+                d, i = rank_rows(query, vectors, ids, returned, k)
+                if len(returned) < size or size >= total:
+                    break  # every live row was returned
+                kth = d[k - 1] if len(d) >= k else np.inf
+                unseen = np.sqrt(max(float(squared[-1]) - e2[q], 0.0)) - e1[q]  # every row not returned
+                if unseen > kth:
+                    break
+                size = min(2 * size, total)
+                squared, rows = (a[0] for a in self._search(query[None], size))
+            distances[q, : len(d)], found[q, : len(d)] = d, i
+        return Neighbours(distances, found)
+
+    def _within(self, queries: np.ndarray, radius: float) -> list[Neighbours]:
+        vectors, ids, alive = self.table.arrays()
+        if not np.isfinite(radius) or len(self.table) == 0:
+            hits = [np.flatnonzero(alive)] * len(queries)
+        else:
+            which, rows, _ = self._range(queries, radius)  # grouped by query, in order
+            hits = np.split(rows, np.searchsorted(which, np.arange(1, len(queries))))
+        return [Neighbours(*rank_rows(query, vectors, ids, rows, radius=radius))
+                for query, rows in zip(queries, hits)]
+
+    # -- motion queries -----------------------------------------------------------------
+    def _seeds(self, query: np.ndarray, count: int) -> np.ndarray:
+        vectors, ids, _ = self.table.arrays()
+        probes = query[candidate_probes(query, "max", _SEED_PROBES)]
+        _, rows = self._search(probes, min(2 * count + 4, self._faiss.ntotal))
+        return seed_motions(query, rows, vectors, ids, self._codebooks, count)
+
+    def _candidates(self, query: np.ndarray, radius: float, aggregate: Aggregate
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        vectors, ids, alive = self.table.arrays()
+        if not np.isfinite(radius):
+            numbers = live_codebooks(self._codebooks, alive)
+        else:  # radius hits of a few query codewords (max) or of all (mean); see bounds.py
+            rule = aggregate if self.capabilities.exact else "mean"  # HNSW misses: take the union
+            probes = query[candidate_probes(query, rule, self.options["query_probes"])]
+            which, rows, _ = self._range(probes, radius)
+            numbers = motions_hit(self._codebooks, rows, which, len(probes), rule)
+        return codebook_bounds(query, radius, aggregate, numbers, vectors, ids, self._codebooks)
+
+
+class FaissHNSWIndex(FaissIndex):
+    """Approximate FAISS HNSW graph search, re-measured in float64 (recall below 1).
+
+    Motion candidates take the union of every query codeword's (approximate) radius hits,
+    since an intersection of a few would compound the misses; their bounds are exact.
+    """
+
+    name = "faiss-hnsw"
+    capabilities = Capabilities(
+        exact=False, incremental_add=True, incremental_remove=True,
+        good_at="fast approximate k-NN on large collections; cheap add",
+        bad_at="approximate: misses neighbours, more as the collection grows; radius and motion"
+               " queries miss more")
+    mode = "hnsw"
+
+    def __init__(self, dim: int, mode: str = "hnsw", threads: int = 1, query_probes: int = 2, M: int = 32,
+                 ef_search: int = 64, ef_construction: int = 80) -> None:
+        for option, value in (("M", M), ("ef_search", ef_search), ("ef_construction", ef_construction)):
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise ConfigError(f"faiss option {option} must be a positive integer, got {value!r}")
+        self._setup(dim, mode=mode, threads=threads, query_probes=query_probes, M=int(M),
+                    ef_search=int(ef_search), ef_construction=int(ef_construction))
+
+    def _new_faiss(self):
+        index = faiss.IndexHNSWFlat(self.dim, self.options["M"])
+        index.hnsw.efConstruction = self.options["ef_construction"]
+        index.hnsw.efSearch = self.options["ef_search"]
+        return index
+
+    def _configure(self) -> None:
+        self._faiss.hnsw.efSearch = self.options["ef_search"]
+
+    def _search_params(self, selector):
+        if selector is None:
+            return faiss.SearchParametersHNSW(efSearch=self.options["ef_search"])
+        return faiss.SearchParametersHNSW(efSearch=self.options["ef_search"], sel=selector)
+
+    def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
+        vectors, ids, _ = self.table.arrays()
+        distances = np.full((len(queries), k), np.inf)
+        found = np.full((len(queries), k), -1, dtype=np.int64)
+        if len(self.table) == 0:
+            return Neighbours(distances, found)
+        _, batch_rows = self._search(queries, min(k, self._faiss.ntotal))
+        for q, query in enumerate(queries):
+            d, i = rank_rows(query, vectors, ids, batch_rows[q][batch_rows[q] >= 0], k)
+            distances[q, : len(d)], found[q, : len(d)] = d, i
+        return Neighbours(distances, found)
