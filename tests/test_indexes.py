@@ -299,7 +299,8 @@ def check_against(index: CodewordIndex, oracle: Oracle, rng, exact: bool) -> Non
             assert_same_within(index.within(queries[0], radius)[0], ref_d, ref_i, radius)
         query = next(iter(oracle.codebooks.values()))
         truth = {m: oracle.distance(query, m, "max") for m in oracle.codebooks}
-        radius = float(np.median(list(truth.values())))
+        between = radii_between(np.array(list(truth.values())), 1, rng)
+        radius = between[-1] if len(between) > 1 else float(max(truth.values())) * 1.5 + 1.0
         got = dict(zip(*(a.tolist() for a in index.candidates(query, radius, "max"))))
         assert all(m in got for m, d in truth.items() if d <= radius)
         assert all(got[m] <= truth[m] + 1e-9 for m in got)
@@ -314,7 +315,7 @@ def test_add_remove_sequences_match_the_oracle(name, ops, start):
     rng = np.random.default_rng(start)
     dim = 5
     index = make(name, dim)
-    initial = {m: rng.normal(size=(int(rng.integers(1, 6)), dim)) for m in range(start)}
+    initial = {m: stored(rng.normal(size=(int(rng.integers(1, 6)), dim))) for m in range(start)}
     index.build(initial)
     live = dict(initial)
     exact = is_exact(name)
@@ -325,7 +326,7 @@ def test_add_remove_sequences_match_the_oracle(name, ops, start):
             if live and step.random() < 0.3:  # a duplicate of a stored codebook: ties
                 codewords = live[list(live)[step.integers(len(live))]].copy()
             else:
-                codewords = step.normal(size=(int(step.integers(1, 6)), dim))
+                codewords = stored(step.normal(size=(int(step.integers(1, 6)), dim)))
             motion = int(next_id if step.random() < 0.8 or not live else next_id + 1000)
             next_id += 1
             if motion in live:
