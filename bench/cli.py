@@ -19,6 +19,7 @@ from engine.cli import run_guarded
 # sub-command -> (module, help)
 BENCHMARKS = {
     "compare": ("bench.compare", "all back-ends side by side on one data set"),
+    "accuracy": ("bench.accuracy", "leave-one-out retrieval on a folder of labelled files, with DTW and mean-pose baselines"),
     "scale": ("bench.scale", "the back-ends as the database grows to a million motions"),
 }
 

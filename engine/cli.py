@@ -25,6 +25,16 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def _features(parser: argparse.ArgumentParser) -> None:
+    from engine.features import FEATURE_KINDS
+    from engine.keyframes import KEYFRAME_RULES
+
+    parser.add_argument("--feature", choices=FEATURE_KINDS,
+                        help="feature kind (default: the database's own, else from config: angles)")
+    parser.add_argument("--keyframes", choices=KEYFRAME_RULES, help="keyframe rule for dense files (default fixed)")
+    parser.add_argument("--step", type=float, metavar="SECONDS", help="seconds between keyframes of dense files")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from engine.synthetic import KINDS
 
@@ -35,19 +45,31 @@ def build_parser() -> argparse.ArgumentParser:
     init.add_argument("db", metavar="DB")
     _common(init)
 
-    add = commands.add_parser("add", help="add motions to a database")
+    add = commands.add_parser("add", help="add motion files (BVH, Milkshape 3D ASCII) or generated clips",
+                              description="Add motion files to a database, one transaction per file. A file"
+                              " that fails is reported on stderr as 'FILE: reason' and the others go on; a"
+                              " file whose bytes are already stored is skipped. Exit code 0 when no file"
+                              " failed, 1 when some did.")
     add.add_argument("db", metavar="DB")
-    add.add_argument("--synthetic", metavar="KIND", choices=KINDS, required=True,
-                     help=f"generate clips of this kind ({', '.join(KINDS)})")
-    add.add_argument("--count", type=int, default=1, help="how many clips (default 1)")
-    add.add_argument("--seed", type=int, default=0, help="seed of the first clip (default 0)")
-    add.add_argument("--label", help="label to store (default: the kind)")
+    add.add_argument("files", nargs="*", metavar="FILE",
+                     help="motion files (the format is told by content), folders (their .bvh and .txt"
+                          " files) or quoted glob patterns")
+    add.add_argument("--synthetic", metavar="KIND", choices=KINDS,
+                     help=f"instead of files, generate clips of this kind ({', '.join(KINDS)})")
+    add.add_argument("--count", type=int, default=1, help="how many generated clips (default 1)")
+    add.add_argument("--seed", type=int, default=0, help="seed of the first generated clip (default 0)")
+    labels = add.add_mutually_exclusive_group()
+    labels.add_argument("--label", help="label to store (default: the kind; none for files)")
+    labels.add_argument("--label-pattern", metavar="REGEX",
+                        help="label = first group of REGEX searched in each file's name (no match: that file fails)")
+    _features(add)
     add.add_argument("--json", action="store_true", help="print the result as JSON")
     _common(add)
 
     query = commands.add_parser("query", help="find the motions nearest to a query motion")
     query.add_argument("db", metavar="DB")
-    source = query.add_mutually_exclusive_group(required=True)
+    query.add_argument("file", nargs="?", metavar="FILE", help="query with a motion file (BVH or Milkshape 3D ASCII)")
+    source = query.add_mutually_exclusive_group()
     source.add_argument("--id", type=int, help="query with a stored motion")
     source.add_argument("--synthetic", metavar="KIND", choices=KINDS, help="query with a generated clip")
     query.add_argument("--seed", type=int, default=0, help="seed of the generated query clip")
@@ -56,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     how.add_argument("--radius", type=float, help="return every motion within this distance")
     query.add_argument("--distance", help="hausdorff or modified_hausdorff")
     query.add_argument("--include-self", action="store_true", help="with --id, keep the query motion in the hits")
+    _features(query)
     query.add_argument("--json", action="store_true", help="print the result as JSON")
     _common(query)
 
@@ -107,19 +130,69 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run_guarded("biped", args.quiet, lambda: _run(args))
 
 
+def _check_sources(args: argparse.Namespace) -> None:
+    if args.command == "query":
+        given = [args.file is not None, args.id is not None, args.synthetic is not None]
+        if not any(given):
+            raise _usage("one of the arguments --id --synthetic is required (or give a motion FILE)")
+        if sum(given) > 1:
+            raise _usage("give one query: a motion FILE, --id or --synthetic")
+    if args.command == "add" and bool(args.files) == bool(args.synthetic):
+        raise _usage("give motion FILEs or --synthetic KIND" + (", not both" if args.files else ""))
+
+
 def _run(args: argparse.Namespace) -> int:
+    _check_sources(args)
     settings = load_settings(args.config, backend=args.backend, distance=getattr(args, "distance", None))
+    settings = _feature_overrides(settings, args)
     if args.command == "init":
         MotionDatabase.open(args.db, settings, create=True).close()
         print(f"created {args.db}")
         return 0
     with MotionDatabase.open(args.db, settings) as db:
+        _adopt_database_feature(db, args)
         return _COMMANDS[args.command](db, args)
 
 
+def _feature_overrides(settings, args: argparse.Namespace):
+    from dataclasses import replace
+
+    from engine.features import FeatureSpec
+
+    if getattr(args, "feature", None) and args.feature != settings.feature.kind:
+        settings = replace(settings, feature=FeatureSpec(args.feature))
+    changes = {}
+    if getattr(args, "keyframes", None):
+        changes["rule"] = args.keyframes
+    if getattr(args, "step", None) is not None:
+        changes["step_s"] = args.step
+    if changes:
+        settings = replace(settings, keyframes=replace(settings.keyframes, **changes))
+    return settings
+
+
+def _adopt_database_feature(db: MotionDatabase, args: argparse.Namespace) -> None:
+    """Without --feature, work in the feature the database already holds (its layout says);
+    with it, a different one is an error at the first add or query."""
+    from dataclasses import replace
+
+    from engine.features import FeatureSpec
+
+    layout = db.store.layout()
+    if layout is None or getattr(args, "feature", None):
+        return
+    stored = FeatureSpec.from_dict(layout["feature"])
+    if stored != db.settings.feature:
+        db.settings = replace(db.settings, feature=stored)
+
+
 def _add(db: MotionDatabase, args: argparse.Namespace) -> int:
+    if args.files:
+        return _add_files(db, args)
     from engine.synthetic import generate
 
+    if args.label_pattern is not None:
+        raise _usage("--label-pattern is for files; generated clips take --label")
     if args.count < 1:
         raise _usage(f"--count must be at least 1, got {args.count}")
     motions = [generate(args.synthetic, args.seed + i) for i in range(args.count)]
@@ -137,9 +210,36 @@ def _add(db: MotionDatabase, args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_files(db: MotionDatabase, args: argparse.Namespace) -> int:
+    from engine.ingest import compile_pattern, expand_paths, ingest_files
+
+    pattern = compile_pattern(args.label_pattern) if args.label_pattern is not None else None
+    paths = expand_paths(args.files)
+    if not paths:
+        raise _usage("no motion files found in " + " ".join(args.files))
+
+    def failed(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    with progress.progress(len(paths), "adding") as bar:
+        report = ingest_files(db, paths, label=args.label, label_pattern=pattern, progress=bar.update,
+                              on_failure=failed)
+    if args.json:
+        print(json.dumps(report.to_dict()))
+    else:
+        ids = report.ids
+        print(report.summary() + (f" (ids {ids[0]}..{ids[-1]})" if ids else ""))
+    return 1 if report.failed else 0
+
+
 def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
     if args.id is not None:
         result = db.query_id(args.id, k=args.k, radius=args.radius, include_self=args.include_self)
+    elif args.file is not None:
+        from engine.ingest import load_motion
+
+        motion, _ = load_motion(args.file, keyframes=db.settings.keyframes, feature=db.feature())
+        result = db.query(motion, k=args.k, radius=args.radius)
     else:
         from engine.synthetic import generate
 

@@ -22,7 +22,12 @@ Precedence is flag > environment > config file > defaults. A config file looks l
     radius = 15.0
 
     [features]
-    kind = "angles"
+    kind = "angles"             # angles, expmap, positions
+    [features.params]           # per kind: positions takes scale (default 1.0)
+    [features.keyframes]        # how dense clips (files) are cut into keyframes
+    rule = "fixed"              # fixed, adaptive
+    step_s = 0.1667             # seconds between keyframes (fixed; the budget of adaptive)
+    max_keyframes = 1000
 
 Environment: ``BIPED_CONFIG`` (a config file path) and ``BIPED_BACKEND``. Unknown sections,
 keys and values are errors that list the valid ones (docs/configuration.md has them all).
@@ -39,6 +44,7 @@ from typing import Any, Mapping
 from engine.distances import DISTANCES
 from engine.errors import ConfigError
 from engine.features import FeatureSpec
+from engine.keyframes import KeyframeSpec
 from engine.quantize import QuantizerParams
 
 
@@ -53,6 +59,7 @@ class Settings:
     k: int = 10
     radius: float = 15.0
     feature: FeatureSpec = field(default_factory=FeatureSpec)
+    keyframes: KeyframeSpec = field(default_factory=KeyframeSpec)
 
     def __post_init__(self) -> None:
         if self.distance not in DISTANCES:
@@ -82,7 +89,7 @@ _SECTIONS = {
     "index": {"backend", "options"},
     "quantizer": {f.name for f in fields(QuantizerParams)},
     "search": {"distance", "k", "radius"},
-    "features": {"kind", "params"},
+    "features": {"kind", "params", "keyframes"},
 }
 
 
@@ -104,6 +111,9 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
     options = index.get("options", {})
     if not isinstance(options, Mapping):
         raise ConfigError(f"{source}: [index.options] must be a table")
+    for key in ("params", "keyframes"):
+        if not isinstance(features.get(key, {}), Mapping):
+            raise ConfigError(f"{source}: [features.{key}] must be a table")
     try:
         return Settings(
             backend=index.get("backend", Settings.backend),
@@ -113,6 +123,7 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
             k=search.get("k", Settings.k),
             radius=search.get("radius", Settings.radius),
             feature=FeatureSpec(features.get("kind", "angles"), dict(features.get("params", {}))),
+            keyframes=KeyframeSpec.from_mapping(dict(features.get("keyframes", {}))),
         )
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None

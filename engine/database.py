@@ -28,7 +28,7 @@ import numpy as np
 from engine.config import Settings
 from engine.distances import get_distance
 from engine.errors import IndexFileError, InvalidMotionError, SkeletonMismatchError, UnknownMotionError
-from engine.features import state_vectors
+from engine.features import FeatureSpec, resolve_feature, state_vectors
 from engine.motion import Motion
 from engine.quantize import Codebook, quantize
 from engine.search import Match, SearchStats, top_k, within_radius
@@ -108,10 +108,25 @@ class MotionDatabase:
         layout = self.store.layout()
         return None if layout is None else int(layout["dimension"])
 
-    def _layout_of(self, motion: Motion) -> dict:
+    def feature(self, motion: Motion | None = None) -> FeatureSpec:
+        """The feature spec state vectors are computed with: the configured one, except that
+        an expmap reference still to be fitted (``"first-motion"``) is the database's fitted
+        one, or, in an empty database, fitted on ``motion``."""
+        spec = self.settings.feature
+        if spec.resolved:
+            return spec
+        stored = self.store.layout()
+        if stored is not None and spec.accepts(stored["feature"]):
+            return FeatureSpec.from_dict(stored["feature"])
+        if motion is None:
+            return spec
+        return resolve_feature(spec, motion)
+
+    def _layout_of(self, motion: Motion, feature: FeatureSpec | None = None) -> dict:
+        feature = feature or self.feature(motion)
         return {"skeleton": motion.skeleton.name, "layout_hash": motion.skeleton.layout_hash,
-                "dof": motion.skeleton.dof, "feature": self.settings.feature.to_dict(),
-                "dimension": self.settings.feature.dimension(motion.skeleton.dof)}
+                "dof": motion.skeleton.dof, "feature": feature.to_dict(),
+                "dimension": feature.dimension(motion.skeleton)}
 
     def _check_layout(self, motion: Motion, what: str) -> None:
         if not isinstance(motion, Motion):
@@ -119,7 +134,7 @@ class MotionDatabase:
         stored = self.store.layout()
         if stored is None:
             return
-        mine = self._layout_of(motion)
+        mine = self._layout_of(motion, self.feature(motion))
         if mine["dof"] != stored["dof"]:
             raise SkeletonMismatchError(
                 f"{what} has {mine['dof']} DOF but the database skeleton {stored['skeleton']!r} has {stored['dof']}")
@@ -129,40 +144,51 @@ class MotionDatabase:
                 f" database skeleton {stored['skeleton']!r}")
         if mine["feature"] != stored["feature"]:
             raise SkeletonMismatchError(
-                f"{what} would use feature {mine['feature']} but the database holds {stored['feature']}")
+                f"{what} would use feature {_describe_feature(mine['feature'])} but the database holds"
+                f" {_describe_feature(stored['feature'])} motions; use the database's feature kind"
+                " (or another database)")
 
     # -- writes -------------------------------------------------------------------------
     def codebook(self, motion: Motion) -> Codebook:
         """The codebook of a motion under this database's quantizer settings."""
-        return quantize(state_vectors(motion, self.settings.feature), self.settings.quantizer)
+        return quantize(state_vectors(motion, self.feature(motion)), self.settings.quantizer)
 
-    def _record(self, motion: Motion) -> MotionRecord:
-        vectors = state_vectors(motion, self.settings.feature)
+    def _record(self, motion: Motion, digest: str | None, feature: FeatureSpec) -> MotionRecord:
+        vectors = state_vectors(motion, feature)
         book = quantize(vectors, self.settings.quantizer)
         return MotionRecord(
             name=motion.name or "unnamed", label=motion.label, file=motion.source, skeleton=motion.skeleton,
-            feature=self.settings.feature.to_dict(), times_s=motion.times_s, state_vectors=vectors,
-            content_hash=content_hash(motion), codewords=book.codewords, index_sequence=book.assignment,
+            feature=feature.to_dict(), times_s=motion.times_s, state_vectors=vectors,
+            content_hash=digest or motion_content_hash(motion), codewords=book.codewords, index_sequence=book.assignment,
             distortion=book.distortion, quantizer=book.params.to_dict())
 
-    def add(self, motion: Motion) -> int:
-        """Store one motion and its codebook; returns its id (``number_animation``)."""
-        return self.add_many([motion])[0]
+    def add(self, motion: Motion, *, content_hash: str | None = None) -> int:
+        """Store one motion and its codebook; returns its id (``number_animation``).
 
-    def add_many(self, motions: Iterable[Motion], *, progress: Callable[[int], None] | None = None) -> list[int]:
-        """Store several motions in one transaction (all or none); returns their ids."""
+        ``content_hash`` is what recognises a re-import (:meth:`find`): by default a digest
+        of the motion itself; a file ingest passes the SHA-256 of the file's bytes."""
+        return self.add_many([motion], content_hashes=None if content_hash is None else [content_hash])[0]
+
+    def add_many(self, motions: Iterable[Motion], *, progress: Callable[[int], None] | None = None,
+                 content_hashes: Iterable[str | None] | None = None) -> list[int]:
+        """Store several motions in one transaction (all or none); returns their ids.
+        ``content_hashes``, one per motion (None for the default), as in :meth:`add`."""
         motions = list(motions)
         if not motions:
             return []
+        digests = [None] * len(motions) if content_hashes is None else list(content_hashes)
+        if len(digests) != len(motions):
+            raise InvalidMotionError(f"{len(digests)} content hashes for {len(motions)} motions")
         first = motions[0]
         self._check_layout(first, f"motion {first.name!r}" if isinstance(first, Motion) else "motion")
-        layout = self.store.layout() or self._layout_of(first)
+        feature = self.feature(first)
+        layout = self.store.layout() or self._layout_of(first, feature)
         records = []
-        for motion in motions:
+        for motion, digest in zip(motions, digests):
             self._check_layout(motion, f"motion {motion.name!r}" if isinstance(motion, Motion) else "motion")
             if self._layout_of(motion)["layout_hash"] != layout["layout_hash"]:
                 raise SkeletonMismatchError(f"motion {motion.name!r} uses a skeleton layout that differs from the others in this batch")
-            records.append(self._record(motion))
+            records.append(self._record(motion, digest, feature))
             if progress:
                 progress(1)
         self._check_fresh()
@@ -270,9 +296,14 @@ class MotionDatabase:
         """Every stored motion, in id order."""
         return self.store.rows()
 
-    def find(self, motion: Motion) -> int | None:
-        """The id of a stored motion with the same content (skeleton, times, angles), if any."""
-        return self.store.find_by_hash(content_hash(motion))
+    def find(self, motion: Motion | None = None, *, content_hash: str | None = None) -> int | None:
+        """The id of a stored motion with the same content (skeleton, times, angles), if any;
+        or, with ``content_hash``, the one stored under that hash (a file's SHA-256)."""
+        if content_hash is None:
+            if motion is None:
+                raise InvalidMotionError("find needs a motion or a content_hash")
+            content_hash = motion_content_hash(motion)
+        return self.store.find_by_hash(content_hash)
 
     def get(self, motion_id: int) -> StoredMotion:
         """One stored motion with its state vectors and codebook."""
@@ -345,9 +376,21 @@ class MotionDatabase:
         }
 
 
-def content_hash(motion: Motion) -> str:
-    """Digest of what makes a motion: skeleton layout, keyframe times and angles."""
+def _describe_feature(feature: dict) -> str:
+    params = feature.get("params") or {}
+    shown = ", ".join(f"{k}=" + (f"fitted ({len(v)} joints)" if isinstance(v, dict) else f"{v}")
+                      for k, v in sorted(params.items()))
+    return f"{feature.get('kind')!r}" + (f" ({shown})" if shown else "")
+
+
+def motion_content_hash(motion: Motion) -> str:
+    """Digest of what makes a motion: skeleton layout, keyframe times and angles (the default
+    content hash; a file ingest stores the SHA-256 of the file's bytes instead)."""
     digest = hashlib.sha256(motion.skeleton.layout_hash.encode())
     digest.update(np.ascontiguousarray(motion.times_s, dtype=np.float64).tobytes())
     digest.update(np.ascontiguousarray(motion.angles_deg, dtype=np.float64).tobytes())
     return digest.hexdigest()
+
+
+#: The default content hash (kept under its first name).
+content_hash = motion_content_hash

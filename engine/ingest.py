@@ -1,0 +1,321 @@
+"""From motion files to stored motions: format detection, keyframes, labels, duplicates.
+
+* :func:`detect_format` tells BVH from Milkshape 3D ASCII by content (a BVH file starts with
+  ``HIERARCHY``; a Milkshape file has ``Frames:`` and ``Bones:`` lines, usually after a
+  ``// MilkShape 3D ASCII`` comment), whatever the file is called.
+* :func:`read_motion_file` reads one file into a :class:`LoadedFile`: the clip, the SHA-256 of
+  the file's bytes, and the key times when the file gives sparse keys (Milkshape).
+* :func:`motion_from_clip` turns a clip into a :class:`~engine.motion.Motion`: the file's
+  joints with their rotation channels as DOF (position channels are not DOF), at the
+  keyframes chosen by :mod:`engine.keyframes` (sparse clips keep their keys).
+* :func:`ingest_files` adds many files to a database, one transaction per file: a file that
+  fails is reported with its reason and the others go on; a file whose bytes are already
+  stored (same SHA-256) is skipped as a duplicate before it is even parsed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+from engine.errors import FormatError, MotionError
+from engine.features import FeatureSpec, state_vectors
+from engine.formats.bvh import read_bvh
+from engine.formats.clip import DEFAULT_MAX_BYTES, Clip, load_source
+from engine.formats.milkshape import keyframe_times, matrices_to_euler_deg, milkshape_to_clip, read_milkshape, sample_pose
+from engine.keyframes import KeyframeSpec, select_keyframes
+from engine.motion import Motion
+from engine.skeleton import Skeleton
+
+log = logging.getLogger(__name__)
+
+FORMATS = ("bvh", "milkshape")
+#: Suffixes taken from a folder given to :func:`expand_paths` (files named one by one are
+#: read whatever their suffix: the content decides).
+MOTION_SUFFIXES = (".bvh", ".txt")
+_SNIFF_BYTES = 1 << 16
+
+
+# -- formats -------------------------------------------------------------------------------------
+
+def detect_format(data: bytes, label: str = "<text>") -> str:
+    """``"bvh"`` or ``"milkshape"`` from a file's content; anything else is a
+    :class:`~engine.errors.FormatError` naming the file and the first line."""
+    head = data[:_SNIFF_BYTES]
+    first_line, first_text = 0, ""
+    lines = head.split(b"\n")
+    for number, raw in enumerate(lines, start=1):
+        text = raw.decode("latin-1").strip().lstrip("\ufeff").lstrip("\xef\xbb\xbf").strip()
+        if text:
+            first_line, first_text = number, text
+            break
+    if first_text.upper() == "HIERARCHY":
+        return "bvh"
+    keys = set()
+    for raw in lines:
+        text = raw.decode("latin-1").strip()
+        if text.lower().startswith("// milkshape 3d ascii"):
+            keys.add("comment")
+        key = text.partition(":")[0].strip().lower() if ":" in text else ""
+        if key in ("frames", "bones", "meshes", "materials"):
+            keys.add(key)
+    if "bones" in keys or ("comment" in keys and "frames" in keys) or {"frames", "meshes"} <= keys:
+        return "milkshape"
+    if b"\x00" in head:
+        what = "binary data"
+    elif not first_text:
+        what = "an empty file"
+    else:
+        what = f"it starts with {first_text[:40]!r}"
+    raise FormatError(f"{label} line {max(first_line, 1)}: not a motion file (BVH or Milkshape 3D ASCII): {what}")
+
+
+@dataclass(frozen=True, eq=False)
+class LoadedFile:
+    """One motion file as read: the dense clip, the format, the SHA-256 of its bytes, and
+    the times (seconds from the first frame) of its keys when the file gives sparse keys."""
+
+    clip: Clip
+    format: str
+    sha256: str
+    key_times_s: np.ndarray | None = None
+    key_rotations_deg: np.ndarray | None = None
+
+
+def file_digest(path: str | os.PathLike, max_bytes: int = DEFAULT_MAX_BYTES) -> tuple[bytes, str]:
+    """The file's bytes and their SHA-256 (hex); a missing, unreadable or oversized file
+    is a :class:`~engine.errors.FormatError`."""
+    data, _, _, _ = load_source(Path(path), max_bytes)
+    return data, hashlib.sha256(data).hexdigest()
+
+
+def read_motion_file(path: str | os.PathLike, *, max_bytes: int = DEFAULT_MAX_BYTES,
+                     data: bytes | None = None, digest: str | None = None) -> LoadedFile:
+    """Read a BVH or Milkshape 3D ASCII file, the format told by its content.
+
+    Milkshape files give keys: when some frame between the first and the last key has no
+    key, the file is *sparse* and its keys (the union of all bones' key times) are kept as
+    the keyframes; otherwise it is dense like BVH and keyframes are selected.
+    """
+    path = Path(path)
+    if data is None:
+        data, digest = file_digest(path, max_bytes)
+    digest = digest or hashlib.sha256(data).hexdigest()
+    kind = detect_format(data, path.name)
+    if kind == "bvh":
+        return LoadedFile(read_bvh(path, max_bytes=max_bytes), kind, digest)
+    model = read_milkshape(path, max_bytes=max_bytes)
+    clip = milkshape_to_clip(model)
+    keys = keyframe_times(model)
+    if len(keys) >= 1 and not (len(keys) >= 2 and np.allclose(np.diff(keys), 1.0)):
+        start = float(clip.times_s[0])
+        pose = sample_pose(model, keys)
+        order = [model.bone_names.index(j.name) for j in clip.skeleton.joints]
+        axes = clip.skeleton.joints[0].axes
+        angles = matrices_to_euler_deg(pose.rotations[:, order], axes).reshape(len(keys), -1)
+        # Milkshape key times are frame numbers from 1 at 30 fps, as milkshape_to_clip reads them
+        times = (keys - 1.0) * clip.frame_time_s - start
+        return LoadedFile(clip, kind, digest, times, angles)
+    return LoadedFile(clip, kind, digest)
+
+
+# -- clip -> motion ------------------------------------------------------------------------------
+
+def layout_name(skeleton: Skeleton) -> str:
+    """A skeleton name made from its layout, so files with the same joints share one."""
+    return f"{skeleton.joints[0].name}-{len(skeleton.joints)}j-{skeleton.layout_hash[:8]}"
+
+
+def motion_from_clip(clip: Clip, *, keyframes: KeyframeSpec | None = None, feature: FeatureSpec | None = None,
+                     key_times_s: np.ndarray | None = None, key_rotations_deg: np.ndarray | None = None,
+                     name: str | None = None, label: str = "", source: str | None = None) -> Motion:
+    """A :class:`~engine.motion.Motion` from a clip.
+
+    Parameters
+    ----------
+    clip
+        What a reader returned. Its skeleton is kept (joints, rotation channels as axes,
+        offsets) under a name made from its layout; translations are dropped (every feature
+        removes them).
+    keyframes
+        How to pick keyframes from the dense frames (default: fixed step,
+        :data:`engine.keyframes.DEFAULT_STEP_S`). ``adaptive`` measures pose change in the
+        space of ``feature``.
+    feature
+        The feature kind the motion will be compared in (used by the adaptive rule only).
+    key_times_s, key_rotations_deg
+        Sparse keys given by the file: they become the keyframes, and no selection is made.
+    name, label, source
+        Stored with the motion; name and source default to the clip's.
+    """
+    keyframes = keyframes or KeyframeSpec()
+    skeleton = Skeleton(layout_name(clip.skeleton), clip.skeleton.joints)
+    meta = {"frames": clip.n_frames, "frame_time_s": clip.frame_time_s}
+    common = dict(name=clip.name if name is None else name, label=label,
+                  source=clip.source if source is None else source)
+    if key_times_s is not None:
+        meta["keyframes"] = "file"
+        return Motion(skeleton=skeleton, times_s=np.asarray(key_times_s, dtype=np.float64),
+                      angles_deg=key_rotations_deg, meta=meta, **common)
+    poses = None
+    if keyframes.rule == "adaptive" and clip.n_frames > 2:
+        dense = Motion(skeleton=skeleton, times_s=clip.times_s, angles_deg=clip.rotations_deg)
+        feature = feature or FeatureSpec()
+        poses = state_vectors(dense, feature if feature.resolved else FeatureSpec(feature.kind))
+    frames = select_keyframes(clip.n_frames, clip.frame_time_s, keyframes, poses)
+    meta["keyframes"] = keyframes.to_dict()
+    return Motion(skeleton=skeleton, times_s=clip.times_s[frames], angles_deg=clip.rotations_deg[frames],
+                  meta=meta, **common)
+
+
+def load_motion(path: str | os.PathLike, *, keyframes: KeyframeSpec | None = None,
+                feature: FeatureSpec | None = None, label: str = "") -> tuple[Motion, str]:
+    """Read a file and make its motion; returns the motion and the file's SHA-256."""
+    loaded = read_motion_file(path)
+    motion = motion_from_clip(loaded.clip, keyframes=keyframes, feature=feature, key_times_s=loaded.key_times_s,
+                              key_rotations_deg=loaded.key_rotations_deg, label=label, source=str(path))
+    return motion, loaded.sha256
+
+
+# -- labels and paths ----------------------------------------------------------------------------
+
+def compile_pattern(pattern: str, flag: str = "--label-pattern") -> re.Pattern:
+    """A regular expression with at least one group, or a clear error."""
+    try:
+        compiled = re.compile(pattern)
+    except re.error as exc:
+        raise MotionError(f"{flag} {pattern!r} is not a valid regular expression: {exc}") from None
+    if compiled.groups < 1:
+        raise MotionError(f"{flag} {pattern!r} needs a group in parentheses: the label is the first group's match")
+    return compiled
+
+
+def label_from_name(path: str | os.PathLike, pattern: re.Pattern, flag: str = "--label-pattern") -> str:
+    """The first group of ``pattern`` searched in the file's name; no match is an error."""
+    name = Path(path).name
+    match = pattern.search(name)
+    if match is None or match.group(1) is None:
+        raise FormatError(f"{name}: the file name does not match {flag} {pattern.pattern!r}")
+    return match.group(1)
+
+
+def expand_paths(arguments: Iterable[str | os.PathLike]) -> list[Path]:
+    """Files named by the arguments: a file as it is, a folder as its ``.bvh`` and ``.txt``
+    files (recursively, sorted), a glob pattern that names no file (quoted, so the shell did
+    not expand it) as its matches. Order is kept; repeats are dropped."""
+    import glob
+
+    seen: set[str] = set()
+    out: list[Path] = []
+
+    def take(path: Path) -> None:
+        key = os.path.abspath(path)
+        if key not in seen:
+            seen.add(key)
+            out.append(path)
+
+    for argument in arguments:
+        path = Path(argument)
+        if path.is_dir():
+            for found in sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in MOTION_SUFFIXES):
+                take(found)
+        elif not path.exists() and glob.has_magic(str(argument)):
+            matches = sorted(glob.glob(str(argument), recursive=True))
+            if not matches:
+                take(path)  # reported as missing
+            for match in matches:
+                take(Path(match))
+        else:
+            take(path)
+    return out
+
+
+# -- many files into a database --------------------------------------------------------------------
+
+@dataclass
+class IngestReport:
+    """What :func:`ingest_files` did: ids added, files skipped as duplicates (with the id
+    they duplicate) and files that failed (with the reason, one line each)."""
+
+    added: list[tuple[str, int]] = field(default_factory=list)
+    duplicates: list[tuple[str, int]] = field(default_factory=list)
+    failed: list[tuple[str, str]] = field(default_factory=list)
+
+    @property
+    def ids(self) -> list[int]:
+        return [motion_id for _, motion_id in self.added]
+
+    def summary(self) -> str:
+        return f"added {len(self.added)}, skipped {len(self.duplicates)} duplicates, failed {len(self.failed)}"
+
+    def to_dict(self) -> dict:
+        return {"added": len(self.added), "skipped_duplicates": len(self.duplicates),
+                "failed": [{"file": f, "error": e} for f, e in self.failed], "ids": self.ids}
+
+
+def failure_line(path: str | os.PathLike, error: BaseException) -> str:
+    """``"PATH line N: reason"`` for a reader's message (which names the file by its base
+    name), else ``"PATH: reason"``."""
+    text = str(error)
+    name = Path(path).name
+    if text.startswith(name + " line ") or text.startswith(name + ":"):
+        return f"{path}{text[len(name):]}"
+    return f"{path}: {text}"
+
+
+def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = None,
+                 label_pattern: str | re.Pattern | None = None, keyframes: KeyframeSpec | None = None,
+                 progress: Callable[[int], None] | None = None,
+                 on_failure: Callable[[str], None] | None = None) -> IngestReport:
+    """Add motion files to ``db`` (a :class:`~engine.database.MotionDatabase`).
+
+    Each file is its own transaction: read the bytes, skip it if a motion with the same
+    SHA-256 is stored, detect the format, parse, pick keyframes, quantize, store. Any
+    :class:`~engine.errors.MotionError` (bad file, label pattern that does not match,
+    skeleton or feature that differs from the database's) fails that file only; nothing of
+    it is stored. ``on_failure`` gets each failure line as it happens.
+
+    Parameters
+    ----------
+    label, label_pattern
+        A fixed label for every file, or a regular expression whose first group, searched
+        in the file's name, is the label (a name that does not match fails that file).
+    keyframes
+        Keyframe rule for dense files (default: ``db.settings.keyframes``).
+    """
+    if label is not None and label_pattern is not None:
+        raise MotionError("give a label or a label pattern, not both")
+    pattern = compile_pattern(label_pattern) if isinstance(label_pattern, str) else label_pattern
+    keyframes = keyframes or db.settings.keyframes
+    report = IngestReport()
+    for path in paths:
+        shown = str(path)
+        try:
+            data, digest = file_digest(path)
+            existing = db.find(content_hash=digest)
+            if existing is not None:
+                report.duplicates.append((shown, existing))
+            else:
+                motion_label = label_from_name(path, pattern) if pattern is not None else (label or "")
+                loaded = read_motion_file(path, data=data, digest=digest)
+                del data
+                motion = motion_from_clip(loaded.clip, keyframes=keyframes, feature=db.feature(),
+                                          key_times_s=loaded.key_times_s,
+                                          key_rotations_deg=loaded.key_rotations_deg,
+                                          label=motion_label, source=shown)
+                report.added.append((shown, db.add(motion, content_hash=digest)))
+        except MotionError as exc:
+            line = failure_line(path, exc)
+            report.failed.append((shown, line))
+            if on_failure:
+                on_failure(line)
+        if progress:
+            progress(1)
+    return report
