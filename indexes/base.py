@@ -204,14 +204,7 @@ class CodewordIndex(ABC):
     # -- maintenance --------------------------------------------------------------------
     def add(self, motion_id: int, codewords: np.ndarray) -> None:
         """Store the codebook of one motion."""
-        motion_id = int(motion_id)
-        if not 0 <= motion_id <= MAX_MOTION_ID:
-            raise InvalidMotionError(f"motion id must be in 0..{MAX_MOTION_ID}, got {motion_id}")
-        if motion_id in self.table:
-            raise InvalidMotionError(f"motion {motion_id} is already in the index")
-        vectors = self._check_vectors(codewords, "codewords")
-        if len(vectors) > MAX_CODEWORDS_PER_MOTION:
-            raise InvalidMotionError(f"a codebook may hold at most {MAX_CODEWORDS_PER_MOTION} codewords, got {len(vectors)}")
+        motion_id, vectors = self._check_codebook(motion_id, codewords)
         rows = self.table.append(motion_id, vectors)
         self._added(motion_id, rows)
 
@@ -231,15 +224,7 @@ class CodewordIndex(ABC):
         items = list(codebooks.items() if isinstance(codebooks, dict) else codebooks)
         self.table.reserve(sum(len(codewords) for _, codewords in items))
         for motion_id, codewords in items:
-            motion_id = int(motion_id)
-            if not 0 <= motion_id <= MAX_MOTION_ID:
-                raise InvalidMotionError(f"motion id must be in 0..{MAX_MOTION_ID}, got {motion_id}")
-            if motion_id in self.table:
-                raise InvalidMotionError(f"motion {motion_id} is already in the index")
-            vectors = self._check_vectors(codewords, "codewords")
-            if len(vectors) > MAX_CODEWORDS_PER_MOTION:
-                raise InvalidMotionError(f"a codebook may hold at most {MAX_CODEWORDS_PER_MOTION} codewords, got {len(vectors)}")
-            self.table.append(motion_id, vectors)
+            self.table.append(*self._check_codebook(motion_id, codewords))
         self._rebuild()
 
     # -- queries ------------------------------------------------------------------------
@@ -446,6 +431,18 @@ class CodewordIndex(ABC):
         return np.array(ids, dtype=np.int64), deflate(np.array(bounds, dtype=np.float64))
 
     # -- validation ---------------------------------------------------------------------
+    def _check_codebook(self, motion_id: int, codewords: np.ndarray) -> tuple[int, np.ndarray]:
+        """A valid new motion id and its codewords as float32, or InvalidMotionError."""
+        motion_id = int(motion_id)
+        if not 0 <= motion_id <= MAX_MOTION_ID:
+            raise InvalidMotionError(f"motion id must be in 0..{MAX_MOTION_ID}, got {motion_id}")
+        if motion_id in self.table:
+            raise InvalidMotionError(f"motion {motion_id} is already in the index")
+        vectors = self._check_vectors(codewords, "codewords")
+        if len(vectors) > MAX_CODEWORDS_PER_MOTION:
+            raise InvalidMotionError(f"a codebook may hold at most {MAX_CODEWORDS_PER_MOTION} codewords, got {len(vectors)}")
+        return motion_id, vectors
+
     def _check_vectors(self, vectors: np.ndarray, what: str) -> np.ndarray:
         array = np.asarray(vectors)
         if array.ndim == 1:
