@@ -70,8 +70,9 @@ def _brute_force(query: np.ndarray, data, squared_norms: np.ndarray, dtype, chun
     return out
 
 
-def run_scale(config: ScaleConfig, log=print) -> dict:
-    """Run the scaling benchmark; returns the JSON-ready document."""
+def run_scale(config: ScaleConfig, log=print, after_size=None) -> dict:
+    """Run the scaling benchmark; returns the JSON-ready document. ``after_size(document)`` is
+    called with the results so far after every size, so a long run that is stopped keeps them."""
     from threadpoolctl import threadpool_limits
 
     distance = get_distance("hausdorff")
@@ -120,6 +121,12 @@ def run_scale(config: ScaleConfig, log=print) -> dict:
                     f" ({row['speedup_topk']:.1f}x brute force), agreement {row['agreement']:.3f}")
             del data, norms, reference
             gc.collect()
+            if after_size is not None:
+                after_size(_document(config, rows, skipped))
+    return _document(config, rows, skipped)
+
+
+def _document(config: ScaleConfig, rows: list[dict], skipped: list[dict]) -> dict:
     return {"benchmark": "scale", "dataset": "synthetic-codebooks", "dim": config.dim, "queries": config.queries,
             "k": config.k, "threshold_hits": THRESHOLD_HITS, "threads": config.threads, "sizes": list(config.sizes),
             "budget_s": config.budget_s, "versions": versions(), "rows": rows, "skipped": skipped}
@@ -144,8 +151,8 @@ def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute
     index = cls(config.dim)
     index.build(data.items())
     build_s = time.perf_counter() - started
-    memory = index.memory_bytes()
-    rss_growth = _rss_bytes() - rss_before
+    memory = index.memory_bytes()  # what the index declares (numpy arrays it holds)
+    rss_growth = _rss_bytes() - rss_before  # what the process grew by (includes library internals)
     topk_s, radius_s, agree, found = [], [], 0, 0
     for i in range(queries.n_motions):
         q = queries.codebook(i)
@@ -170,7 +177,7 @@ def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute
     row = {"n": data.n_motions, "backend": cls.name, "exact": cls.capabilities.exact, "build_s": build_s,
            "build_codewords_per_s": len(data.vectors) / build_s if build_s else float("nan"),
            "memory_mb": memory / 2**20, "memory_ratio": memory / data.vectors.nbytes,
-           "rss_growth_mb": rss_growth / 2**20,
+           "rss_growth_mb": rss_growth / 2**20, "rss_ratio": rss_growth / data.vectors.nbytes,
            "topk_ms_p50": percentile_ms(topk_s, 50), "topk_ms_p95": percentile_ms(topk_s, 95),
            "radius_ms_p50": percentile_ms(radius_s, 50), "radius_ms_p95": percentile_ms(radius_s, 95),
            "agreement": agree / queries.n_motions, "recall": found / (queries.n_motions * min(config.k, data.n_motions))}
@@ -212,7 +219,7 @@ def plot_scale(document: dict, path: Path) -> Path | None:
 # -- command line ----------------------------------------------------------------------------
 SCALE_COLUMNS = [
     ("n", "N", ""), ("backend", "backend", ""), ("exact", "exact", ""), ("build_s", "build s", ".2f"),
-    ("memory_ratio", "mem/raw", ".2f"), ("topk_ms_p50", "top-k p50 ms", ".2f"), ("topk_ms_p95", "p95", ".2f"),
+    ("memory_ratio", "mem/raw", ".2f"), ("rss_ratio", "rss/raw", ".2f"), ("topk_ms_p50", "top-k p50 ms", ".2f"), ("topk_ms_p95", "p95", ".2f"),
     ("radius_ms_p50", "thr p50 ms", ".2f"), ("radius_ms_p95", "p95", ".2f"),
     ("speedup_topk", "top-k x", ".1f"), ("speedup_radius", "thr x", ".1f"), ("agreement", "agree", ".3f"),
     ("recall", "recall@k", ".3f"),
@@ -246,7 +253,7 @@ def command(args: argparse.Namespace) -> int:
     config = ScaleConfig(sizes=sizes, dim=args.dim, queries=args.queries, k=args.k, backends=backends,
                          budget_s=args.budget_s, threads=args.threads)
     quiet_log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
-    document = run_scale(config, log=quiet_log)
+    document = run_scale(config, log=quiet_log, after_size=lambda partial: write_results(partial, args.out))
     written = write_results(document, args.out)
     plot = plot_scale(document, args.out / "latency-vs-n.png")
     if plot:

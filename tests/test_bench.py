@@ -47,3 +47,29 @@ def test_metrics():
     assert same_ranking([1.0, 2.0, 2.0], [5, 7, 6], [1.0, 2.0, 2.0], [5, 6, 7])
     assert not same_ranking([1.0, 2.0], [5, 7], [1.0, 2.0], [7, 5])
     assert not same_ranking([1.0], [5], [1.0, 2.0], [5, 6])
+
+
+def test_scale_runs_every_backend_against_brute_force_and_writes_a_plot(tmp_path, capsys):
+    out = tmp_path / "scale"
+    code = main(["scale", "--sizes", "30,300", "--queries", "3", "--backends", "fastscan,kdtree,faiss-hnsw",
+                 "--out", str(out), "--quiet"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    document = json.loads((out / "results.json").read_text())
+    rows = {(r["n"], r["backend"]): r for r in document["rows"]}
+    assert set(rows) == {(n, b) for n in (30, 300) for b in ("numpy-brute-force", "fastscan", "kdtree", "faiss-hnsw")}
+    for (n, backend), row in rows.items():
+        if row["exact"]:
+            assert row["agreement"] == 1.0 and row["recall"] == 1.0
+        assert row["topk_ms_p50"] > 0 and row["speedup_topk"] > 0
+    assert (out / "latency-vs-n.png").stat().st_size > 1000
+    assert "N" in captured.out and "results written to" in captured.out
+
+
+def test_scale_skips_a_backend_over_the_budget(tmp_path, capsys):
+    code = main(["scale", "--sizes", "30,3000", "--queries", "2", "--backends", "fastscan", "--budget-s", "0.0001",
+                 "--out", str(tmp_path), "--json", "--quiet"])
+    document = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert [s["n"] for s in document["skipped"]] == [3000]
+    assert "exceeds the 0 s budget" in document["skipped"][0]["reason"]
