@@ -59,6 +59,21 @@ class CodebookDistance:
     def __call__(self, a: np.ndarray, b: np.ndarray) -> float:
         return self.compute(a, b)
 
+    def many(self, query: np.ndarray, codebooks: list[np.ndarray]) -> np.ndarray:
+        """The distance from ``query`` to each of ``codebooks``: for the max aggregate in one
+        vectorized pass (minima and maxima are exact, so each value is bit for bit the single
+        pair's); for the mean aggregate pair by pair, since a sum's rounding would otherwise
+        depend on which codebooks share the pass."""
+        if not codebooks:
+            return np.empty(0)
+        if self.aggregate != "max":
+            return np.array([self.compute(query, book) for book in codebooks])
+        starts = np.r_[0, np.cumsum([len(c) for c in codebooks])[:-1]]
+        d = pairwise(query, np.concatenate(codebooks))           # (|Q|, all codewords)
+        to_each = np.minimum.reduceat(d, starts, axis=1)         # d(q, M) per query codeword and motion
+        from_each = d.min(axis=0)                                # d(m, Q) per stored codeword
+        return np.maximum(to_each.max(axis=0), np.maximum.reduceat(from_each, starts))
+
 
 DISTANCES: dict[str, CodebookDistance] = {
     "hausdorff": CodebookDistance("hausdorff", hausdorff, "max"),

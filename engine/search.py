@@ -24,6 +24,10 @@ from engine.errors import InvalidMotionError
 from indexes.base import CodewordIndex
 
 
+REFINE_BATCH = 32
+"""Candidates measured together in one vectorized pass."""
+
+
 @dataclass(frozen=True)
 class Match:
     """One motion found by a search: its id and its codebook distance to the query."""
@@ -61,30 +65,37 @@ def top_k(index: CodewordIndex, query: np.ndarray, k: int, distance: CodebookDis
     best: list[tuple[float, int]] = []
     measured: set[int] = set(exclude)
 
-    def consider(motion_id: int) -> None:
-        measured.add(motion_id)
-        stats.refined += 1
-        d = distance(query, index.codewords(motion_id))
-        item = (-d, -motion_id)
-        if len(best) < k:
-            heapq.heappush(best, item)
-        elif (d, motion_id) < (-best[0][0], -best[0][1]):
-            heapq.heapreplace(best, item)
+    def consider(motion_ids: list[int]) -> None:
+        measured.update(motion_ids)
+        stats.refined += len(motion_ids)
+        values = distance.many(query, [index.codewords(m) for m in motion_ids])
+        for motion_id, d in zip(motion_ids, values.tolist()):
+            item = (-d, -motion_id)
+            if len(best) < k:
+                heapq.heappush(best, item)
+            elif (d, motion_id) < (-best[0][0], -best[0][1]):
+                heapq.heapreplace(best, item)
 
     def threshold() -> float:
         return -best[0][0] if len(best) == k else np.inf
 
-    for motion_id in index.seeds(query, k + len(exclude)).tolist():
-        if motion_id not in measured:
-            consider(motion_id)
+    seeds = [m for m in dict.fromkeys(index.seeds(query, k + len(exclude)).tolist()) if m not in measured]
+    if seeds:
+        consider(seeds)
     ids, bounds = index.candidates(query, threshold(), distance.aggregate)
     stats.candidates += len(ids)
-    for position in np.lexsort((ids, bounds)).tolist():
-        if bounds[position] > threshold():
-            break
-        motion_id = int(ids[position])
-        if motion_id not in measured:
-            consider(motion_id)
+    order = np.lexsort((ids, bounds))
+    ids, bounds = ids[order].tolist(), bounds[order].tolist()
+    position = 0
+    while position < len(ids) and bounds[position] <= threshold():
+        # measure the next few candidates whose bound can still win, in one pass
+        batch, limit = [], threshold()
+        while position < len(ids) and bounds[position] <= limit and len(batch) < REFINE_BATCH:
+            if ids[position] not in measured:
+                batch.append(ids[position])
+            position += 1
+        if batch:
+            consider(batch)
     return sorted((Match(-i, -d) for d, i in best), key=lambda m: (m.distance, m.motion_id))
 
 
@@ -95,19 +106,19 @@ def within_radius(index: CodewordIndex, query: np.ndarray, radius: float, distan
     query = as_stored(query)
     ids, bounds = index.candidates(query, radius, distance.aggregate)
     stats.candidates += len(ids)
+    chosen = [m for m, bound in zip(ids.tolist(), bounds.tolist()) if bound <= radius and m not in exclude]
+    stats.refined += len(chosen)
     found = []
-    for motion_id, bound in zip(ids.tolist(), bounds.tolist()):
-        if bound > radius or motion_id in exclude:
-            continue
-        stats.refined += 1
-        d = distance(query, index.codewords(motion_id))
-        if d <= radius:
-            found.append(Match(motion_id, d))
+    for start in range(0, len(chosen), REFINE_BATCH):
+        batch = chosen[start: start + REFINE_BATCH]
+        values = distance.many(query, [index.codewords(m) for m in batch])
+        found.extend(Match(m, d) for m, d in zip(batch, values.tolist()) if d <= radius)
     return sorted(found, key=lambda m: (m.distance, m.motion_id))
 
 
 def brute_force(codebooks: dict[int, np.ndarray], query: np.ndarray, distance: CodebookDistance,
                 exclude: frozenset[int] = frozenset()) -> list[Match]:
     """Every stored motion with its exact distance, nearest first: the reference answer."""
-    matches = [Match(m, distance(query, c)) for m, c in codebooks.items() if m not in exclude]
-    return sorted(matches, key=lambda m: (m.distance, m.motion_id))
+    chosen = [m for m in codebooks if m not in exclude]
+    values = distance.many(as_stored(query), [codebooks[m] for m in chosen]).tolist()
+    return sorted((Match(m, d) for m, d in zip(chosen, values)), key=lambda m: (m.distance, m.motion_id))

@@ -131,6 +131,7 @@ class MotionSummaries:
         self.probe_weights = np.zeros((capacity, p))
         self.used = 0
         self.slot_of: dict[int, int] = {}
+        self._last_stage0: tuple | None = None
 
     def _grow(self, extra: int) -> None:
         needed = self.used + extra
@@ -178,11 +179,21 @@ class MotionSummaries:
 
     def discard(self, motion_id: int) -> None:
         self.alive[self.slot_of.pop(int(motion_id))] = False
+        self._last_stage0 = None
 
     # -- bounds -------------------------------------------------------------------------
     def _first_stage(self, q32: np.ndarray, aggregate: Aggregate) -> np.ndarray:
         """Stage 0 for every slot: motion centroids against the query's own summary (a few
-        points instead of all of Q). Dead slots get inf."""
+        points instead of all of Q). Dead slots get inf. The last query's result is kept,
+        since a top-k search asks for seeds and then candidates of the same query."""
+        key = (q32.tobytes(), q32.shape, aggregate, self.used, len(self.slot_of))
+        if self._last_stage0 is not None and self._last_stage0[0] == key:
+            return self._last_stage0[1]
+        bound = self._stage0_bounds(q32, aggregate)
+        self._last_stage0 = (key, bound)
+        return bound
+
+    def _stage0_bounds(self, q32: np.ndarray, aggregate: Aggregate) -> np.ndarray:
         centroid, radius, probes, probe_radii, weights = summarize(q32, np.array([0, len(q32)]), self.probes)
         points = np.vstack([centroid, probes[0]])
         used = slice(0, self.used)

@@ -57,3 +57,15 @@ def test_registry_and_errors():
         hausdorff(np.zeros((2, 3)), np.zeros((2, 4)))
     with pytest.raises(InvalidMotionError):
         hausdorff(np.zeros((0, 3)), np.zeros((2, 3)))
+
+
+def test_batched_distances_equal_single_pairs_bit_for_bit():
+    rng = np.random.default_rng(5)
+    query = rng.normal(size=(17, 36)).astype(np.float32)
+    books = [rng.normal(size=(int(rng.integers(1, 30)), 36)).astype(np.float32) for _ in range(40)]
+    for name in DISTANCES:
+        distance = get_distance(name)
+        single = [distance(query, b) for b in books]
+        assert distance.many(query, books).tolist() == single
+        assert distance.many(query, books[7:9]).tolist() == single[7:9]
+        assert distance.many(query, []).shape == (0,)
