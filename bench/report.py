@@ -72,7 +72,7 @@ def plot_latency_bars(rows: list[dict], path: Path, title: str) -> Path | None:
         p50 = [r[f"{kind}_ms_p50"] for r in rows]
         p95 = [r[f"{kind}_ms_p95"] for r in rows]
         ax.bar(xs, p50, width, label=f"{label} median")
-        ax.scatter(xs, p95, marker="_", s=200, color="black", zorder=3, label=f"{label} p95" if offset else "p95")
+        ax.scatter(xs, p95, marker="_", s=200, color="black" if offset else "dimgray", zorder=3, label=f"{label} p95")
     ax.set_xticks(range(len(names)), names)
     ax.set_ylabel("latency per query (ms)")
     ax.set_title(title)
