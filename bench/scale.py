@@ -55,6 +55,15 @@ def _rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+def _squared_norms(vectors: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
+    """Squared norms in float64, a chunk at a time (a float64 copy of 22M x 48 is 8.6 GB)."""
+    out = np.empty(len(vectors))
+    for start in range(0, len(vectors), chunk):
+        block = vectors[start:start + chunk].astype(np.float64)
+        out[start:start + chunk] = np.einsum("ij,ij->i", block, block)
+    return out
+
+
 def _brute_force(query: np.ndarray, data, squared_norms: np.ndarray, dtype, chunk_rows: int = 2_000_000) -> np.ndarray:
     """Brute-force Hausdorff to every motion, in motion-aligned chunks of codewords."""
     out = np.empty(data.n_motions)
@@ -89,7 +98,7 @@ def run_scale(config: ScaleConfig, log=print, after_size=None) -> dict:
             started = time.perf_counter()
             data = make_codebooks(n, config.dim, seed=config.seed)
             queries = make_codebooks(config.queries, config.dim, seed=config.seed, stream=1)
-            norms = np.einsum("ij,ij->i", data.vectors.astype(np.float64), data.vectors.astype(np.float64))
+            norms = _squared_norms(data.vectors)
             log(f"N={n}: {len(data.vectors)} codewords of {config.dim} dims generated in {time.perf_counter() - started:.1f} s")
             reference, brute_s = [], []
             for i in range(queries.n_motions):

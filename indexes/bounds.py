@@ -104,11 +104,20 @@ PROJECTION_SLACK = 1e-9
 largest |x - centre| of the stored rows (the rounding is below 1e-12 of that up to D ~ 1000)."""
 
 
+PCA_SAMPLE = 200_000
+"""Rows a PCA projection is fitted on, at most."""
+
+
 def pca_basis(vectors: np.ndarray, dims: int) -> tuple[np.ndarray, np.ndarray]:
     """``(centre, basis)``: mean and ``dims`` orthonormal principal axes (columns) of
     ``vectors``, so ``|(x - centre) @ basis - (y - centre) @ basis| <= |x - y|``. With
-    ``dims >= dim`` (or too few rows) the basis is the identity and the centre is zero."""
-    vectors = np.asarray(vectors, dtype=np.float64)
+    ``dims >= dim`` (or too few rows) the basis is the identity and the centre is zero.
+    The axes are fitted on at most ``PCA_SAMPLE`` rows (a fixed, evenly spaced subset): any
+    orthonormal basis keeps the bound, and a float64 copy of millions of rows would not fit."""
+    vectors = np.asarray(vectors)
+    if len(vectors) > PCA_SAMPLE:
+        vectors = vectors[:: -(-len(vectors) // PCA_SAMPLE)]
+    vectors = vectors.astype(np.float64)
     dim = vectors.shape[1]
     if dims >= dim or len(vectors) < 2:
         return np.zeros(dim), np.eye(dim)[:, : min(dims, dim)]
