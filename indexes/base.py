@@ -34,7 +34,7 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from engine.errors import IndexFileError, InvalidMotionError, UnknownMotionError
+from engine.errors import ConfigError, IndexFileError, InvalidMotionError, UnknownMotionError
 
 CODEWORD_BITS = 20
 """Low bits of a codeword id that hold the codeword's number within its motion."""
@@ -61,6 +61,14 @@ def split_codeword_ids(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     motions = np.where(missing, -1, ids >> CODEWORD_BITS)
     numbers = np.where(missing, -1, ids & (MAX_CODEWORDS_PER_MOTION - 1))
     return motions, numbers
+
+
+def check_positive_ints(backend: str, **options) -> dict[str, int]:
+    """Back-end options that must be positive integers, as ints; ConfigError naming the first bad one."""
+    for option, value in options.items():
+        if not isinstance(value, (int, np.integer)) or value < 1:
+            raise ConfigError(f"{backend} option {option} must be a positive integer, got {value!r}")
+    return {option: int(value) for option, value in options.items()}
 
 
 def deflate(bounds: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ import faiss
 import numpy as np
 
 from engine.errors import ConfigError
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
+from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours, check_positive_ints
 from indexes.bounds import (CodebookRows, candidate_probes, codebook_bounds, live_codebooks, motions_hit,
                             rank_rows, seed_motions)
 
@@ -53,10 +53,8 @@ class FaissIndex(CodewordIndex):
             raise ConfigError(f"faiss option mode must be 'flat' or 'hnsw', got {mode!r}")
         if mode != self.mode:
             raise ConfigError(f"back-end {self.name!r} has mode {self.mode!r}, not {mode!r}")
-        for option, value in (("threads", threads), ("query_probes", query_probes)):
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"faiss option {option} must be a positive integer, got {value!r}")
-        super().__init__(dim, mode=mode, threads=int(threads), query_probes=int(query_probes), **extra)
+        super().__init__(dim, mode=mode, **check_positive_ints("faiss", threads=threads, query_probes=query_probes),
+                         **extra)
         faiss.omp_set_num_threads(self.options["threads"])
         self._rebuild()
 
@@ -234,11 +232,8 @@ class FaissHNSWIndex(FaissIndex):
 
     def __init__(self, dim: int, mode: str = "hnsw", threads: int = 1, query_probes: int = 2, M: int = 32,
                  ef_search: int = 64, ef_construction: int = 80) -> None:
-        for option, value in (("M", M), ("ef_search", ef_search), ("ef_construction", ef_construction)):
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"faiss option {option} must be a positive integer, got {value!r}")
-        self._setup(dim, mode=mode, threads=threads, query_probes=query_probes, M=int(M),
-                    ef_search=int(ef_search), ef_construction=int(ef_construction))
+        self._setup(dim, mode=mode, threads=threads, query_probes=query_probes,
+                    **check_positive_ints("faiss", M=M, ef_search=ef_search, ef_construction=ef_construction))
 
     def _new_faiss(self):
         index = faiss.IndexHNSWFlat(self.dim, self.options["M"])

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from engine.errors import ConfigError
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
+from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours, check_positive_ints
 from indexes.bounds import (PROJECTION_SLACK, CodebookRows, candidate_probes, codebook_bounds, exact_knn,
                             exact_within, live_codebooks, motions_hit, pca_basis, project_rows,
                             rank_rows, seed_motions)
@@ -41,12 +41,10 @@ class KDTreeIndex(CodewordIndex):
         bad_at="high dimension without structure; wide radii; updates wait in a scanned buffer")
 
     def __init__(self, dim: int, dims: int = 8, query_probes: int = 4, pending: float = 0.05) -> None:
-        for option, value in (("dims", dims), ("query_probes", query_probes)):
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"kdtree option {option} must be a positive integer, got {value!r}")
+        counts = check_positive_ints("kdtree", dims=dims, query_probes=query_probes)
         if not pending > 0:
             raise ConfigError(f"kdtree option pending must be > 0, got {pending!r}")
-        super().__init__(dim, dims=int(dims), query_probes=int(query_probes), pending=float(pending))
+        super().__init__(dim, **counts, pending=float(pending))
         self._rebuild()
 
     # -- maintenance --------------------------------------------------------------------

@@ -21,8 +21,7 @@ from __future__ import annotations
 import numpy as np
 from rtree import index as rtree_index
 
-from engine.errors import ConfigError
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
+from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours, check_positive_ints
 from indexes.bounds import (PROJECTION_SLACK, CodebookRows, candidate_probes, codebook_bounds,
                             live_codebooks, motions_hit, pca_basis, project_rows, rank_rows,
                             seed_motions)
@@ -40,10 +39,8 @@ class RTreeIndex(CodewordIndex):
         bad_at="many dimensions (only a projection is indexed); wide radii; slow bulk builds")
 
     def __init__(self, dim: int, dims: int = 8, query_probes: int = 4, leaf_capacity: int = 64) -> None:
-        for option, value in (("dims", dims), ("query_probes", query_probes), ("leaf_capacity", leaf_capacity)):
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"rtree option {option} must be a positive integer, got {value!r}")
-        super().__init__(dim, dims=int(dims), query_probes=int(query_probes), leaf_capacity=int(leaf_capacity))
+        super().__init__(dim, **check_positive_ints("rtree", dims=dims, query_probes=query_probes,
+                                                    leaf_capacity=leaf_capacity))
         self._rebuild()
 
     # -- maintenance --------------------------------------------------------------------
