@@ -142,7 +142,7 @@ class MotionDatabase:
             raise SkeletonMismatchError(
                 f"{what} uses skeleton {motion.skeleton.name!r}, whose joints or axes differ from the"
                 f" database skeleton {stored['skeleton']!r}")
-        if mine["feature"] != stored["feature"]:
+        if not FeatureSpec.from_dict(mine["feature"]).accepts(stored["feature"]):
             raise SkeletonMismatchError(
                 f"{what} would use feature {_describe_feature(mine['feature'])} but the database holds"
                 f" {_describe_feature(stored['feature'])} motions; use the database's feature kind"
@@ -379,7 +379,7 @@ class MotionDatabase:
 def _describe_feature(feature: dict) -> str:
     params = feature.get("params") or {}
     shown = ", ".join(f"{k}=" + (f"fitted ({len(v)} joints)" if isinstance(v, dict) else f"{v}")
-                      for k, v in sorted(params.items()))
+                      for k, v in sorted(params.items()) if not (k == "velocity_horizon_s" and not v))
     return f"{feature.get('kind')!r}" + (f" ({shown})" if shown else "")
 
 

@@ -27,6 +27,11 @@ are removed, so the same clip walked in any direction from any place gives the s
     offsets, relative to the pelvis, in a heading-aligned frame, in the file's units times
     ``scale`` (parameter, default 1). Joints with no DOF (toe tips) are included.
 
+**Dynamics.** Every kind takes ``velocity_horizon_s`` (default 0, off): when positive, each
+state vector gets its coordinates' rates of change times that many seconds appended (how far
+each coordinate moves in that time, in the pose's units), which doubles its length. A set of
+poses forgets their order; velocities keep the direction of travel.
+
 **Pelvis and heading.** The *pelvis* is the first joint, going down from the root, that has
 two or more children (the root itself when the tree never branches). Real files often put a
 static joint above it (Bandai Namco's ``joint_Root``); the joints from the root down to the
@@ -65,7 +70,9 @@ from engine.skeleton import Skeleton, axis_rotation
 FEATURE_KINDS = ("angles", "expmap", "positions")
 
 #: Parameters of each kind with their defaults; a spec always holds all of them.
-FEATURE_PARAMS: dict[str, dict] = {"angles": {}, "expmap": {"reference": "identity"}, "positions": {"scale": 1.0}}
+FEATURE_PARAMS: dict[str, dict] = {"angles": {"velocity_horizon_s": 0.0},
+                                   "expmap": {"reference": "identity", "velocity_horizon_s": 0.0},
+                                   "positions": {"scale": 1.0, "velocity_horizon_s": 0.0}}
 
 #: Values of the expmap ``reference`` parameter besides a fitted one (a mapping).
 EXPMAP_REFERENCES = ("identity", "first-motion")
@@ -84,7 +91,7 @@ class FeatureSpec:
     Examples
     --------
     >>> FeatureSpec("positions").to_dict()
-    {'kind': 'positions', 'params': {'scale': 1.0}}
+    {'kind': 'positions', 'params': {'scale': 1.0, 'velocity_horizon_s': 0.0}}
     """
 
     kind: str = "angles"
@@ -107,6 +114,10 @@ class FeatureSpec:
             if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale <= 0:
                 raise ConfigError(f"feature parameter scale must be a positive number, got {scale!r}")
             params["scale"] = float(scale)
+        horizon = params["velocity_horizon_s"]
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, float)) or not math.isfinite(horizon) or horizon < 0:
+            raise ConfigError(f"feature parameter velocity_horizon_s must be a number >= 0, got {horizon!r}")
+        params["velocity_horizon_s"] = float(horizon)
         object.__setattr__(self, "params", params)
 
     def to_dict(self) -> dict:
@@ -122,6 +133,10 @@ class FeatureSpec:
         """Whether motions stored with feature ``stored`` (a :meth:`to_dict`) can be compared
         with this spec: equal, or this spec asks for a reference to be fitted and ``stored``
         has one."""
+        try:
+            stored = FeatureSpec.from_dict(stored).to_dict()  # completed with today's defaults
+        except ConfigError:
+            return False
         if stored == self.to_dict():
             return True
         if self.resolved or stored.get("kind") != self.kind:
@@ -141,20 +156,26 @@ class FeatureSpec:
             return int(skeleton)
         body = body_of(skeleton)
         if self.kind == "angles":
-            return int(len(body.angle_columns))
-        if self.kind == "expmap":
-            return 3 * len(body.rotating)
-        return 3 * len(body.below)
+            pose = int(len(body.angle_columns))
+        elif self.kind == "expmap":
+            pose = 3 * len(body.rotating)
+        else:
+            pose = 3 * len(body.below)
+        return 2 * pose if self.params["velocity_horizon_s"] else pose
 
     def column_names(self, skeleton: Skeleton) -> list[str]:
         """What each state-vector column means, e.g. ``"Hips.Z"``, ``"Hips.rx"``, ``"Head.y"``."""
         body = body_of(skeleton)
         joints = skeleton.joints
         if self.kind == "angles":
-            return [skeleton.dof_names[c] for c in body.angle_columns]
-        if self.kind == "expmap":
-            return [f"{joints[j].name}.r{a}" for j in body.rotating for a in "xyz"]
-        return [f"{joints[j].name}.{a}" for j in body.below for a in "xyz"]
+            names = [skeleton.dof_names[c] for c in body.angle_columns]
+        elif self.kind == "expmap":
+            names = [f"{joints[j].name}.r{a}" for j in body.rotating for a in "xyz"]
+        else:
+            names = [f"{joints[j].name}.{a}" for j in body.below for a in "xyz"]
+        if self.params["velocity_horizon_s"]:
+            names += [f"{name}'" for name in names]
+        return names
 
 
 def _check_reference(reference):
@@ -460,7 +481,22 @@ def state_vectors(motion: Motion, spec: FeatureSpec | None = None) -> np.ndarray
         vectors = _expmap(motion, spec.params["reference"])
     else:
         vectors = _positions(motion, spec.params["scale"])
+    if spec.params["velocity_horizon_s"]:
+        vectors = with_velocities(vectors, motion.times_s, spec.params["velocity_horizon_s"])
     return np.ascontiguousarray(vectors, dtype=np.float64)
+
+
+def with_velocities(vectors: np.ndarray, times_s: np.ndarray, horizon_s: float) -> np.ndarray:
+    """``vectors`` with each column's rate of change times ``horizon_s`` appended: how far the
+    coordinate moves in that time, in the pose's own units. A pose set forgets the order of
+    its keyframes; the velocities keep the direction of travel (walking forward and backward
+    pass through the same poses). Central differences over the keyframe times (one-sided at
+    the ends); a single keyframe has velocity zero."""
+    vectors = np.asarray(vectors, dtype=np.float64)
+    if len(vectors) < 2:
+        return np.hstack([vectors, np.zeros_like(vectors)])
+    rates = np.gradient(vectors, np.asarray(times_s, dtype=np.float64), axis=0)
+    return np.hstack([vectors, horizon_s * rates])
 
 
 def _angles(motion: Motion) -> np.ndarray:

@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Literal
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from engine.errors import ConfigError, InvalidMotionError
 
@@ -29,6 +30,7 @@ Distortion = Literal["mean", "mse"]
 METHODS = ("enhanced-lbg", "lbg", "lbg-split")
 INSERTIONS = ("random", "farthest", "split-worst")
 DISTORTIONS = ("mean", "mse")
+TARGET_UNITS = ("absolute", "spread")
 
 
 @dataclass(frozen=True)
@@ -37,7 +39,10 @@ class QuantizerParams:
 
     ``target_distortion`` (S) and ``improvement_threshold`` (T) are the paper's; ``size`` is
     used by the fixed-size methods; ``max_iterations`` caps one LBG run (the relative
-    improvement rule ends it long before on real data).
+    improvement rule ends it long before on real data). ``target_unit`` says what S is
+    measured in: ``"absolute"`` (the paper's: the state vectors' own units, e.g. degrees) or
+    ``"spread"`` (a fraction of the motion's own spread, the distortion of the one-codeword
+    codebook at the mean of its vectors), which means the same on any feature and skeleton.
     """
 
     method: str = "enhanced-lbg"
@@ -48,9 +53,11 @@ class QuantizerParams:
     size: int = 16
     max_iterations: int = 100
     seed: int = 0
+    target_unit: str = "absolute"
 
     def __post_init__(self) -> None:
         _choice("method", self.method, METHODS)
+        _choice("target_unit", self.target_unit, TARGET_UNITS)
         _choice("insertion", self.insertion, INSERTIONS)
         _choice("distortion", self.distortion, DISTORTIONS)
         if not (np.isfinite(self.target_distortion) and self.target_distortion >= 0):
@@ -115,7 +122,8 @@ def enhanced_lbg(vectors: np.ndarray, params: QuantizerParams | None = None) -> 
     params = params or QuantizerParams()
     data = _check_input(vectors)
     rng = np.random.default_rng(params.seed)
-    distinct = np.unique(data, axis=0)
+    distinct = distinct_rows(data)
+    target = target_distortion(data, params)
     codewords = data[[rng.integers(len(data))]]
     total_iterations = 0
     while True:
@@ -123,13 +131,23 @@ def enhanced_lbg(vectors: np.ndarray, params: QuantizerParams | None = None) -> 
         total_iterations += iterations
         # D is judged against the codewords as they will be stored (float32)
         _, distortion = _assign(data, _as_stored(codewords), params.distortion)
-        if distortion <= params.target_distortion or len(codewords) >= len(distinct):
+        if distortion <= target or len(codewords) >= len(distinct):
             break
         codewords = np.vstack([codewords, _new_codeword(data, codewords, assignment, params, rng)])
-    if distortion > params.target_distortion:
+    if distortion > target:
         # as many codewords as distinct vectors: the distinct vectors themselves are best
         codewords = distinct
     return _finish(data, codewords, params, total_iterations)
+
+
+def target_distortion(vectors: np.ndarray, params: QuantizerParams) -> float:
+    """S in the vectors' units: ``params.target_distortion`` itself, or times the spread of
+    ``vectors`` (their distortion about their mean) when ``params.target_unit`` is "spread"."""
+    if params.target_unit == "absolute":
+        return params.target_distortion
+    data = np.asarray(vectors, dtype=np.float64)
+    _, spread = _assign(data, data.mean(axis=0, keepdims=True), params.distortion)
+    return params.target_distortion * spread
 
 
 def lbg(vectors: np.ndarray, params: QuantizerParams | None = None) -> Codebook:
@@ -138,7 +156,7 @@ def lbg(vectors: np.ndarray, params: QuantizerParams | None = None) -> Codebook:
     params = params or QuantizerParams(method="lbg")
     data = _check_input(vectors)
     rng = np.random.default_rng(params.seed)
-    distinct = np.unique(data, axis=0)
+    distinct = distinct_rows(data)
     size = min(params.size, len(distinct))
     start = distinct[np.sort(rng.choice(len(distinct), size=size, replace=False))]
     codewords, _, _, iterations = _lloyd(data, start, params, rng)
@@ -152,7 +170,7 @@ def lbg_split(vectors: np.ndarray, params: QuantizerParams | None = None) -> Cod
     params = params or QuantizerParams(method="lbg-split")
     data = _check_input(vectors)
     rng = np.random.default_rng(params.seed)
-    distinct_count = len(np.unique(data, axis=0))
+    distinct_count = len(distinct_rows(data))
     codewords, _, _, iterations = _lloyd(data, data.mean(axis=0, keepdims=True), params, rng)
     spread = max(float(data.std(axis=0).mean()), 1e-6)
     while len(codewords) < min(params.size, distinct_count):
@@ -174,8 +192,7 @@ def _check_input(vectors: np.ndarray) -> np.ndarray:
 
 
 def _distances(data: np.ndarray, codewords: np.ndarray) -> np.ndarray:
-    diff = data[:, None, :] - codewords[None, :, :]
-    return np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    return cdist(data, codewords)
 
 
 def _assign(data: np.ndarray, codewords: np.ndarray, kind: str) -> tuple[np.ndarray, float]:
@@ -234,14 +251,25 @@ def _finish(data: np.ndarray, codewords: np.ndarray, params: QuantizerParams, it
     stored = _as_stored(codewords)
     assignment, _ = _assign(data, stored, params.distortion)
     stored = stored[np.unique(assignment)]
-    _, first = np.unique(stored, axis=0, return_index=True)
-    stored = stored[np.sort(first)]
+    stored = stored[np.sort(distinct_rows(stored, first_index=True))]
     assignment, distortion = _assign(data, stored, params.distortion)
     final = stored.astype(np.float32)
     final.setflags(write=False)
     assignment = assignment.astype(np.int32)
     assignment.setflags(write=False)
     return Codebook(final, assignment, distortion, params, iterations)
+
+
+def distinct_rows(data: np.ndarray, first_index: bool = False) -> np.ndarray:
+    """The distinct rows of ``data`` in order of first occurrence, or with ``first_index``
+    their indices. (Hashing the rows: ``np.unique(axis=0)`` is ten times slower on the small
+    arrays of one motion.)"""
+    normal = np.ascontiguousarray(data, dtype=np.float64) + 0.0  # -0.0 becomes 0.0
+    first: dict[bytes, int] = {}
+    for i, row in enumerate(normal):
+        first.setdefault(row.tobytes(), i)
+    index = np.fromiter(first.values(), dtype=np.int64, count=len(first))
+    return index if first_index else np.asarray(data)[index]
 
 
 def _as_stored(codewords: np.ndarray) -> np.ndarray:
