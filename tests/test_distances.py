@@ -6,7 +6,8 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.distance import directed_hausdorff as scipy_directed
 
-from engine.distances import DISTANCES, directed_hausdorff, get_distance, hausdorff, modified_hausdorff
+from engine.distances import (DISTANCES, directed_hausdorff, get_distance, hausdorff, modified_hausdorff, occupancy,
+                              weighted_modified_hausdorff)
 from engine.errors import ConfigError, InvalidMotionError
 
 
@@ -69,3 +70,35 @@ def test_batched_distances_equal_single_pairs_bit_for_bit():
         assert distance.many(query, books).tolist() == single
         assert distance.many(query, books[7:9]).tolist() == single[7:9]
         assert distance.many(query, []).shape == (0,)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["hausdorff", "modified_hausdorff"]))
+def test_a_batch_gives_each_pair_its_own_value_bit_for_bit(seed, name):
+    rng = np.random.default_rng(seed)
+    dim = int(rng.integers(1, 40))
+    query = rng.normal(size=(int(rng.integers(1, 20)), dim)).astype(np.float32)
+    books = [rng.normal(size=(int(rng.integers(1, 20)), dim)).astype(np.float32) for _ in range(int(rng.integers(1, 12)))]
+    books.append(books[0].copy())          # a duplicate codebook
+    distance = get_distance(name)
+    together = distance.many(query, books)
+    alone = np.array([distance(query, b) for b in books])
+    assert np.array_equal(together, alone)
+    assert together[0] == together[-1]
+    # and both agree with the textbook formula to rounding
+    for book, value in zip(books, together):
+        d = np.sqrt(((query[:, None, :].astype(np.float64) - book[None].astype(np.float64)) ** 2).sum(-1))
+        forward, backward = (d.min(1).max(), d.min(0).max()) if name == "hausdorff" else (d.min(1).mean(), d.min(0).mean())
+        assert value == pytest.approx(max(forward, backward), rel=1e-12)
+
+
+def test_weighted_modified_hausdorff_weights_codewords_by_their_keyframes():
+    a = np.array([[0.0, 0.0], [10.0, 0.0]])
+    b = np.array([[0.0, 0.0]])
+    # a's far codeword stands for one keyframe of ten: it counts a tenth
+    wa = occupancy(np.array([0] * 9 + [1]), 2)
+    assert np.allclose(wa, [0.9, 0.1])
+    assert weighted_modified_hausdorff(a, b, wa, np.ones(1)) == pytest.approx(1.0)
+    assert weighted_modified_hausdorff(a, b, np.full(2, 0.5), np.ones(1)) == pytest.approx(modified_hausdorff(a, b))
+    with pytest.raises(InvalidMotionError, match="weights"):
+        weighted_modified_hausdorff(a, b, np.ones(3), np.ones(1))
