@@ -56,7 +56,9 @@ PLOT_HINT = "plots need matplotlib: pip install 'biped-retrieval[plot]' (or pip 
 
 
 def plot_latency_bars(rows: list[dict], path: Path, title: str) -> Path | None:
-    """Bar chart of top-k and threshold latency (median, with p95 marks) per back-end."""
+    """Bar chart of top-k and threshold latency per back-end: the bar is the median, the
+    whisker reaches the 95th percentile; approximate back-ends are marked in their label, and
+    the medians are written on the bars, so the picture reads without the JSON."""
     if not plot_available():
         return None
     import matplotlib
@@ -64,19 +66,30 @@ def plot_latency_bars(rows: list[dict], path: Path, title: str) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = [r["backend"] for r in rows]
+    names = [r["backend"] + ("" if r.get("exact", True) else "\n(approximate)") for r in rows]
     fig, ax = plt.subplots(figsize=(max(5, 1.4 * len(names) + 2), 4))
     width = 0.38
-    for offset, (kind, label) in enumerate((("topk", "top-k"), ("radius", "threshold"))):
+    top = max([r[f"{kind}_ms_p95"] for r in rows for kind in ("topk", "radius")] or [1.0])
+    for offset, (kind, label, colour) in enumerate((("topk", "top-k query", "tab:blue"),
+                                                    ("radius", "threshold query", "tab:orange"))):
         xs = [i + (offset - 0.5) * width for i in range(len(names))]
         p50 = [r[f"{kind}_ms_p50"] for r in rows]
         p95 = [r[f"{kind}_ms_p95"] for r in rows]
-        ax.bar(xs, p50, width, label=f"{label} median")
-        ax.scatter(xs, p95, marker="_", s=200, color="black" if offset else "dimgray", zorder=3, label=f"{label} p95")
+        ax.bar(xs, p50, width, color=colour, label=f"{label}: median")
+        ax.vlines(xs, p50, p95, color="black", linewidth=1, zorder=3)
+        ax.scatter(xs, p95, marker="_", s=120, color="black", zorder=3,
+                   label="95th percentile" if offset else None)
+        for x, value in zip(xs, p50):
+            ax.text(x, value + 0.01 * top, f"{value:.2f}", ha="center", va="bottom", fontsize=7, zorder=4,
+                    bbox={"facecolor": "white", "edgecolor": "none", "pad": 0.6, "alpha": 0.85})
     ax.set_xticks(range(len(names)), names)
+    ax.set_xlabel("search back-end")
     ax.set_ylabel("latency per query (ms)")
+    ax.set_ylim(0, top * 1.12)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.set_axisbelow(True)
     ax.set_title(title)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left")
     fig.savefig(path, bbox_inches="tight", dpi=144)
     plt.close(fig)
     return path

@@ -51,6 +51,11 @@ class BackendUnavailableError(MotionError, ImportError):
     """A registered back-end whose library cannot be imported."""
 
 
+class MissingDependencyError(MotionError, ImportError):
+    """An optional library a command needs (matplotlib for pictures) is not installed; the
+    message says how to install it."""
+
+
 class IndexFileError(MotionError):
     """An index file that is missing, corrupt, stale or from another database."""
 
