@@ -3,20 +3,26 @@
 Every file of the folder (``.bvh`` and ``.txt``; the format is told by content) is read,
 labelled by ``--label-pattern`` (first group, searched in the file name) and grouped by
 ``--group-pattern`` (e.g. the performer's style), cut into keyframes and turned into state
-vectors of each feature kind asked for. Then every motion queries all the others, by
+vectors. Then every motion queries all the others, by
 
-* the paper's codebook method, through a real (in-memory SQLite) :class:`MotionDatabase`:
-  quantize the query, search the stored codebooks, one row per codebook distance;
+* codebook *variants*: a feature, keyframe rule, quantizer and distance (a preset, or the
+  flags, or with ``--levers`` the motion-capture preset with one lever changed at a time),
+  through a real (in-memory SQLite) :class:`MotionDatabase`: quantize the query, search the
+  stored codebooks exactly; optionally re-rank the first candidates by DTW over the
+  codeword sequences; the occupancy-weighted distance (no index path) by an exact scan;
 * DTW on the keyframe sequences (:mod:`bench.baselines`, dtaidistance's C kernel);
 * the mean pose (mean and std of the state vectors, Euclidean).
 
 Metrics over the queries whose label has at least one other member: P@1, P@5, P@10 and mAP
-(relevant = same label), and cross-group mAP: the query's own group is removed from the
-ranking and relevant = same label in another group (a near-duplicate take of the same style
-cannot help). Latency per query is the median: for codebooks quantizing the query plus a
-top-10 search; for DTW and the mean pose, computing the query's distances to all others
-(which a top-10 needs). A folder named ``synthetic:N`` renders N synthetic clips to BVH at
-30 fps first (docs/real-files.md) and labels them by kind.
+(relevant = same label); cross-group mAP (the query's own group removed from the ranking,
+relevant = same label in another group: a near-duplicate take of the same style cannot
+help), also on each half of the groups (a seeded split, so that a choice made on one half
+can be confirmed on the other); precision and recall at the calibrated threshold (the
+distance under which the closest ``--radius-quantile`` of all pairs fall, each method its
+own). Latency per query is the median: for codebooks quantizing the query plus a top-10
+search (plus the re-ranking); for DTW and the mean pose, the query's distances to all others
+(which a top-10 needs); ``time / DTW`` divides by the DTW row's median measured in the same
+run. BLAS runs on ``--threads`` threads (default 1: one query, one thread).
 """
 
 from __future__ import annotations
@@ -33,22 +39,39 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.baselines import BASELINES, dtw_unavailable
+from bench.baselines import BASELINES, DTWBaseline, dtw_unavailable
 from bench.metrics import average_precision, percentile_ms, precision_at
 from bench.report import format_table, write_results
 from engine import progress
 from engine.config import Settings, load_settings
 from engine.database import MotionDatabase
+from engine.distances import DISTANCES, occupancy, weighted_modified_hausdorff
 from engine.errors import ConfigError, MotionError
 from engine.features import EXPMAP_REFERENCES, FEATURE_KINDS, FeatureSpec, state_vectors
 from engine.ingest import MOTION_SUFFIXES, compile_pattern, failure_line, motion_from_clip, read_motion_file
 from engine.keyframes import KEYFRAME_RULES
 from engine.motion import Motion
+from engine.presets import PRESETS
+from engine.quantize import TARGET_UNITS
 
 log = logging.getLogger(__name__)
 
-SYNTHETIC_PREFIX = "synthetic:"
-SYNTHETIC_LABEL_PATTERN = r"synthetic_([^_]+)_"
+WEIGHTED = "weighted_modified_hausdorff"
+CODEBOOK_DISTANCES = (*sorted(DISTANCES), WEIGHTED)
+SCALINGS = ("none", "standardize")
+HALF_SPLIT_SEED = 2026
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One codebook method: settings (feature, keyframes, quantizer), a distance, the
+    per-column scaling, and how many first candidates to re-rank by codeword-sequence DTW."""
+
+    name: str
+    settings: Settings
+    distance: str
+    scaling: str = "none"
+    rerank: int = 0
 
 
 @dataclass
@@ -56,14 +79,18 @@ class AccuracyConfig:
     """What ``bench accuracy`` runs."""
 
     data: str
-    label_pattern: str
+    label_pattern: str | None
     group_pattern: str | None = None
-    features: list[str] = field(default_factory=lambda: ["angles"])
-    distances: list[str] = field(default_factory=lambda: ["hausdorff", "modified_hausdorff"])
+    variants: list[Variant] = field(default_factory=list)
     baselines: list[str] = field(default_factory=lambda: list(BASELINES))
-    settings: Settings = field(default_factory=Settings)
+    baseline_features: list[FeatureSpec] = field(default_factory=list)
     out: Path | None = None
-    expmap_reference: str | None = None
+    radius_quantile: float = 0.05
+    threads: int = 1
+
+
+SYNTHETIC_PREFIX = "synthetic:"
+SYNTHETIC_LABEL_PATTERN = r"synthetic_([^_]+)_"
 
 
 @dataclass
@@ -169,45 +196,78 @@ def load_items(folder: Path, label_pattern: re.Pattern, group_pattern: re.Patter
 
 # -- metrics -----------------------------------------------------------------------------------
 
-class _Scores:
-    def __init__(self) -> None:
-        self.p1: list[float] = []
-        self.p5: list[float] = []
-        self.p10: list[float] = []
-        self.ap: list[float] = []
-        self.cross_ap: list[float] = []
-        self.latency_s: list[float] = []
+@dataclass
+class MethodResult:
+    """What one method produced: every query's ranking of the others (nearest first), the
+    full distance matrix (for the calibrated threshold) and per-query latencies."""
 
-    def add(self, order: np.ndarray, query: int, labels: np.ndarray, groups: np.ndarray, has_groups: bool) -> None:
-        """``order``: the other motions' indices, nearest first."""
-        relevant = labels[order] == labels[query]
-        total = int(relevant.sum())
-        if total == 0:
-            return
-        self.p1.append(precision_at(relevant, 1))
-        self.p5.append(precision_at(relevant, 5))
-        self.p10.append(precision_at(relevant, 10))
-        self.ap.append(average_precision(relevant, total))
-        if has_groups:
-            keep = groups[order] != groups[query]
-            cross = relevant[keep]
-            if cross.sum():
-                self.cross_ap.append(average_precision(cross, int(cross.sum())))
-
-    def row(self) -> dict:
-        mean = lambda values: float(np.mean(values)) if values else float("nan")  # noqa: E731
-        return {"p_at_1": mean(self.p1), "p_at_5": mean(self.p5), "p_at_10": mean(self.p10), "map": mean(self.ap),
-                "cross_group_map": mean(self.cross_ap), "queries": len(self.ap), "cross_group_queries": len(self.cross_ap),
-                "latency_ms_p50": percentile_ms(self.latency_s, 50), "latency_ms_p95": percentile_ms(self.latency_s, 95)}
+    orders: list[np.ndarray]
+    distances: np.ndarray
+    latency_s: list[float]
 
 
-def _ranking(distances: np.ndarray, query: int) -> np.ndarray:
+def ranking(distances: np.ndarray, query: int) -> np.ndarray:
     """Indices of all motions but ``query``, by (distance, index)."""
     others = np.delete(np.arange(len(distances)), query)
     return others[np.lexsort((others, distances[others]))]
 
 
-# -- the run -------------------------------------------------------------------------------------
+def half_masks(groups: np.ndarray, seed: int = HALF_SPLIT_SEED) -> tuple[np.ndarray, np.ndarray]:
+    """Two halves of the motions by group: the sorted group names shuffled with ``seed``,
+    the first half of them in A. Empty masks without groups."""
+    names = sorted(set(groups.tolist()))
+    if len(names) < 2:
+        empty = np.zeros(len(groups), dtype=bool)
+        return empty, empty
+    np.random.default_rng(seed).shuffle(names)
+    first = np.isin(groups, names[: len(names) // 2])
+    return first, ~first
+
+
+def retrieval_scores(result: MethodResult, labels: np.ndarray, groups: np.ndarray | None,
+                     quantile: float) -> dict:
+    """P@1/5/10, mAP, cross-group mAP (all, half A, half B), and precision/recall at the
+    calibrated threshold, over the queries whose label has another member."""
+    n = len(labels)
+    p1, p5, p10, ap, cross, calibrated_p, calibrated_r, hits = [], [], [], [], [], [], [], []
+    halves = half_masks(groups) if groups is not None else None
+    cross_half = ([], [])
+    pairs = result.distances[~np.eye(n, dtype=bool)]
+    radius = float(np.quantile(pairs, quantile, method="inverted_cdf")) if len(pairs) else float("nan")
+    for query, order in enumerate(result.orders):
+        relevant = labels[order] == labels[query]
+        total = int(relevant.sum())
+        if total == 0:
+            continue
+        p1.append(precision_at(relevant, 1))
+        p5.append(precision_at(relevant, 5))
+        p10.append(precision_at(relevant, 10))
+        ap.append(average_precision(relevant, total))
+        retrieved = result.distances[query, order] <= radius
+        hits.append(int(retrieved.sum()))
+        calibrated_r.append(float((relevant & retrieved).sum() / total))
+        if retrieved.any():
+            calibrated_p.append(float((relevant & retrieved).sum() / retrieved.sum()))
+        if groups is None:
+            continue
+        other_group = groups[order] != groups[query]
+        if relevant[other_group].any():
+            cross.append(average_precision(relevant[other_group], int(relevant[other_group].sum())))
+        for half, found in zip(halves, cross_half):
+            if half[query]:
+                keep = other_group & half[order]
+                if relevant[keep].any():
+                    found.append(average_precision(relevant[keep], int(relevant[keep].sum())))
+    mean = lambda values: float(np.mean(values)) if values else float("nan")  # noqa: E731
+    return {"p_at_1": mean(p1), "p_at_5": mean(p5), "p_at_10": mean(p10), "map": mean(ap),
+            "cross_group_map": mean(cross), "cross_group_map_half_a": mean(cross_half[0]),
+            "cross_group_map_half_b": mean(cross_half[1]), "queries": len(ap), "cross_group_queries": len(cross),
+            "calibrated_radius": radius, "hits_at_calibrated": mean(hits),
+            "precision_at_calibrated": mean(calibrated_p), "recall_at_calibrated": mean(calibrated_r),
+            "latency_ms_p50": percentile_ms(result.latency_s, 50), "latency_ms_p95": percentile_ms(result.latency_s, 95)}
+
+
+# -- the methods -----------------------------------------------------------------------------
 
 def _motions(items: list[_Item], settings: Settings) -> list[Motion]:
     return [motion_from_clip(item.clip, keyframes=settings.keyframes, feature=settings.feature,
@@ -216,61 +276,93 @@ def _motions(items: list[_Item], settings: Settings) -> list[Motion]:
             for item in items]
 
 
-def _run_codebooks(motions: list[Motion], settings: Settings, distances: list[str], labels, groups, has_groups):
-    rows = []
+def standardized(feature: FeatureSpec, motions: list[Motion]) -> FeatureSpec:
+    """``feature`` with column weights that give every state-vector column unit spread over
+    all keyframes of ``motions`` (a constant column keeps weight 1)."""
+    vectors = np.concatenate([state_vectors(m, feature) for m in motions])
+    spread = vectors.std(axis=0)
+    weights = np.where(spread > 0, 1.0 / np.where(spread > 0, spread, 1.0), 1.0)
+    return FeatureSpec(feature.kind, {**feature.params, "column_weights": [float(w) for w in weights]})
+
+
+def _sequence_dtw():
+    from dtaidistance import dtw_ndim
+
+    return dtw_ndim.distance_fast
+
+
+def run_codebook_variant(variant: Variant, motions: list[Motion]) -> tuple[MethodResult, dict]:
+    """Every motion queries the others by ``variant``; returns the result and a summary of
+    the codebooks (sizes, build time, the feature the database used)."""
+    settings = variant.settings
+    if variant.scaling == "standardize":
+        settings = replace(settings, feature=standardized(settings.feature, motions))
+    distance = "modified_hausdorff" if variant.distance == WEIGHTED else variant.distance
+    settings = replace(settings, distance=distance)
+    n = len(motions)
+    distances = np.full((n, n), np.inf)
+    np.fill_diagonal(distances, 0.0)
+    orders, latency = [], []
     started = time.perf_counter()
     db = MotionDatabase.open(":memory:", settings)
     try:
         ids = db.add_many(motions)
         build_s = time.perf_counter() - started
-        feature = db.feature()  # with a fitted expmap reference, the one the database fitted
-        stored = {row.id: row for row in db.list()}
-        codewords = np.array([stored[i].n_codewords for i in ids], dtype=np.float64)
         position = {motion_id: k for k, motion_id in enumerate(ids)}
-        views = {name: db if name == settings.distance else MotionDatabase(db.store, replace(settings, distance=name))
-                 for name in distances}
-        scores = {name: _Scores() for name in distances}
-        others = len(ids) - 1
-        with progress.progress(len(ids), f"{settings.feature.kind}: codebooks") as bar:
+        books = [db.codebook(m) for m in motions]
+        weights = [occupancy(b.assignment, b.size) for b in books]
+        sequences = [np.ascontiguousarray(b.codewords[b.assignment], dtype=np.float64) for b in books]
+        dtw = _sequence_dtw() if variant.rerank else None
+        with progress.progress(n, variant.name) as bar:
             for k, (motion_id, motion) in enumerate(zip(ids, motions)):
                 exclude = frozenset({motion_id})
                 begin = time.perf_counter()
                 book = db.codebook(motion)
-                quantize_s = time.perf_counter() - begin
-                for name, view in views.items():
-                    begin = time.perf_counter()
-                    view.search_codebook(book.codewords, k=10, exclude=exclude)
-                    scores[name].latency_s.append(quantize_s + time.perf_counter() - begin)
-                    ranked = view.search_codebook(book.codewords, k=others, exclude=exclude) if others else []
-                    order = np.array([position[m.motion_id] for m in ranked], dtype=np.int64)
-                    scores[name].add(order, k, labels, groups, has_groups)
+                if variant.distance == WEIGHTED:
+                    row = np.array([weighted_modified_hausdorff(book.codewords, books[j].codewords,
+                                                                weights[k], weights[j]) if j != k else np.inf
+                                    for j in range(n)])
+                    latency.append(time.perf_counter() - begin)
+                    distances[k, np.arange(n) != k] = row[np.arange(n) != k]
+                    orders.append(ranking(distances[k], k))
+                    bar.update(1)
+                    continue
+                first = db.search_codebook(book.codewords, k=max(10, variant.rerank), exclude=exclude)
+                if variant.rerank:
+                    head = [position[m.motion_id] for m in first[: variant.rerank]]
+                    order_dtw = [dtw(sequences[k], sequences[j]) for j in head]
+                latency.append(time.perf_counter() - begin)
+                ranked = db.search_codebook(book.codewords, k=n - 1, exclude=exclude) if n > 1 else []
+                order = np.array([position[m.motion_id] for m in ranked], dtype=np.int64)
+                distances[k, order] = [m.distance for m in ranked]
+                if variant.rerank:
+                    head = order[: variant.rerank]
+                    rank_of = np.lexsort((np.arange(len(head)), order_dtw))
+                    order = np.concatenate([head[rank_of], order[variant.rerank:]])
+                orders.append(order)
                 bar.update(1)
-        quantizer = settings.quantizer.to_dict()
-        for name in distances:
-            rows.append({"method": f"codebook {settings.quantizer.method} + {name}", "kind": "codebook",
-                         **scores[name].row(), "codewords_mean": float(codewords.mean()),
-                         "codewords_min": int(codewords.min()), "codewords_max": int(codewords.max()),
-                         "build_s": build_s, "quantizer": json.dumps(quantizer, sort_keys=True), "distance": name})
+        sizes = np.array([row.n_codewords for row in db.list()], dtype=np.float64)
+        summary = {"codewords_mean": float(sizes.mean()), "codewords_min": int(sizes.min()),
+                   "codewords_max": int(sizes.max()), "build_s": build_s, "feature": db.feature().to_dict(),
+                   "quantizer": settings.quantizer.to_dict()}
     finally:
         db.close()
-    return rows, feature
+    return MethodResult(orders, distances, latency), summary
 
 
-def _run_baseline(name: str, sequences: list[np.ndarray], labels, groups, has_groups) -> dict:
-    cls = BASELINES[name]
-    started = time.perf_counter()
-    method = cls(sequences)
-    build_s = time.perf_counter() - started
-    scores = _Scores()
-    with progress.progress(len(sequences), name) as bar:
+def run_baseline(name: str, sequences: list[np.ndarray], label: str) -> MethodResult:
+    """Every sequence queries the others by baseline ``name``."""
+    method = BASELINES[name](sequences)
+    n = len(sequences)
+    distances = np.zeros((n, n))
+    latency = []
+    with progress.progress(n, label) as bar:
         for k, query in enumerate(sequences):
             begin = time.perf_counter()
-            distances = method.distances(query)
-            scores.latency_s.append(time.perf_counter() - begin)
-            scores.add(_ranking(distances, k), k, labels, groups, has_groups)
+            distances[k] = method.distances(query)
+            latency.append(time.perf_counter() - begin)
             bar.update(1)
-    return {"method": cls.description, "kind": name, **scores.row(), "codewords_mean": None, "codewords_min": None,
-            "codewords_max": None, "build_s": build_s, "quantizer": "", "distance": ""}
+    return MethodResult([ranking(distances[k], k) for k in range(n)], distances, latency)
 
 
 def versions() -> dict[str, str]:
@@ -283,8 +375,23 @@ def versions() -> dict[str, str]:
     return found
 
 
+def feature_label(spec: FeatureSpec) -> str:
+    """A short name of a feature spec for tables, e.g. ``positions+v0.5``."""
+    params = spec.params
+    text = spec.kind
+    if params.get("velocity_horizon_s"):
+        text += f"+v{params['velocity_horizon_s']:g}"
+    if params.get("column_weights"):
+        text += "+scaled"
+    if spec.kind == "expmap" and params.get("reference") != "identity":
+        text += "+ref"
+    return text
+
+
 def run_accuracy(config: AccuracyConfig) -> dict:
-    """Run the benchmark; returns the JSON-ready document (rows: one per method and feature)."""
+    """Run the benchmark; returns the JSON-ready document (one row per method)."""
+    from threadpoolctl import threadpool_limits
+
     started = time.perf_counter()
     folder, dataset = _data_folder(config)
     label_pattern = config.label_pattern
@@ -301,36 +408,58 @@ def run_accuracy(config: AccuracyConfig) -> dict:
         raise ConfigError(f"{folder}: {len(items)} usable motion file(s); leave-one-out needs at least 2")
     read_s = time.perf_counter() - started
     labels = np.array([item.label for item in items])
-    groups = np.array([item.group for item in items])
-    has_groups = groups_re is not None
+    groups = np.array([item.group for item in items]) if groups_re is not None else None
     unavailable = {name: reason for name in config.baselines
                    for reason in [dtw_unavailable() if name == "dtw" else None] if reason}
-    rows, per_feature = [], {}
-    for kind in config.features:
-        feature_started = time.perf_counter()
-        params = dict(config.settings.feature.params) if kind == config.settings.feature.kind else {}
-        if kind == "expmap" and config.expmap_reference:
-            params["reference"] = config.expmap_reference
-        settings = replace(config.settings, feature=FeatureSpec(kind, params))
-        motions = _motions(items, settings)
-        feature_rows, feature = _run_codebooks(motions, settings, config.distances, labels, groups, has_groups)
-        sequences = [state_vectors(m, feature) for m in motions]
-        for name in config.baselines:
-            if name not in unavailable:
-                feature_rows.append(_run_baseline(name, sequences, labels, groups, has_groups))
-        keyframes = np.array([m.n_keyframes for m in motions])
-        for row in feature_rows:
-            row["feature"] = kind
-        rows += feature_rows
-        per_feature[kind] = {"feature": feature.to_dict(), "dimension": int(sequences[0].shape[1]),
-                             "keyframes_mean": float(keyframes.mean()), "keyframes_min": int(keyframes.min()),
-                             "keyframes_max": int(keyframes.max()), "seconds": time.perf_counter() - feature_started}
+    motions_by_keyframes: dict = {}
+
+    def motions_for(settings: Settings) -> list[Motion]:
+        key = json.dumps([settings.keyframes.to_dict(), settings.feature.kind])
+        if key not in motions_by_keyframes:
+            motions_by_keyframes[key] = _motions(items, settings)
+        return motions_by_keyframes[key]
+
+    rows = []
+    with threadpool_limits(limits=config.threads):
+        for variant in config.variants:
+            result, summary = run_codebook_variant(variant, motions_for(variant.settings))
+            rows.append({"method": variant.name, "kind": "codebook", "feature": feature_label(FeatureSpec.from_dict(summary["feature"])),
+                         "preset": variant.settings.preset, "distance": variant.distance, "scaling": variant.scaling,
+                         "rerank": variant.rerank, "keyframe_step_s": variant.settings.keyframes.step_s,
+                         **retrieval_scores(result, labels, groups, config.radius_quantile),
+                         **{k: v for k, v in summary.items() if k not in ("feature", "quantizer")},
+                         "quantizer": json.dumps(summary["quantizer"], sort_keys=True)})
+        base = config.variants[0].settings if config.variants else Settings()
+        for feature in config.baseline_features:
+            settings = replace(base, feature=feature)
+            motions = motions_for(settings)
+            sequences = [state_vectors(m, feature) for m in motions]
+            for name in config.baselines:
+                if name in unavailable:
+                    continue
+                result = run_baseline(name, sequences, f"{name} {feature_label(feature)}")
+                rows.append({"method": f"{BASELINES[name].description} [{feature_label(feature)}]", "kind": name,
+                             "feature": feature_label(feature), "preset": "", "distance": "", "scaling": "none",
+                             "rerank": 0, "keyframe_step_s": settings.keyframes.step_s,
+                             **retrieval_scores(result, labels, groups, config.radius_quantile),
+                             "codewords_mean": None, "codewords_min": None, "codewords_max": None,
+                             "build_s": None, "quantizer": ""})
+    dtw_rows = [r for r in rows if r["kind"] == "dtw"]
+    reference = dtw_rows[0]["latency_ms_p50"] if dtw_rows else float("nan")
+    for row in rows:
+        row["time_vs_dtw"] = row["latency_ms_p50"] / reference if dtw_rows else float("nan")
+        if dtw_rows:
+            row["cross_group_map_vs_dtw"] = row["cross_group_map"] - dtw_rows[0]["cross_group_map"]
+    keyframes = np.array([m.n_keyframes for m in next(iter(motions_by_keyframes.values()))])
+    halves = half_masks(groups) if groups is not None else None
     return {
         "dataset": dataset, "folder": str(folder), "motions": len(items), "labels": dict(Counter(labels.tolist())),
-        "groups": dict(Counter(groups.tolist())) if has_groups else {}, "label_pattern": label_pattern,
-        "group_pattern": config.group_pattern, "keyframes": config.settings.keyframes.to_dict(),
-        "quantizer": config.settings.quantizer.to_dict(), "backend": config.settings.backend,
-        "features": per_feature, "skipped": skipped,
+        "groups": dict(Counter(groups.tolist())) if groups is not None else {}, "label_pattern": label_pattern,
+        "group_pattern": config.group_pattern,
+        "group_halves": ({"seed": HALF_SPLIT_SEED, "a": sorted(set(groups[halves[0]].tolist())),
+                          "b": sorted(set(groups[halves[1]].tolist()))} if groups is not None else None),
+        "keyframes_mean": float(keyframes.mean()), "radius_quantile": config.radius_quantile,
+        "threads": config.threads, "skipped": skipped,
         "skipped_methods": [{"method": n, "reason": r} for n, r in unavailable.items()],
         "versions": versions(), "read_s": read_s, "total_s": time.perf_counter() - started, "rows": rows,
     }
@@ -339,9 +468,11 @@ def run_accuracy(config: AccuracyConfig) -> dict:
 # -- command line ----------------------------------------------------------------------------
 
 ACCURACY_COLUMNS = [
-    ("method", "method", ""), ("p_at_1", "P@1", ".3f"), ("p_at_5", "P@5", ".3f"), ("p_at_10", "P@10", ".3f"),
-    ("map", "mAP", ".3f"), ("cross_group_map", "cross-group mAP", ".3f"),
-    ("latency_ms_p50", "ms/query p50", ".2f"), ("codewords_mean", "codewords/motion", ".1f"),
+    ("method", "method", ""), ("feature", "feature", ""), ("p_at_1", "P@1", ".3f"), ("p_at_5", "P@5", ".3f"),
+    ("map", "mAP", ".3f"), ("cross_group_map", "cross mAP", ".3f"), ("cross_group_map_half_a", "half A", ".3f"),
+    ("cross_group_map_half_b", "half B", ".3f"), ("hits_at_calibrated", "hits@cal", ".1f"),
+    ("precision_at_calibrated", "P@cal", ".3f"), ("recall_at_calibrated", "R@cal", ".3f"),
+    ("latency_ms_p50", "ms/query", ".2f"), ("time_vs_dtw", "time/DTW", ".3f"), ("codewords_mean", "codewords", ".1f"),
 ]
 
 
@@ -353,8 +484,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="label = first group of REGEX in the file name, e.g. 'dataset-1_([^_]+)_'")
     parser.add_argument("--group-pattern", metavar="REGEX",
                         help="group (e.g. style) = first group of REGEX; enables cross-group mAP")
+    parser.add_argument("--preset", metavar="NAMES",
+                        help=f"comma-separated presets to measure, each a row ({', '.join(PRESETS)})")
+    parser.add_argument("--levers", action="store_true",
+                        help="the mocap preset, then each lever changed alone, then the paper preset")
     parser.add_argument("--feature", default=None,
                         help=f"feature kind(s), comma-separated: {', '.join(FEATURE_KINDS)} (default from config: angles)")
+    parser.add_argument("--velocity", type=float, metavar="SECONDS",
+                        help="append velocities times this horizon to the state vectors (0: none)")
+    parser.add_argument("--scaling", choices=SCALINGS, help="per-column scaling of the state vectors (default none)")
     parser.add_argument("--expmap-reference", choices=EXPMAP_REFERENCES,
                         help="reference pose of expmap: identity (default) or first-motion (fitted on the first file)")
     parser.add_argument("--step", type=float, metavar="SECONDS", help="seconds between keyframes")
@@ -362,9 +500,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quantizer", metavar="METHOD", help="enhanced-lbg (default), lbg, lbg-split")
     parser.add_argument("--size", type=int, help="codebook size of lbg / lbg-split")
     parser.add_argument("--target-distortion", type=float, metavar="S", help="S of enhanced LBG (paper: 4)")
-    parser.add_argument("--distance", help="codebook distance(s), comma-separated (default hausdorff,modified_hausdorff)")
+    parser.add_argument("--target-unit", choices=TARGET_UNITS, help="S in the features' units (absolute) or a share of the spread")
+    parser.add_argument("--distance", help=f"codebook distance(s), comma-separated: {', '.join(CODEBOOK_DISTANCES)}"
+                                           " (default hausdorff,modified_hausdorff)")
+    parser.add_argument("--rerank", type=int, default=0, metavar="N",
+                        help="re-rank the first N hits by DTW over the codeword sequences (default 0: off)")
     parser.add_argument("--baselines", default=",".join(BASELINES),
                         help=f"comma-separated, or 'none' (default {','.join(BASELINES)})")
+    parser.add_argument("--radius-quantile", type=float, metavar="Q",
+                        help="calibrated threshold: the distance under which this share of pairs falls (default 0.05)")
+    parser.add_argument("--threads", type=int, default=1, help="BLAS threads (default 1)")
     parser.add_argument("--config", metavar="FILE", help="TOML settings (quantizer, features, keyframes, back-end)")
     parser.add_argument("--out", type=Path, help="results folder (default results/accuracy-DIRNAME)")
     parser.add_argument("--json", action="store_true", help="print only the JSON document")
@@ -380,24 +525,119 @@ def _split(text: str | None, valid, what: str) -> list[str] | None:
     return names
 
 
+def _with_flags(settings: Settings, args: argparse.Namespace) -> Settings:
+    """``settings`` with the lever flags given on the command line applied."""
+    quantizer = {k: v for k, v in (("method", args.quantizer), ("size", args.size),
+                                   ("target_distortion", args.target_distortion),
+                                   ("target_unit", args.target_unit)) if v is not None}
+    if quantizer:
+        settings = replace(settings, quantizer=replace(settings.quantizer, **quantizer))
+    keyframes = {k: v for k, v in (("step_s", args.step), ("rule", args.keyframes)) if v is not None}
+    if keyframes:
+        settings = replace(settings, keyframes=replace(settings.keyframes, **keyframes))
+    params = {}
+    if args.velocity is not None:
+        params["velocity_horizon_s"] = args.velocity
+    if args.expmap_reference and settings.feature.kind == "expmap":
+        params["reference"] = args.expmap_reference
+    if params:
+        settings = replace(settings, feature=FeatureSpec(settings.feature.kind, {**settings.feature.params, **params}))
+    return settings
+
+
+def _with_kind(settings: Settings, kind: str, args: argparse.Namespace) -> Settings:
+    """``settings`` in feature kind ``kind``, keeping the parameters every kind takes."""
+    if kind == settings.feature.kind:
+        return settings
+    common = {k: v for k, v in settings.feature.params.items() if k == "velocity_horizon_s"}
+    if kind == "expmap" and args.expmap_reference:
+        common["reference"] = args.expmap_reference
+    return replace(settings, feature=FeatureSpec(kind, common))
+
+
+def lever_variants(mocap: Settings, paper: Settings) -> list[Variant]:
+    """The motion-capture preset, then one lever changed at a time, then the paper preset."""
+    def feature(**params) -> FeatureSpec:
+        return FeatureSpec(mocap.feature.kind, {**mocap.feature.params, **params})
+
+    def quantizer(**changes) -> Settings:
+        return replace(mocap, quantizer=replace(mocap.quantizer, **changes))
+
+    keep = {"velocity_horizon_s": mocap.feature.params["velocity_horizon_s"]}
+    return [
+        Variant("mocap preset", mocap, mocap.distance),
+        Variant("feature angles", replace(mocap, feature=FeatureSpec("angles", keep)), mocap.distance),
+        Variant("feature expmap", replace(mocap, feature=FeatureSpec("expmap", keep)), mocap.distance),
+        Variant("velocities off", replace(mocap, feature=feature(velocity_horizon_s=0.0)), mocap.distance),
+        Variant("velocity horizon 0.25 s", replace(mocap, feature=feature(velocity_horizon_s=0.25)), mocap.distance),
+        Variant("velocity horizon 1 s", replace(mocap, feature=feature(velocity_horizon_s=1.0)), mocap.distance),
+        Variant("keyframe step 1/12 s", replace(mocap, keyframes=replace(mocap.keyframes, step_s=1 / 12)), mocap.distance),
+        Variant("keyframe step 1/3 s", replace(mocap, keyframes=replace(mocap.keyframes, step_s=1 / 3)), mocap.distance),
+        Variant("scaling standardize", mocap, mocap.distance, scaling="standardize"),
+        Variant("quantizer lbg 8", quantizer(size=8), mocap.distance),
+        Variant("quantizer lbg 32", quantizer(size=32), mocap.distance),
+        Variant("quantizer enhanced-lbg S=0.25 spread",
+                quantizer(method="enhanced-lbg", target_distortion=0.25, target_unit="spread"), mocap.distance),
+        Variant("quantizer enhanced-lbg S=4 absolute", quantizer(method="enhanced-lbg", target_distortion=4.0,
+                                                                 target_unit="absolute"), mocap.distance),
+        Variant("distance hausdorff", mocap, "hausdorff"),
+        Variant("distance weighted modified hausdorff", mocap, WEIGHTED),
+        Variant("re-rank top 20 by sequence DTW", mocap, mocap.distance, rerank=20),
+        Variant("paper preset", paper, paper.distance),
+    ]
+
+
+def variants_from_args(args: argparse.Namespace) -> tuple[list[Variant], list[FeatureSpec]]:
+    """The codebook variants and the baselines' features that the flags ask for."""
+    distances = _split(args.distance, CODEBOOK_DISTANCES, "distance")
+    if args.rerank < 0:
+        raise ConfigError(f"--rerank must be >= 0, got {args.rerank}")
+    if args.levers:
+        mocap = _with_flags(load_settings(args.config, preset="mocap"), args)
+        paper = load_settings(None, preset="paper", env={})
+        return lever_variants(mocap, paper), [FeatureSpec("positions"), mocap.feature]
+    scaling = args.scaling or "none"
+    if args.preset:
+        variants = []
+        for name in _split(args.preset, list(PRESETS), "preset"):
+            settings = _with_flags(load_settings(args.config, preset=name), args)
+            for distance in distances or [settings.distance]:
+                variants.append(Variant(f"{name} preset" + (f", {distance}" if distances else ""), settings, distance,
+                                        scaling, args.rerank))
+    else:
+        base = _with_flags(load_settings(args.config), args)
+        kinds = _split(args.feature, FEATURE_KINDS, "feature kind") or [base.feature.kind]
+        variants = [Variant(f"{base.quantizer.method} + {distance}", _with_kind(base, kind, args), distance, scaling,
+                            args.rerank)
+                    for kind in kinds for distance in distances or ["hausdorff", "modified_hausdorff"]]
+    # the baselines on each variant's feature, and on it without velocities (their own form)
+    features: list[FeatureSpec] = []
+    for variant in variants:
+        spec = variant.settings.feature
+        plain = FeatureSpec(spec.kind, {**spec.params, "velocity_horizon_s": 0.0})
+        for candidate in (plain, spec):
+            if candidate.resolved and candidate not in features:
+                features.append(candidate)
+    return variants, features
+
+
 def command(args: argparse.Namespace) -> int:
     """Run ``bench accuracy`` from parsed flags; returns the exit code."""
-    from engine.distances import DISTANCES
-
-    settings = load_settings(args.config, method=args.quantizer, size=args.size,
-                             target_distortion=args.target_distortion)
-    if args.step is not None or args.keyframes is not None:
-        settings = replace(settings, keyframes=replace(
-            settings.keyframes, **({"step_s": args.step} if args.step is not None else {}),
-            **({"rule": args.keyframes} if args.keyframes else {})))
-    features = _split(args.feature, FEATURE_KINDS, "feature kind") or [settings.feature.kind]
-    distances = _split(args.distance, sorted(DISTANCES), "distance") or ["hausdorff", "modified_hausdorff"]
-    settings = replace(settings, distance=distances[0])
+    if args.threads < 1:
+        raise ConfigError(f"--threads must be at least 1, got {args.threads}")
+    variants, features = variants_from_args(args)
     baselines = [] if args.baselines.strip() == "none" else _split(args.baselines, list(BASELINES), "baseline")
+    quantile = args.radius_quantile if args.radius_quantile is not None else variants[0].settings.radius_quantile
+    if not 0 < quantile < 1:
+        raise ConfigError(f"--radius-quantile must be between 0 and 1, got {quantile}")
     config = AccuracyConfig(data=args.data, label_pattern=args.label_pattern, group_pattern=args.group_pattern,
-                            features=features, distances=distances, baselines=baselines, settings=settings,
-                            out=args.out, expmap_reference=args.expmap_reference)
+                            variants=variants, baselines=baselines, baseline_features=features, out=args.out,
+                            radius_quantile=quantile, threads=args.threads)
     document = run_accuracy(config)
+    document["variants"] = [{"name": v.name, "preset": v.settings.preset, "distance": v.distance,
+                             "scaling": v.scaling, "rerank": v.rerank, "feature": v.settings.feature.to_dict(),
+                             "keyframes": v.settings.keyframes.to_dict(), "quantizer": v.settings.quantizer.to_dict()}
+                            for v in variants]
     folder = args.out or Path("results") / f"accuracy-{document['dataset']}"
     written = write_results(document, folder)
     if args.json:
@@ -406,16 +646,13 @@ def command(args: argparse.Namespace) -> int:
     v = document["versions"]
     print(f"dataset {document['dataset']}: {document['motions']} motions, {len(document['labels'])} labels"
           + (f", {len(document['groups'])} groups" if document["groups"] else "")
-          + f"; keyframes {document['keyframes']['rule']} step {document['keyframes']['step_s']:.4g} s;"
-          f" quantizer {settings.quantizer.method}"
-          + (f" S={settings.quantizer.target_distortion:g} T={settings.quantizer.improvement_threshold:g}"
-             if settings.quantizer.method == "enhanced-lbg" else f" size={settings.quantizer.size}")
-          + f"; {document['total_s']:.1f} s; " + ", ".join(f"{k} {val}" for k, val in v.items()))
-    for kind, info in document["features"].items():
-        print()
-        print(f"feature {kind} ({info['dimension']} dims, {info['keyframes_mean']:.1f} keyframes per motion,"
-              f" {info['seconds']:.1f} s)")
-        print(format_table(ACCURACY_COLUMNS, [r for r in document["rows"] if r["feature"] == kind]))
+          + f"; {document['keyframes_mean']:.1f} keyframes per motion; calibrated threshold: the closest"
+          f" {quantile:.0%} of pairs; {document['threads']} thread(s); {document['total_s']:.1f} s; "
+          + ", ".join(f"{k} {val}" for k, val in v.items()))
+    if document["group_halves"]:
+        halves = document["group_halves"]
+        print(f"half A groups: {', '.join(halves['a'])}; half B: {', '.join(halves['b'])}")
+    print(format_table(ACCURACY_COLUMNS, document["rows"]))
     for skip in document["skipped_methods"]:
         print(f"skipped {skip['method']}: {skip['reason']}")
     if document["skipped"]:

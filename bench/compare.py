@@ -29,6 +29,7 @@ from engine.config import Settings, load_settings
 from engine.database import MotionDatabase
 from engine.distances import get_distance
 from engine.errors import BackendUnavailableError, MotionError
+from engine.presets import PRESETS
 from engine.search import brute_force, top_k, within_radius
 from indexes import available_backends, backend_class
 
@@ -40,7 +41,8 @@ class CompareConfig:
     dataset: str = "30motions"
     repeats: int = 100
     k: int = 5
-    radius: float = 15.0
+    radius: float | str = 15.0
+    radius_quantile: float = 0.05
     distance: str = "hausdorff"
     backends: list[str] = field(default_factory=available_backends)
     settings: Settings = field(default_factory=Settings)
@@ -56,6 +58,9 @@ class _Tally:
     retrieved: int = 0
     relevant_retrieved: int = 0
     relevant: int = 0
+    auto_retrieved: int = 0
+    auto_relevant_retrieved: int = 0
+    auto_radius: list[float] = field(default_factory=list)
     precision_k: list[float] = field(default_factory=list)
     ap: list[float] = field(default_factory=list)
 
@@ -83,22 +88,25 @@ def run_compare(config: CompareConfig) -> dict:
     labels = [m.label for m in motions]
     with progress.progress(config.repeats * max(len(usable), 1), "compare") as bar:
         for repeat in range(config.repeats):
-            settings = replace(config.settings, quantizer=replace(config.settings.quantizer, seed=repeat))
+            settings = replace(config.settings, quantizer=replace(config.settings.quantizer, seed=repeat),
+                               distance=config.distance, radius_quantile=config.radius_quantile)
             with MotionDatabase.open(":memory:", settings) as db:
                 ids = db.add_many(motions)
                 codebooks = dict(db.store.codebooks())
+                auto = db.calibrated_radius()
             codeword_counts.append(sum(len(c) for c in codebooks.values()))
             label_of = dict(zip(ids, labels))
             reference = {q: brute_force(codebooks, codebooks[q], distance, frozenset({q})) for q in ids}
             for name, cls in usable:
-                _run_backend(cls, codebooks, ids, label_of, reference, distance, config, tallies[name])
+                _run_backend(cls, codebooks, ids, label_of, reference, distance, config, auto, tallies[name])
                 bar.update(1)
     rows = _rows(usable, tallies)
     return {
         "dataset": config.dataset, "motions": len(motions), "classes": dict(Counter(labels)),
         "codewords_per_repeat": float(np.mean(codeword_counts)) if codeword_counts else 0.0,
         "dof": int(motions[0].skeleton.dof), "queries_per_repeat": len(motions), "repeats": config.repeats,
-        "k": config.k, "radius": config.radius, "distance": config.distance,
+        "k": config.k, "radius": config.radius, "radius_quantile": config.radius_quantile, "distance": config.distance,
+        "preset": config.settings.preset, "feature": config.settings.feature.to_dict(),
         "quantizer": replace(config.settings.quantizer, seed=-1).to_dict() | {"seed": "0..repeats-1"},
         "versions": versions(), "rows": rows, "skipped": skipped,
     }
@@ -112,7 +120,11 @@ def backend_class_or_reason(name: str):
         return str(exc)
 
 
-def _run_backend(cls, codebooks, ids, label_of, reference, distance, config: CompareConfig, tally: _Tally) -> None:
+def _run_backend(cls, codebooks, ids, label_of, reference, distance, config: CompareConfig, auto: float,
+                 tally: _Tally) -> None:
+    """Every motion queries the others on one back-end: top-k, threshold (``config.radius``,
+    or ``auto`` when that is "auto"), the calibrated threshold ``auto``, and a full ranking."""
+    radius = auto if config.radius == "auto" else config.radius
     dim = next(iter(codebooks.values())).shape[1]
     started = time.perf_counter()
     index = cls(dim, **(config.settings.backend_options if cls.name == config.settings.backend else {}))
@@ -125,20 +137,25 @@ def _run_backend(cls, codebooks, ids, label_of, reference, distance, config: Com
         best = top_k(index, query, config.k, distance, exclude)
         tally.topk_s.append(time.perf_counter() - started)
         started = time.perf_counter()
-        near = within_radius(index, query, config.radius, distance, exclude)
+        near = within_radius(index, query, radius, distance, exclude)
         tally.radius_s.append(time.perf_counter() - started)
+        calibrated = near if radius == auto else within_radius(index, query, auto, distance, exclude)
         ranking = top_k(index, query, everyone, distance, exclude) if everyone else []
         expected = reference[q]
-        expected_near = [m for m in expected if m.distance <= config.radius]
+        expected_near = [m for m in expected if m.distance <= radius]
+        expected_calibrated = [m for m in expected if m.distance <= auto]
         tally.queries += 1
         tally.agree += all(same_ranking([m.distance for m in got], [m.motion_id for m in got],
                                         [m.distance for m in want], [m.motion_id for m in want])
                            for got, want in ((best, expected[: config.k]), (near, expected_near),
-                                             (ranking, expected)))
+                                             (calibrated, expected_calibrated), (ranking, expected)))
         relevant = [label_of[m] == label_of[q] for m in ids if m != q]
         tally.relevant += sum(relevant)
         tally.retrieved += len(near)
         tally.relevant_retrieved += sum(label_of[m.motion_id] == label_of[q] for m in near)
+        tally.auto_retrieved += len(calibrated)
+        tally.auto_relevant_retrieved += sum(label_of[m.motion_id] == label_of[q] for m in calibrated)
+        tally.auto_radius.append(auto)
         ranked = [label_of[m.motion_id] == label_of[q] for m in ranking]
         tally.precision_k.append(precision_at(ranked, config.k))
         tally.ap.append(average_precision(ranked, sum(relevant)))
@@ -158,6 +175,10 @@ def _rows(usable, tallies: dict[str, _Tally]) -> list[dict]:
             "precision_at_radius": t.relevant_retrieved / t.retrieved if t.retrieved else float("nan"),
             "recall_at_radius": t.relevant_retrieved / t.relevant if t.relevant else float("nan"),
             "retrieved_per_query": t.retrieved / t.queries if t.queries else float("nan"),
+            "auto_radius_p50": float(np.median(t.auto_radius)) if t.auto_radius else float("nan"),
+            "auto_retrieved_per_query": t.auto_retrieved / t.queries if t.queries else float("nan"),
+            "precision_at_auto": t.auto_relevant_retrieved / t.auto_retrieved if t.auto_retrieved else float("nan"),
+            "recall_at_auto": t.auto_relevant_retrieved / t.relevant if t.relevant else float("nan"),
             "precision_at_k": float(np.mean(t.precision_k)) if t.precision_k else float("nan"),
             "map": float(np.nanmean(t.ap)) if t.ap else float("nan"),
             "queries": t.queries,
@@ -177,7 +198,9 @@ COMPARE_COLUMNS = [
     ("radius_ms_p50", "thr p50 ms", ".3f"), ("radius_ms_p95", "p95", ".3f"),
     ("speedup_vs_fastscan", "speed-up", ".2f"), ("agreement", "agree", ".3f"),
     ("retrieved_per_query", "hits@thr", ".1f"), ("precision_at_radius", "P@thr", ".3f"),
-    ("recall_at_radius", "R@thr", ".3f"), ("precision_at_k", "P@k", ".3f"), ("map", "mAP", ".3f"),
+    ("recall_at_radius", "R@thr", ".3f"), ("auto_retrieved_per_query", "hits@auto", ".1f"),
+    ("precision_at_auto", "P@auto", ".3f"), ("recall_at_auto", "R@auto", ".3f"),
+    ("precision_at_k", "P@k", ".3f"), ("map", "mAP", ".3f"),
 ]
 
 
@@ -188,6 +211,9 @@ def add_arguments(compare: argparse.ArgumentParser) -> None:
     compare.add_argument("--repeats", type=int, default=100, help="quantizer seeds to repeat over (default 100)")
     compare.add_argument("-k", type=int, default=5, help="k of the top-k query and of P@k (default 5)")
     compare.add_argument("--radius", type=float, help="threshold of the threshold query (default from config: 15)")
+    compare.add_argument("--radius-quantile", type=float, metavar="Q",
+                         help="share of pairs of stored motions within the calibrated threshold (default from config: 0.05)")
+    compare.add_argument("--preset", choices=PRESETS, help="settings bundle: paper (default) or mocap")
     compare.add_argument("--distance", help="hausdorff or modified_hausdorff (default from config)")
     compare.add_argument("--backends", help=f"comma-separated (default all: {','.join(available_backends())})")
     compare.add_argument("--config", metavar="FILE", help="TOML settings (quantizer parameters and more)")
@@ -195,15 +221,23 @@ def add_arguments(compare: argparse.ArgumentParser) -> None:
     compare.add_argument("--json", action="store_true", help="print only the JSON document")
 
 
+def _radius_text(document: dict) -> str:
+    radius = document["radius"]
+    calibrated = f"auto = the closest {document['radius_quantile']:.0%} of pairs"
+    return calibrated if radius == "auto" else f"{radius:g} (and {calibrated})"
+
+
 def command(args: argparse.Namespace) -> int:
     """Run ``bench compare`` from parsed flags; returns the exit code."""
     if args.repeats < 1 or args.k < 1:
         raise MotionError("--repeats and -k must be at least 1")
-    settings = load_settings(args.config, distance=args.distance)
+    settings = load_settings(args.config, distance=args.distance, preset=args.preset,
+                             radius_quantile=args.radius_quantile)
     backends = args.backends.split(",") if args.backends else available_backends()
     config = CompareConfig(dataset=args.db, repeats=args.repeats, k=args.k,
                            radius=settings.radius if args.radius is None else args.radius,
-                           distance=settings.distance, backends=backends, settings=settings)
+                           radius_quantile=settings.radius_quantile, distance=settings.distance,
+                           backends=backends, settings=settings)
     document = run_compare(config)
     folder = args.out or Path("results") / f"compare-{args.db}"
     written = write_results(document, folder)
@@ -218,7 +252,7 @@ def command(args: argparse.Namespace) -> int:
         print(f"dataset {document['dataset']}: {document['motions']} motions {document['classes']},"
               f" {document['codewords_per_repeat']:.0f} codewords, {document['dof']} DOF,"
               f" {document['queries_per_repeat']} queries x {document['repeats']} repetitions,"
-              f" k={document['k']}, radius={document['radius']:g}, {document['distance']};"
+              f" preset {document['preset']}, k={document['k']}, radius={_radius_text(document)}, {document['distance']};"
               f" " + ", ".join(f"{key} {value}" for key, value in v.items()))
         print(format_table(COMPARE_COLUMNS, document["rows"]))
         for skip in document["skipped"]:

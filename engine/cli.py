@@ -17,11 +17,14 @@ from engine import progress
 from engine.config import load_settings
 from engine.database import MotionDatabase
 from engine.errors import MotionError
+from engine.presets import PRESETS
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help="TOML settings file (default: $BIPED_CONFIG)")
     parser.add_argument("--backend", metavar="NAME", help="codeword search back-end (default: fastscan)")
+    parser.add_argument("--preset", choices=PRESETS,
+                        help="settings bundle: paper or mocap (default: the database's own, else paper)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -75,12 +78,36 @@ def build_parser() -> argparse.ArgumentParser:
     query.add_argument("--seed", type=int, default=0, help="seed of the generated query clip")
     how = query.add_mutually_exclusive_group()
     how.add_argument("-k", type=int, help="return the k nearest (default from config: 10)")
-    how.add_argument("--radius", type=float, help="return every motion within this distance")
+    how.add_argument("--radius", type=_radius, metavar="R",
+                     help="return every motion within this distance, or 'auto' (calibrated to the database)")
     query.add_argument("--distance", help="hausdorff or modified_hausdorff")
     query.add_argument("--include-self", action="store_true", help="with --id, keep the query motion in the hits")
+    query.add_argument("--show", metavar="PATH",
+                       help="also write a PNG of the query and its hits side by side, with their distances")
     _features(query)
     query.add_argument("--json", action="store_true", help="print the result as JSON")
     _common(query)
+
+    render = commands.add_parser("render", help="draw a motion as a stick figure (PNG strip of keyframes, or GIF)",
+                                 description="Draw a stored motion (DB ID), a motion file (FILE) or a generated"
+                                 " clip (--synthetic KIND) as a stick figure, side view, on a ground line, at one"
+                                 " scale: a PNG strip of its keyframes, or an animated GIF with --gif.")
+    render.add_argument("source", nargs="?", metavar="DB|FILE", help="a database (then give ID) or a motion file")
+    render.add_argument("id", nargs="?", type=int, metavar="ID", help="id of the stored motion to draw")
+    render.add_argument("--synthetic", metavar="KIND", choices=KINDS, help="draw a generated clip instead")
+    render.add_argument("--seed", type=int, default=0, help="seed of the generated clip (default 0)")
+    render.add_argument("--out", required=True, metavar="PATH", help="picture to write (PNG; GIF with --gif)")
+    render.add_argument("--gif", action="store_true", help="an animated GIF instead of a strip (implied by --out X.gif)")
+    render.add_argument("--frames", type=int, default=12, help="keyframes in the strip, evenly chosen (default 12)")
+    render.add_argument("--fps", type=float, default=15.0, help="GIF frames per second (default 15)")
+    render.add_argument("--names", action="store_true", help="write the joint names (off by default)")
+    from engine.keyframes import KEYFRAME_RULES
+
+    render.add_argument("--keyframes", choices=KEYFRAME_RULES, help="keyframe rule for a dense FILE (default fixed)")
+    render.add_argument("--step", type=float, metavar="SECONDS", help="seconds between keyframes of a dense FILE")
+    render.add_argument("--json", action="store_true", help="print what was written as JSON")
+    render.add_argument("--config", metavar="FILE", help="TOML settings file (default: $BIPED_CONFIG)")
+    render.add_argument("--quiet", action="store_true", help="no progress bars")
 
     listing = commands.add_parser("list", help="list the stored motions")
     listing.add_argument("db", metavar="DB")
@@ -96,6 +123,19 @@ def build_parser() -> argparse.ArgumentParser:
     remove.add_argument("db", metavar="DB")
     remove.add_argument("id", type=int, metavar="ID")
     _common(remove)
+
+    check = commands.add_parser(
+        "check", help="check a database and its index files; --repair fixes what it can",
+        description="Run SQLite's integrity check and the database's own consistency checks (whole"
+        " motions, no orphan rows, array shapes and dtypes, codebook parameters, index files current and"
+        " equal to the database by content) and report problems and notes. --repair quantizes broken"
+        " codebooks again, removes motions that cannot be made whole and orphan rows, rebuilds index"
+        " files, and checks again. Exit code 0 when no problem is left, 1 when some is (notes, such as a"
+        " stale index that the next open rebuilds, do not count), 2 when DB is not a motion database.")
+    check.add_argument("db", metavar="DB")
+    check.add_argument("--repair", action="store_true", help="fix what can be fixed, saying what was done")
+    check.add_argument("--json", action="store_true", help="print the report as JSON")
+    _common(check)
     return parser
 
 
@@ -123,6 +163,11 @@ def run_guarded(prog: str, quiet: bool, action: Callable[[], int]) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `biped list DB | head`: the reader left; stop quietly, as SIGPIPE would
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -142,16 +187,62 @@ def _check_sources(args: argparse.Namespace) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.command == "render":
+        return _render(args)
     _check_sources(args)
-    settings = load_settings(args.config, backend=args.backend, distance=getattr(args, "distance", None))
+    settings = load_settings(args.config, backend=args.backend, distance=getattr(args, "distance", None),
+                             preset=args.preset, fallback_preset=_stored_preset(args))
     settings = _feature_overrides(settings, args)
     if args.command == "init":
         MotionDatabase.open(args.db, settings, create=True).close()
         print(f"created {args.db}")
         return 0
+    if args.command == "check":  # works on the file itself: no session, no index built first
+        return _check(args, settings)
     with MotionDatabase.open(args.db, settings) as db:
         _adopt_database_feature(db, args)
         return _COMMANDS[args.command](db, args)
+
+
+def _stored_preset(args: argparse.Namespace) -> str | None:
+    """The preset an existing database was created with (None for init or a missing file:
+    opening it later says what is wrong)."""
+    from pathlib import Path
+
+    from engine.store import MotionStore
+
+    if args.command == "init" or args.db == ":memory:" or not Path(args.db).is_file():
+        return None
+    try:
+        store = MotionStore.open(args.db)
+    except MotionError:
+        return None
+    try:
+        return store.meta("preset")
+    except MotionError:
+        return None
+    finally:
+        store.close()
+
+
+def _shown_radius(db: MotionDatabase, asked: float | str, used: float) -> str:
+    """The radius of a query as the user should read it: 'auto' says what it stands for."""
+    if asked == "auto":
+        return f"{used:.4g} (auto: the closest {db.settings.radius_quantile:.0%} of pairs)"
+    return f"{used:g}"
+
+
+def _radius(text: str) -> float | str:
+    """A --radius: a distance >= 0 or 'auto'."""
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
 
 
 def _feature_overrides(settings, args: argparse.Namespace):
@@ -233,6 +324,11 @@ def _add_files(db: MotionDatabase, args: argparse.Namespace) -> int:
 
 
 def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
+    if args.show:
+        from engine.render import require_matplotlib
+
+        require_matplotlib()  # before the work, not after it
+    motion = None
     if args.id is not None:
         result = db.query_id(args.id, k=args.k, radius=args.radius, include_self=args.include_self)
     elif args.file is not None:
@@ -243,13 +339,76 @@ def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
     else:
         from engine.synthetic import generate
 
-        result = db.query(generate(args.synthetic, args.seed), k=args.k, radius=args.radius)
+        motion = generate(args.synthetic, args.seed)
+        result = db.query(motion, k=args.k, radius=args.radius)
+    picture = _query_sheet(db, args, motion, result) if args.show else None
     if args.json:
         print(json.dumps(result.to_dict()))
-        return 0
-    rows = [[str(i + 1), str(h.id), h.name, h.label, f"{h.distance:.3f}"] for i, h in enumerate(result.hits)]
-    _table(["rank", "id", "name", "label", "distance"], rows)
-    print(f"{len(result.hits)} hit(s) in {result.elapsed_ms:.2f} ms ({result.backend}, {db.distance.name})")
+    else:
+        rows = [[str(i + 1), str(h.id), h.name, h.label, f"{h.distance:.3f}"] for i, h in enumerate(result.hits)]
+        _table(["rank", "id", "name", "label", "distance"], rows)
+        within = f" within {_shown_radius(db, args.radius, result.radius)}" if result.radius is not None else ""
+        print(f"{len(result.hits)} hit(s){within} in {result.elapsed_ms:.2f} ms ({result.backend}, {db.distance.name})")
+    if picture is not None:
+        print(f"wrote {picture.path} ({picture.width_px}x{picture.height_px} px)",
+              file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def _query_sheet(db: MotionDatabase, args: argparse.Namespace, motion, result):
+    """The --show picture: the query and its first hits (at most 10), each with its distance."""
+    from engine.render import SheetRow, StickMotion, save_query_sheet
+
+    query = StickMotion.from_stored(db.get(args.id)) if motion is None else StickMotion.from_motion(motion)
+    shown = result.hits[:10]
+    rows = [SheetRow(rank, hit.id, hit.distance, StickMotion.from_stored(db.get(hit.id)))
+            for rank, hit in enumerate(shown, start=1)]
+    how = f"within {_shown_radius(db, args.radius, result.radius)}" if result.radius is not None else f"top {len(result.hits)}"
+    caption = f"query {query.name or 'motion'}: {how} by {db.distance.name} distance ({result.backend})"
+    return save_query_sheet(query, rows, args.show, caption=caption, total_hits=len(result.hits),
+                            query_id=args.id)
+
+
+def _render(args: argparse.Namespace) -> int:
+    """``biped render``: a stored motion, a file or a generated clip as a stick figure."""
+    from pathlib import Path
+
+    from engine.render import StickMotion, require_matplotlib, save_gif, save_strip
+
+    if args.synthetic is not None and args.source is not None:
+        raise _usage("give one motion: DB ID, a motion FILE or --synthetic KIND")
+    if args.synthetic is None and args.source is None:
+        raise _usage("give the motion to draw: DB ID, a motion FILE or --synthetic KIND")
+    require_matplotlib()
+    if args.synthetic is not None:
+        from engine.synthetic import generate
+
+        stick = StickMotion.from_motion(generate(args.synthetic, args.seed))
+    elif args.id is not None:
+        from engine.store import MotionStore
+
+        store = MotionStore.open(args.source)  # the stored vectors are enough: no index is built
+        try:
+            stick = StickMotion.from_stored(store.get(args.id))
+        finally:
+            store.close()
+    else:
+        from engine.ingest import load_motion
+
+        source = Path(args.source)
+        if source.is_file() and source.open("rb").read(16) == b"SQLite format 3\x00":
+            raise _usage(f"{source} is a database: give the ID of the motion to draw (biped list {source})")
+        settings = _feature_overrides(load_settings(args.config), args)
+        stick = StickMotion.from_motion(load_motion(source, keyframes=settings.keyframes)[0])
+    if args.gif or Path(args.out).suffix.lower() == ".gif":
+        picture = save_gif(stick, args.out, fps=args.fps, names=args.names)
+    else:
+        picture = save_strip(stick, args.out, frames=args.frames, names=args.names)
+    if args.json:
+        print(json.dumps(picture.to_dict()))
+    else:
+        print(f"wrote {picture.path} ({picture.format}, {picture.width_px}x{picture.height_px} px,"
+              f" {picture.frames} {'frames' if picture.format == 'gif' else 'keyframes'} of {stick.name or 'motion'})")
     return 0
 
 
@@ -277,6 +436,32 @@ def _remove(db: MotionDatabase, args: argparse.Namespace) -> int:
     db.remove(args.id)
     print(f"removed motion {args.id}")
     return 0
+
+
+def _check(args: argparse.Namespace, settings) -> int:
+    from engine.check import check_database
+
+    report = check_database(args.db, repair=args.repair, settings=settings,
+                            backends=(args.backend,) if args.backend else ())
+    if args.json:
+        print(json.dumps(report.to_dict()))
+        return 0 if report.healthy else 1
+    integrity = "ok" if report.integrity == ["ok"] else "FAILED"
+    print(f"{args.db}: {report.motions} motion(s), {report.codewords} codeword(s), generation {report.generation};"
+          f" SQLite integrity check {integrity}")
+    for finding in report.findings:
+        print(f"{finding.severity}: {finding.message}")
+    for action in report.actions:
+        print(f"repaired: {action}")
+    if args.repair:
+        for finding in report.problems:
+            print(f"still a problem: {finding.message}")
+    problems = len(report.problems)
+    if not problems:
+        print("healthy" + (" after repair" if args.repair and report.actions else ""))
+    else:
+        print(f"{problems} problem(s)" + ("" if args.repair else f"; to fix what can be fixed: biped check {args.db} --repair"))
+    return 0 if report.healthy else 1
 
 
 _COMMANDS = {"add": _add, "query": _query, "list": _list, "info": _info, "remove": _remove}

@@ -1,7 +1,8 @@
 """Settings: which back-end, which quantizer, which distance; from TOML, environment and flags.
 
-Precedence is flag > environment > config file > defaults. A config file looks like::
+Precedence is flag > environment > config file > preset > defaults. A config file looks like::
 
+    preset = "mocap"            # paper (the defaults) or mocap: engine/presets.py
     [index]
     backend = "fastscan"        # fastscan, kdtree, rtree, faiss, ...
     [index.options]             # passed to the back-end's constructor
@@ -15,21 +16,23 @@ Precedence is flag > environment > config file > defaults. A config file looks l
     distortion = "mean"         # mean, mse
     size = 16                   # for lbg and lbg-split
     seed = 0
+    target_unit = "absolute"    # S in the features' units, or "spread": a share of the motion's spread
 
     [search]
     distance = "hausdorff"      # hausdorff, modified_hausdorff
     k = 10
-    radius = 15.0
+    radius = 15.0               # or "auto": calibrated to the database
+    radius_quantile = 0.05      # "auto" = the distance under which this share of pairs falls
 
     [features]
     kind = "angles"             # angles, expmap, positions
-    [features.params]           # per kind: positions takes scale (default 1.0)
+    [features.params]           # velocity_horizon_s (all kinds), scale (positions), reference (expmap)
     [features.keyframes]        # how dense clips (files) are cut into keyframes
     rule = "fixed"              # fixed, adaptive
     step_s = 0.1667             # seconds between keyframes (fixed; the budget of adaptive)
     max_keyframes = 1000
 
-Environment: ``BIPED_CONFIG`` (a config file path) and ``BIPED_BACKEND``. Unknown sections,
+Environment: ``BIPED_CONFIG`` (a config file path), ``BIPED_PRESET`` and ``BIPED_BACKEND``. Unknown sections,
 keys and values are errors that list the valid ones (docs/configuration.md has them all).
 """
 
@@ -45,7 +48,16 @@ from engine.distances import DISTANCES
 from engine.errors import ConfigError
 from engine.features import FeatureSpec
 from engine.keyframes import KeyframeSpec
+from engine.presets import PRESETS, layered, preset_document
 from engine.quantize import QuantizerParams
+
+AUTO = "auto"
+"""The radius that is calibrated to the database (:meth:`MotionDatabase.calibrated_radius`)."""
+
+
+#: Largest ``max_iterations`` accepted: ample for LBG (the default is 100), and a bound on the
+#: time one codebook can take whatever a config file says.
+MAX_ITERATIONS = 10_000
 
 
 @dataclass(frozen=True)
@@ -57,19 +69,38 @@ class Settings:
     quantizer: QuantizerParams = field(default_factory=QuantizerParams)
     distance: str = "hausdorff"
     k: int = 10
-    radius: float = 15.0
+    radius: float | str = 15.0
+    radius_quantile: float = 0.05
     feature: FeatureSpec = field(default_factory=FeatureSpec)
     keyframes: KeyframeSpec = field(default_factory=KeyframeSpec)
+    preset: str = "paper"
 
     def __post_init__(self) -> None:
         if self.distance not in DISTANCES:
             raise ConfigError(f"unknown distance {self.distance!r}; valid: {', '.join(sorted(DISTANCES))}")
         if not isinstance(self.k, int) or isinstance(self.k, bool) or self.k < 1:
             raise ConfigError(f"k must be a positive integer, got {self.k!r}")
-        if not isinstance(self.radius, (int, float)) or isinstance(self.radius, bool) or not self.radius >= 0:
-            raise ConfigError(f"radius must be a number >= 0, got {self.radius!r}")
+        if self.radius != AUTO and (not isinstance(self.radius, (int, float)) or isinstance(self.radius, bool)
+                                    or not self.radius >= 0 or self.radius == float("inf")):
+            raise ConfigError(f"radius must be a number >= 0 or \"auto\", got {self.radius!r}")
+        quantile = self.radius_quantile
+        if isinstance(quantile, bool) or not isinstance(quantile, (int, float)) or not 0 < quantile < 1:
+            raise ConfigError(f"radius_quantile must be a number between 0 and 1 (exclusive), got {quantile!r}")
+        if self.preset not in PRESETS:
+            raise ConfigError(f"unknown preset {self.preset!r}; valid: {', '.join(PRESETS)}")
         if not isinstance(self.backend, str) or not self.backend:
             raise ConfigError(f"backend must be a back-end name, got {self.backend!r}")
+        # limits QuantizerParams leaves open but a run needs: numpy seeds are >= 0, and with
+        # improvement_threshold 0 an LBG run stops only at max_iterations
+        if self.quantizer.seed < 0:
+            raise ConfigError(f"quantizer seed must be an integer >= 0, got {self.quantizer.seed!r}")
+        if self.quantizer.max_iterations > MAX_ITERATIONS:
+            raise ConfigError(f"quantizer max_iterations must be at most {MAX_ITERATIONS},"
+                              f" got {self.quantizer.max_iterations!r}")
+
+    def with_preset(self) -> Settings:
+        """The settings of preset ``self.preset`` alone (no file, no flags)."""
+        return settings_from_mapping({"preset": self.preset}, source=f"preset {self.preset}")
 
     def with_overrides(self, **overrides: Any) -> Settings:
         """A copy with the non-None ``overrides`` applied (quantizer keys go to the quantizer)."""
@@ -88,13 +119,18 @@ class Settings:
 _SECTIONS = {
     "index": {"backend", "options"},
     "quantizer": {f.name for f in fields(QuantizerParams)},
-    "search": {"distance", "k", "radius"},
+    "search": {"distance", "k", "radius", "radius_quantile"},
     "features": {"kind", "params", "keyframes"},
 }
 
 
 def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Settings:
-    """Settings from a parsed TOML document; unknown sections or keys are errors."""
+    """Settings from a parsed TOML document laid over its preset (key ``preset``, default
+    ``paper``); unknown sections or keys are errors."""
+    preset = data.get("preset", "paper")
+    if not isinstance(preset, str) or preset not in PRESETS:
+        raise ConfigError(f"{source}: unknown preset {preset!r}; valid: {', '.join(PRESETS)}")
+    data = {k: v for k, v in data.items() if k != "preset"}
     unknown = set(data) - set(_SECTIONS)
     if unknown:
         raise ConfigError(f"{source}: unknown section(s) {sorted(unknown)}; valid: {', '.join(sorted(_SECTIONS))}")
@@ -105,6 +141,7 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
         bad = set(values) - keys
         if bad:
             raise ConfigError(f"{source}: unknown key(s) {sorted(bad)} in [{section}]; valid: {', '.join(sorted(keys))}")
+    data = layered(preset_document(preset), data)
     index = data.get("index", {})
     search = data.get("search", {})
     features = data.get("features", {})
@@ -114,6 +151,8 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
     for key in ("params", "keyframes"):
         if not isinstance(features.get(key, {}), Mapping):
             raise ConfigError(f"{source}: [features.{key}] must be a table")
+    for key, value in data.get("quantizer", {}).items():
+        _check_type(source, f"[quantizer] {key}", value, type(getattr(QuantizerParams, key)))
     try:
         return Settings(
             backend=index.get("backend", Settings.backend),
@@ -122,6 +161,8 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
             distance=search.get("distance", Settings.distance),
             k=search.get("k", Settings.k),
             radius=search.get("radius", Settings.radius),
+            radius_quantile=search.get("radius_quantile", Settings.radius_quantile),
+            preset=preset,
             feature=FeatureSpec(features.get("kind", "angles"), dict(features.get("params", {}))),
             keyframes=KeyframeSpec.from_mapping(dict(features.get("keyframes", {}))),
         )
@@ -131,13 +172,30 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
         raise ConfigError(f"{source}: {exc}") from None
 
 
+def _check_type(source: str, what: str, value: Any, expected: type) -> None:
+    """A value of the type its default has (an int is a fine float, a bool is no number), so
+    that a wrong type is named here instead of failing somewhere inside a constructor."""
+    if isinstance(value, bool) and expected is not bool:
+        ok = False
+    elif expected is float:
+        ok = isinstance(value, (int, float))
+    else:
+        ok = isinstance(value, expected)
+    if not ok:
+        kind = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(expected, expected.__name__)
+        raise ConfigError(f"{source}: {what} must be {kind}, got {value!r}")
+
+
 def load_settings(path: str | Path | None = None, *, env: Mapping[str, str] | None = None,
-                  **overrides: Any) -> Settings:
-    """Defaults, then the config file (``path`` or ``$BIPED_CONFIG``), then the environment,
-    then ``overrides`` (flags; None means "not given")."""
+                  fallback_preset: str | None = None, **overrides: Any) -> Settings:
+    """Defaults, then the preset, then the config file (``path`` or ``$BIPED_CONFIG``), then
+    the environment, then ``overrides`` (flags; None means "not given"). The preset is the
+    ``preset`` flag, else ``$BIPED_PRESET``, else the file's, else ``fallback_preset`` (the
+    one a database was created with), else ``paper``."""
     env = os.environ if env is None else env
     path = path or env.get("BIPED_CONFIG") or None
-    settings = Settings()
+    preset = overrides.pop("preset", None) or env.get("BIPED_PRESET") or None
+    document: dict = {}
     if path:
         file = Path(path)
         try:
@@ -150,7 +208,11 @@ def load_settings(path: str | Path | None = None, *, env: Mapping[str, str] | No
             document = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"config file {file} is not valid TOML: {exc}") from None
-        settings = settings_from_mapping(document, source=str(file))
+    if preset is not None:
+        document["preset"] = preset
+    elif fallback_preset is not None:
+        document.setdefault("preset", fallback_preset)
+    settings = settings_from_mapping(document, source=str(path) if path else "settings")
     if env.get("BIPED_BACKEND"):
         settings = settings.with_overrides(backend=env["BIPED_BACKEND"])
     return settings.with_overrides(**overrides)

@@ -27,15 +27,23 @@ import numpy as np
 
 from engine.config import Settings
 from engine.distances import get_distance
-from engine.errors import IndexFileError, InvalidMotionError, SkeletonMismatchError, UnknownMotionError
+from engine.errors import (ConfigError, IndexFileError, InvalidMotionError, MotionError, SkeletonMismatchError,
+                           UnknownMotionError)
 from engine.features import FeatureSpec, resolve_feature, state_vectors
 from engine.motion import Motion
 from engine.quantize import Codebook, quantize
 from engine.search import Match, SearchStats, top_k, within_radius
 from engine.store import MotionRecord, MotionRow, MotionStore, StoredMotion
-from indexes import CodewordIndex, backend_class, create_index
+from indexes import CodewordIndex, backend_class
 
 log = logging.getLogger(__name__)
+
+CALIBRATION_PAIRS = 20_000
+"""Pairs of stored motions measured to calibrate ``radius = "auto"`` in a large database."""
+
+#: Largest magnitude a state-vector value may have: far beyond any angle or position, and small
+#: enough that float32 codewords and the squared distances of every back-end stay finite.
+MAX_ABS_STATE = 1e9
 
 
 @dataclass(frozen=True)
@@ -59,10 +67,14 @@ class QueryResult:
     backend: str
     elapsed_ms: float
     stats: SearchStats
+    radius: float | None = None
+    """The radius searched (the calibrated value for ``radius="auto"``); None for top-k."""
 
     def to_dict(self) -> dict:
-        return {"hits": [h.to_dict() for h in self.hits], "backend": self.backend,
-                "elapsed_ms": self.elapsed_ms}
+        found = {"hits": [h.to_dict() for h in self.hits], "backend": self.backend, "elapsed_ms": self.elapsed_ms}
+        if self.radius is not None:
+            found["radius"] = self.radius
+        return found
 
 
 class MotionDatabase:
@@ -76,14 +88,21 @@ class MotionDatabase:
         self.index_status = ""
         self._index_dirty = False
         self._generation = -1
+        self._calibration: tuple[tuple, np.ndarray] | None = None
         self.index: CodewordIndex | None = None
         self._sync_index()
 
     @classmethod
     def open(cls, path: str | Path, settings: Settings | None = None, *, create: bool = False) -> MotionDatabase:
-        """Open (or with ``create``, create) the database at ``path``; ``":memory:"`` works."""
+        """Open (or with ``create``, create) the database at ``path``; ``":memory:"`` works.
+        Without ``settings``, those of the preset the database was created with. A new
+        database records the preset of its settings."""
         store = MotionStore.open(path, create=create)
         try:
+            if settings is None:
+                settings = Settings(preset=store.meta("preset") or "paper").with_preset()
+            if create and store.meta("preset") is None and store.count() == 0:
+                store.set_meta("preset", settings.preset)
             return cls(store, settings)
         except BaseException:
             store.close()
@@ -155,6 +174,10 @@ class MotionDatabase:
 
     def _record(self, motion: Motion, digest: str | None, feature: FeatureSpec) -> MotionRecord:
         vectors = state_vectors(motion, feature)
+        if not np.all(np.abs(vectors) <= MAX_ABS_STATE):  # also false for NaN
+            raise InvalidMotionError(
+                f"motion {motion.name!r}: its {feature.kind} state vectors hold values beyond ±{MAX_ABS_STATE:g}"
+                " (or not finite); nothing was stored")
         book = quantize(vectors, self.settings.quantizer)
         return MotionRecord(
             name=motion.name or "unnamed", label=motion.label, file=motion.source, skeleton=motion.skeleton,
@@ -210,8 +233,20 @@ class MotionDatabase:
 
     def _index_add(self, motion_id: int, codewords: np.ndarray) -> None:
         if self.index is None:
-            self.index = create_index(self.settings.backend, codewords.shape[1], **self.settings.backend_options)
+            self.index = self._new_index(codewords.shape[1])
         self.index.add(motion_id, codewords)
+
+    def _new_index(self, dim: int) -> CodewordIndex:
+        """An empty index of the configured back-end; options it cannot take are a ConfigError
+        (a config file can name any option: it must not end in a traceback)."""
+        cls = backend_class(self.settings.backend)
+        try:
+            return cls(dim, **self.settings.backend_options)
+        except (TypeError, ValueError, OverflowError) as exc:
+            if isinstance(exc, MotionError):
+                raise
+            raise ConfigError(f"back-end {self.settings.backend!r} cannot take options"
+                              f" {self.settings.backend_options}: {exc}") from None
 
     def _after_write(self, previous_generation: int) -> None:
         """Our change is in the index; if another process wrote in between, re-sync."""
@@ -256,8 +291,8 @@ class MotionDatabase:
         dimension = self.dimension
         self._rows.clear()
         if dimension is None:
-            # validate the back-end name now, not at the first add
-            create_index(self.settings.backend, 1, **self.settings.backend_options)
+            # validate the back-end name and options now, not at the first add
+            self._new_index(1)
             self.index, self._generation, self.index_status = None, generation, "empty"
             return
         cls = backend_class(self.settings.backend)
@@ -276,7 +311,7 @@ class MotionDatabase:
         else:
             self.index_status = "built"
         started = time.perf_counter()
-        index = cls(dimension, **self.settings.backend_options)
+        index = self._new_index(dimension)
         index.build(list(self.store.codebooks()))
         log.debug("built %s index over %d motions in %.1f ms", self.settings.backend, index.n_motions,
                   1e3 * (time.perf_counter() - started))
@@ -309,16 +344,16 @@ class MotionDatabase:
         """One stored motion with its state vectors and codebook."""
         return self.store.get(int(motion_id))
 
-    def query(self, motion: Motion, *, k: int | None = None, radius: float | None = None) -> QueryResult:
-        """Motions nearest to ``motion``: the top ``k``, or all within ``radius`` (default:
-        top-k with the configured k)."""
+    def query(self, motion: Motion, *, k: int | None = None, radius: float | str | None = None) -> QueryResult:
+        """Motions nearest to ``motion``: the top ``k``, or all within ``radius`` (a distance,
+        or "auto" for :meth:`calibrated_radius`; default: top-k with the configured k)."""
         self._check_layout(motion, "query")
         self._check_fresh()
         started = time.perf_counter()
         book = self.codebook(motion)
         return self._search(book.codewords, k, radius, frozenset(), started)
 
-    def query_id(self, motion_id: int, *, k: int | None = None, radius: float | None = None,
+    def query_id(self, motion_id: int, *, k: int | None = None, radius: float | str | None = None,
                  include_self: bool = False) -> QueryResult:
         """Query with a stored motion's own codebook; the motion itself is left out of the
         hits unless ``include_self``."""
@@ -330,11 +365,56 @@ class MotionDatabase:
         exclude = frozenset() if include_self else frozenset({motion_id})
         return self._search(np.array(self.index.codewords(motion_id)), k, radius, exclude, started)
 
-    def search_codebook(self, codewords: np.ndarray, *, k: int | None = None, radius: float | None = None,
+    def calibrated_radius(self, quantile: float | None = None) -> float:
+        """The distance under which a share ``quantile`` (default: the configured
+        ``radius_quantile``) of the pairs of stored motions fall, by the configured distance:
+        a threshold that means the same on every feature, skeleton and distance (``radius =
+        "auto"``). Measured over all pairs, or :data:`CALIBRATION_PAIRS` seeded random ones in
+        a larger database; remembered until the database changes."""
+        quantile = self.settings.radius_quantile if quantile is None else quantile
+        if isinstance(quantile, bool) or not isinstance(quantile, (int, float)) or not 0 < quantile < 1:
+            raise InvalidMotionError(f"quantile must be a number between 0 and 1 (exclusive), got {quantile!r}")
+        self._check_fresh()
+        key = (self._generation, self.distance.name)
+        if self._calibration is None or self._calibration[0] != key:
+            self._calibration = (key, self._pair_distances())
+        return float(np.quantile(self._calibration[1], quantile, method="inverted_cdf"))
+
+    def _pair_distances(self) -> np.ndarray:
+        ids = sorted(self._row_cache())
+        n = len(ids)
+        if self.index is None or n < 2:
+            raise InvalidMotionError(f"a calibrated radius needs at least 2 stored motions; {self.store.path} has {n}")
+        if n * (n - 1) // 2 <= CALIBRATION_PAIRS:
+            firsts, seconds = np.triu_indices(n, 1)
+        else:
+            rng = np.random.default_rng(0)
+            firsts = rng.integers(n, size=CALIBRATION_PAIRS)
+            seconds = rng.integers(n - 1, size=CALIBRATION_PAIRS)
+            seconds += seconds >= firsts
+        values = []
+        for first in np.unique(firsts):
+            others = seconds[firsts == first]
+            values.append(self.distance.many(self.index.codewords(ids[first]),
+                                             [self.index.codewords(ids[j]) for j in others]))
+        return np.concatenate(values)
+
+    def _radius(self, radius: float | str | None) -> float | None:
+        """A radius given as a number, or "auto" (the calibrated one)."""
+        if radius is None:
+            return None
+        if radius == "auto":
+            return self.calibrated_radius()
+        if isinstance(radius, bool) or not isinstance(radius, (int, float, np.floating)) or not radius >= 0:
+            raise InvalidMotionError(f"radius must be a number >= 0 or \"auto\", got {radius!r}")
+        return float(radius)
+
+    def search_codebook(self, codewords: np.ndarray, *, k: int | None = None, radius: float | str | None = None,
                         exclude: frozenset[int] = frozenset()) -> list[Match]:
         """Raw matches (id, distance) for a query codebook, without names: the benchmark path."""
         if self.index is None:
             return []
+        radius = self._radius(radius)
         if radius is not None:
             return within_radius(self.index, codewords, radius, self.distance, exclude)
         return top_k(self.index, codewords, k or self.settings.k, self.distance, exclude)
@@ -343,6 +423,7 @@ class MotionDatabase:
                 exclude: frozenset[int], started: float) -> QueryResult:
         if k is not None and radius is not None:
             raise InvalidMotionError("give k or radius, not both")
+        radius = self._radius(radius)
         stats = SearchStats()
         if self.index is None:
             matches = []
@@ -353,7 +434,7 @@ class MotionDatabase:
         elapsed_ms = 1e3 * (time.perf_counter() - started)
         rows = self._row_cache()
         hits = [Hit(m.motion_id, rows[m.motion_id].name, rows[m.motion_id].label, m.distance) for m in matches]
-        return QueryResult(hits, self.settings.backend, elapsed_ms, stats)
+        return QueryResult(hits, self.settings.backend, elapsed_ms, stats, radius)
 
     def _row_cache(self) -> dict[int, MotionRow]:
         if not self._rows:
@@ -370,7 +451,7 @@ class MotionDatabase:
             "path": self.store.path, "database_id": self.store.database_id, "generation": self.store.generation,
             "motions": len(rows), "codewords": sum(r.n_codewords for r in rows),
             "keyframes": sum(r.n_keyframes for r in rows), "labels": labels, "layout": self.store.layout(),
-            "backend": self.settings.backend,
+            "preset": self.store.meta("preset"), "backend": self.settings.backend,
             "index": self.index.describe() if self.index is not None else f"{self.settings.backend}: empty",
             "index_file": str(self.index_path) if self.index_path else None, "index_status": self.index_status,
         }
@@ -379,7 +460,7 @@ class MotionDatabase:
 def _describe_feature(feature: dict) -> str:
     params = feature.get("params") or {}
     shown = ", ".join(f"{k}=" + (f"fitted ({len(v)} joints)" if isinstance(v, dict) else f"{v}")
-                      for k, v in sorted(params.items()) if not (k == "velocity_horizon_s" and not v))
+                      for k, v in sorted(params.items()) if v or k not in ("velocity_horizon_s", "column_weights"))
     return f"{feature.get('kind')!r}" + (f" ({shown})" if shown else "")
 
 

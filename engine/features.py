@@ -32,6 +32,10 @@ state vector gets its coordinates' rates of change times that many seconds appen
 each coordinate moves in that time, in the pose's units), which doubles its length. A set of
 poses forgets their order; velocities keep the direction of travel.
 
+**Per-column scaling.** ``column_weights`` (default empty, off): one multiplier per state
+vector column (velocities included), e.g. the inverse of each column's spread in a
+collection (``bench accuracy --scaling standardize``) or weights that favour some joints.
+
 **Pelvis and heading.** The *pelvis* is the first joint, going down from the root, that has
 two or more children (the root itself when the tree never branches). Real files often put a
 static joint above it (Bandai Namco's ``joint_Root``); the joints from the root down to the
@@ -70,9 +74,10 @@ from engine.skeleton import Skeleton, axis_rotation
 FEATURE_KINDS = ("angles", "expmap", "positions")
 
 #: Parameters of each kind with their defaults; a spec always holds all of them.
-FEATURE_PARAMS: dict[str, dict] = {"angles": {"velocity_horizon_s": 0.0},
-                                   "expmap": {"reference": "identity", "velocity_horizon_s": 0.0},
-                                   "positions": {"scale": 1.0, "velocity_horizon_s": 0.0}}
+_COMMON_PARAMS = {"velocity_horizon_s": 0.0, "column_weights": []}
+FEATURE_PARAMS: dict[str, dict] = {"angles": dict(_COMMON_PARAMS),
+                                   "expmap": {"reference": "identity", **_COMMON_PARAMS},
+                                   "positions": {"scale": 1.0, **_COMMON_PARAMS}}
 
 #: Values of the expmap ``reference`` parameter besides a fitted one (a mapping).
 EXPMAP_REFERENCES = ("identity", "first-motion")
@@ -91,7 +96,7 @@ class FeatureSpec:
     Examples
     --------
     >>> FeatureSpec("positions").to_dict()
-    {'kind': 'positions', 'params': {'scale': 1.0, 'velocity_horizon_s': 0.0}}
+    {'kind': 'positions', 'params': {'scale': 1.0, 'velocity_horizon_s': 0.0, 'column_weights': []}}
     """
 
     kind: str = "angles"
@@ -118,10 +123,16 @@ class FeatureSpec:
         if isinstance(horizon, bool) or not isinstance(horizon, (int, float)) or not math.isfinite(horizon) or horizon < 0:
             raise ConfigError(f"feature parameter velocity_horizon_s must be a number >= 0, got {horizon!r}")
         params["velocity_horizon_s"] = float(horizon)
+        weights = params["column_weights"]
+        if not isinstance(weights, (list, tuple)) or not all(
+                isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and w >= 0 for w in weights):
+            raise ConfigError(f"feature parameter column_weights must be a list of numbers >= 0, got {weights!r}")
+        params["column_weights"] = [float(w) for w in weights]
         object.__setattr__(self, "params", params)
 
     def to_dict(self) -> dict:
-        params = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.params.items()}
+        params = {k: (dict(v) if isinstance(v, dict) else list(v) if isinstance(v, list) else v)
+                  for k, v in self.params.items()}
         return {"kind": self.kind, "params": params}
 
     @property
@@ -483,6 +494,12 @@ def state_vectors(motion: Motion, spec: FeatureSpec | None = None) -> np.ndarray
         vectors = _positions(motion, spec.params["scale"])
     if spec.params["velocity_horizon_s"]:
         vectors = with_velocities(vectors, motion.times_s, spec.params["velocity_horizon_s"])
+    weights = spec.params["column_weights"]
+    if weights:
+        if len(weights) != vectors.shape[1]:
+            raise ConfigError(f"feature parameter column_weights has {len(weights)} values but the"
+                              f" {spec.kind} state vectors of {motion.skeleton.name!r} have {vectors.shape[1]} columns")
+        vectors = vectors * np.asarray(weights)
     return np.ascontiguousarray(vectors, dtype=np.float64)
 
 

@@ -275,13 +275,25 @@ class MotionStore:
         row = self._execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         return None if row is None else row[0]
 
+    def set_meta(self, key: str, value: str) -> None:
+        """Record a setting of the database itself (e.g. the preset it was created with), in
+        one transaction. It changes no motion, so the write generation stays."""
+        with self.transaction() as db:
+            db.execute("INSERT INTO meta(key, value) VALUES (?, ?)"
+                       " ON CONFLICT(key) DO UPDATE SET value = excluded.value", (key, value))
+
     @property
     def database_id(self) -> str:
         return self.meta("database_id") or ""
 
     @property
     def generation(self) -> int:
-        return int(self.meta("generation") or 0)
+        value = self.meta("generation") or 0
+        try:
+            return int(value)
+        except ValueError:
+            raise NotADatabaseError(f"{self.path}: meta generation is {value!r}, not a number"
+                                    f" (repair it with: biped check {self.path} --repair)") from None
 
     def _bump(self, db: sqlite3.Connection) -> None:
         db.execute("UPDATE meta SET value = CAST(value AS INTEGER) + 1 WHERE key = 'generation'")
@@ -335,7 +347,16 @@ class MotionStore:
     @staticmethod
     def _layout(db: sqlite3.Connection) -> dict | None:
         row = db.execute("SELECT value FROM meta WHERE key = 'layout'").fetchone()
-        return None if row is None else json.loads(row[0])
+        if row is None:
+            return None
+        try:
+            layout = json.loads(row[0])
+        except (TypeError, ValueError):
+            layout = None
+        if not isinstance(layout, dict) or not isinstance(layout.get("dimension"), int):
+            raise NotADatabaseError(f"the database's meta layout is not valid: {str(row[0])[:60]!r}"
+                                    " (repair it with: biped check DB --repair)")
+        return layout
 
     def layout(self) -> dict | None:
         """The skeleton layout and feature all motions share (None while empty)."""
@@ -379,8 +400,11 @@ class MotionStore:
         return np.stack([unpack_array(b) for (b,) in blobs]) if blobs else np.empty((0, 0), dtype=np.float32)
 
     def codebooks(self) -> Iterator[tuple[int, np.ndarray]]:
-        """Every motion's codewords, in id order, read in one pass."""
-        cursor = self._execute("SELECT number_animation, codeword FROM representation"
+        """Every motion's codewords, in id order, read in one pass. Codeword rows of a motion
+        that is gone or has no codebook row (outside SQL can leave such orphans) are left
+        out: an index must hold only motions a query can name."""
+        cursor = self._execute("SELECT number_animation, codeword FROM representation WHERE number_animation IN"
+                               " (SELECT number_animation FROM codebook JOIN animation USING (number_animation))"
                                " ORDER BY number_animation, number_representation")
         current, vectors = None, []
         for motion_id, blob in cursor:

@@ -164,8 +164,8 @@ def test_positions_of_the_default_biped_standing_still():
 
 def test_feature_spec_parameters():
     assert FeatureSpec("positions") == FeatureSpec("positions", {"scale": 1}) != FeatureSpec("positions", {"scale": 2})
-    assert FeatureSpec().to_dict() == {"kind": "angles", "params": {"velocity_horizon_s": 0.0}}
-    with pytest.raises(ConfigError, match=r"unknown parameter\(s\) \['scal'\] for feature kind 'positions'; valid: scale"):
+    assert FeatureSpec().to_dict() == {"kind": "angles", "params": {"velocity_horizon_s": 0.0, "column_weights": []}}
+    with pytest.raises(ConfigError, match=r"unknown parameter\(s\) \['scal'\] for feature kind 'positions'; valid: column_weights, scale, velocity_horizon_s"):
         FeatureSpec("positions", {"scal": 2})
     with pytest.raises(ConfigError, match="scale must be a positive number"):
         FeatureSpec("positions", {"scale": -1})
@@ -177,7 +177,7 @@ def test_database_refuses_a_query_in_another_feature_kind():
     motions = [generate("walk", s) for s in range(3)]
     with MotionDatabase.open(":memory:", Settings(feature=FeatureSpec("positions"))) as db:
         db.add_many(motions)
-        assert db.dimension == 60 and db.store.layout()["feature"] == {"kind": "positions", "params": {"scale": 1.0, "velocity_horizon_s": 0.0}}
+        assert db.dimension == 60 and db.store.layout()["feature"] == {"kind": "positions", "params": {"scale": 1.0, "velocity_horizon_s": 0.0, "column_weights": []}}
         other = MotionDatabase(db.store, Settings(feature=FeatureSpec("angles")))
         with pytest.raises(SkeletonMismatchError, match="query would use feature 'angles' but the database holds 'positions' \\(scale=1.0\\)"):
             other.query(motions[0])

@@ -104,7 +104,7 @@ def test_feature_flag_and_the_databases_own_feature(tmp_path, capsys, db_path):
     run(capsys, "init", db_path)
     assert run(capsys, "add", db_path, *files[:2], "--feature", "positions", "--step", "0.1")[0] == 0
     info = json.loads(run(capsys, "info", db_path, "--json")[1])
-    assert info["layout"]["feature"] == {"kind": "positions", "params": {"scale": 1.0, "velocity_horizon_s": 0.0}} and info["layout"]["dimension"] == 15
+    assert info["layout"]["feature"] == {"kind": "positions", "params": {"scale": 1.0, "velocity_horizon_s": 0.0, "column_weights": []}} and info["layout"]["dimension"] == 15
     assert info["keyframes"] == 20
     assert run(capsys, "add", db_path, files[2])[0] == 0  # no flag: the database's own feature
     code, _, err = run(capsys, "query", db_path, files[0], "--feature", "angles")
