@@ -25,6 +25,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from engine import progress
 from engine.config import Settings
 from engine.distances import get_distance
 from engine.errors import (ConfigError, IndexFileError, InvalidMotionError, MotionError, SkeletonMismatchError,
@@ -312,7 +313,13 @@ class MotionDatabase:
             self.index_status = "built"
         started = time.perf_counter()
         index = self._new_index(dimension)
-        index.build(list(self.store.codebooks()))
+        codebooks = []
+        with progress.progress(self.store.count(), f"reading codebooks for the {self.settings.backend} index") as bar:
+            for item in self.store.codebooks():
+                codebooks.append(item)
+                bar.update(1)
+        with progress.progress(None, f"building the {self.settings.backend} index of {len(codebooks)} motions"):
+            index.build(codebooks)
         log.debug("built %s index over %d motions in %.1f ms", self.settings.backend, index.n_motions,
                   1e3 * (time.perf_counter() - started))
         self.index, self._generation = index, generation
