@@ -173,15 +173,20 @@ class Skeleton:
 
     # -- kinematics ---------------------------------------------------------------------
     def local_rotations(self, angles_deg: np.ndarray) -> np.ndarray:
-        """Rotation matrix of every joint relative to its parent, shape (frames, joints, 3, 3)."""
+        """Rotation matrix of every joint relative to its parent, shape (frames, joints, 3, 3):
+        the product of its axis rotations in channel order, for all joints at once."""
         angles = np.asarray(angles_deg, dtype=np.float64)
-        frames = angles.shape[0]
-        rotations = np.broadcast_to(np.eye(3), (frames, len(self.joints), 3, 3)).copy()
-        column = 0
-        for j, joint in enumerate(self.joints):
-            for axis in joint.axes:
-                rotations[:, j] = rotations[:, j] @ axis_rotation(axis, angles[:, column])
-                column += 1
+        frames, count = angles.shape[0], len(self.joints)
+        rotations = np.broadcast_to(np.eye(3), (frames, count, 3, 3)).copy()
+        axes = [joint.axes for joint in self.joints]
+        if not any(axes):
+            return rotations
+        per_column = axis_rotations("".join(axes), angles)          # (frames, columns, 3, 3)
+        starts = np.cumsum([0] + [len(a) for a in axes])
+        for k in range(max(len(a) for a in axes)):
+            joints = np.array([j for j, a in enumerate(axes) if len(a) > k])
+            factor = per_column[:, starts[joints] + k]
+            rotations[:, joints] = factor if k == 0 else rotations[:, joints] @ factor
         return rotations
 
     def forward_kinematics(self, angles_deg: np.ndarray) -> np.ndarray:
@@ -214,6 +219,30 @@ def axis_rotation(axis: str, angles_deg: np.ndarray) -> np.ndarray:
     else:
         raise SkeletonError(f"unknown rotation axis {axis!r}; expected X, Y or Z")
     return np.moveaxis(np.array(rows), (0, 1), (-2, -1))
+
+
+def axis_rotations(axes: str, angles_deg: np.ndarray) -> np.ndarray:
+    """Rotation matrices of many channels at once: ``angles_deg`` (frames, len(axes)), one
+    principal axis per column; shape (frames, len(axes), 3, 3), equal to
+    :func:`axis_rotation` column by column."""
+    theta = np.radians(np.asarray(angles_deg, dtype=np.float64))
+    c, s = np.cos(theta), np.sin(theta)
+    matrices = np.zeros(theta.shape + (3, 3))
+    letters = np.array(list(axes))
+    bad = set(letters.tolist()) - {"X", "Y", "Z"}
+    if bad:
+        raise SkeletonError(f"unknown rotation axis {sorted(bad)[0]!r}; expected X, Y or Z")
+    for letter, (i, j) in (("X", (1, 2)), ("Y", (2, 0)), ("Z", (0, 1))):
+        cols = np.flatnonzero(letters == letter)
+        if not len(cols):
+            continue
+        fixed = 3 - i - j
+        matrices[:, cols, fixed, fixed] = 1.0
+        matrices[:, cols, i, i] = c[:, cols]
+        matrices[:, cols, j, j] = c[:, cols]
+        matrices[:, cols, i, j] = -s[:, cols]
+        matrices[:, cols, j, i] = s[:, cols]
+    return matrices
 
 
 def default_biped() -> Skeleton:
