@@ -19,10 +19,11 @@ relevant = same label in another group: a near-duplicate take of the same style 
 help), also on each half of the groups (a seeded split, so that a choice made on one half
 can be confirmed on the other); precision and recall at the calibrated threshold (the
 distance under which the closest ``--radius-quantile`` of all pairs fall, each method its
-own). Latency per query is the median: for codebooks quantizing the query plus a top-10
-search (plus the re-ranking); for DTW and the mean pose, the query's distances to all others
-(which a top-10 needs); ``time / DTW`` divides by the DTW row's median measured in the same
-run. BLAS runs on ``--threads`` threads (default 1: one query, one thread).
+own). Latency per query is the median, from the query's state vectors (which every method
+needs; their own cost is reported beside, ``features_ms_p50``): for codebooks quantizing the
+query plus an exact top-10 search (plus the re-ranking); for DTW and the mean pose, the
+query's distances to all others (which a top-10 needs); ``time / DTW`` divides by the DTW
+row's median measured in the same run. BLAS runs on ``--threads`` threads (default 1: one query, one thread).
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ from engine.ingest import MOTION_SUFFIXES, compile_pattern, failure_line, motion
 from engine.keyframes import KEYFRAME_RULES
 from engine.motion import Motion
 from engine.presets import PRESETS
-from engine.quantize import TARGET_UNITS
+from engine.quantize import TARGET_UNITS, quantize
 
 log = logging.getLogger(__name__)
 
@@ -313,11 +314,16 @@ def run_codebook_variant(variant: Variant, motions: list[Motion]) -> tuple[Metho
         weights = [occupancy(b.assignment, b.size) for b in books]
         sequences = [np.ascontiguousarray(b.codewords[b.assignment], dtype=np.float64) for b in books]
         dtw = _sequence_dtw() if variant.rerank else None
+        feature = db.feature()
+        features_s: list[float] = []
         with progress.progress(n, variant.name) as bar:
             for k, (motion_id, motion) in enumerate(zip(ids, motions)):
                 exclude = frozenset({motion_id})
                 begin = time.perf_counter()
-                book = db.codebook(motion)
+                vectors = state_vectors(motion, feature)
+                features_s.append(time.perf_counter() - begin)
+                begin = time.perf_counter()
+                book = quantize(vectors, settings.quantizer)
                 if variant.distance == WEIGHTED:
                     row = np.array([weighted_modified_hausdorff(book.codewords, books[j].codewords,
                                                                 weights[k], weights[j]) if j != k else np.inf
@@ -344,7 +350,7 @@ def run_codebook_variant(variant: Variant, motions: list[Motion]) -> tuple[Metho
         sizes = np.array([row.n_codewords for row in db.list()], dtype=np.float64)
         summary = {"codewords_mean": float(sizes.mean()), "codewords_min": int(sizes.min()),
                    "codewords_max": int(sizes.max()), "build_s": build_s, "feature": db.feature().to_dict(),
-                   "quantizer": settings.quantizer.to_dict()}
+                   "quantizer": settings.quantizer.to_dict(), "features_ms_p50": percentile_ms(features_s, 50)}
     finally:
         db.close()
     return MethodResult(orders, distances, latency), summary
@@ -433,7 +439,11 @@ def run_accuracy(config: AccuracyConfig) -> dict:
         for feature in config.baseline_features:
             settings = replace(base, feature=feature)
             motions = motions_for(settings)
-            sequences = [state_vectors(m, feature) for m in motions]
+            sequences, features_s = [], []
+            for motion in motions:
+                begin = time.perf_counter()
+                sequences.append(state_vectors(motion, feature))
+                features_s.append(time.perf_counter() - begin)
             for name in config.baselines:
                 if name in unavailable:
                     continue
@@ -443,7 +453,7 @@ def run_accuracy(config: AccuracyConfig) -> dict:
                              "rerank": 0, "keyframe_step_s": settings.keyframes.step_s,
                              **retrieval_scores(result, labels, groups, config.radius_quantile),
                              "codewords_mean": None, "codewords_min": None, "codewords_max": None,
-                             "build_s": None, "quantizer": ""})
+                             "build_s": None, "features_ms_p50": percentile_ms(features_s, 50), "quantizer": ""})
     dtw_rows = [r for r in rows if r["kind"] == "dtw"]
     reference = dtw_rows[0]["latency_ms_p50"] if dtw_rows else float("nan")
     for row in rows:
@@ -472,7 +482,8 @@ ACCURACY_COLUMNS = [
     ("map", "mAP", ".3f"), ("cross_group_map", "cross mAP", ".3f"), ("cross_group_map_half_a", "half A", ".3f"),
     ("cross_group_map_half_b", "half B", ".3f"), ("hits_at_calibrated", "hits@cal", ".1f"),
     ("precision_at_calibrated", "P@cal", ".3f"), ("recall_at_calibrated", "R@cal", ".3f"),
-    ("latency_ms_p50", "ms/query", ".2f"), ("time_vs_dtw", "time/DTW", ".3f"), ("codewords_mean", "codewords", ".1f"),
+    ("latency_ms_p50", "ms/query", ".2f"), ("time_vs_dtw", "time/DTW", ".3f"), ("features_ms_p50", "features ms", ".2f"),
+    ("codewords_mean", "codewords", ".1f"),
 ]
 
 
