@@ -452,7 +452,7 @@ def _check(args: argparse.Namespace, settings) -> int:
     for finding in report.findings:
         print(f"{finding.severity}: {finding.message}")
     for action in report.actions:
-        print(f"repaired: {action}")
+        print(f"repair: {action}")
     if args.repair:
         for finding in report.problems:
             print(f"still a problem: {finding.message}")

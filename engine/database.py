@@ -28,8 +28,8 @@ import numpy as np
 from engine import progress
 from engine.config import Settings
 from engine.distances import get_distance
-from engine.errors import (ConfigError, IndexFileError, InvalidMotionError, MotionError, SkeletonMismatchError,
-                           UnknownMotionError)
+from engine.errors import (ConfigError, DatabaseBusyError, IndexFileError, InvalidMotionError, MotionError,
+                           SkeletonMismatchError, UnknownMotionError)
 from engine.features import FeatureSpec, resolve_feature, state_vectors
 from engine.motion import Motion
 from engine.quantize import Codebook, quantize
@@ -45,6 +45,9 @@ CALIBRATION_PAIRS = 20_000
 #: Largest magnitude a state-vector value may have: far beyond any angle or position, and small
 #: enough that float32 codewords and the squared distances of every back-end stay finite.
 MAX_ABS_STATE = 1e9
+
+#: Searches before a query gives up on a database that another process keeps changing under it.
+_SEARCH_ATTEMPTS = 5
 
 
 @dataclass(frozen=True)
@@ -431,15 +434,26 @@ class MotionDatabase:
         if k is not None and radius is not None:
             raise InvalidMotionError("give k or radius, not both")
         radius = self._radius(radius)
-        stats = SearchStats()
-        if self.index is None:
-            matches = []
-        elif radius is not None:
-            matches = within_radius(self.index, codewords, radius, self.distance, exclude, stats)
+        for _ in range(_SEARCH_ATTEMPTS):
+            stats = SearchStats()
+            if self.index is None:
+                matches = []
+            elif radius is not None:
+                matches = within_radius(self.index, codewords, radius, self.distance, exclude, stats)
+            else:
+                matches = top_k(self.index, codewords, k or self.settings.k, self.distance, exclude, stats)
+            rows = self._row_cache()
+            if any(m.motion_id not in rows for m in matches):
+                self._rows.clear()  # names read before another process added a motion
+                rows = self._row_cache()
+            if all(m.motion_id in rows for m in matches):
+                break
+            # another process removed a hit after the index was read: answer from a newer state
+            self._sync_index()
         else:
-            matches = top_k(self.index, codewords, k or self.settings.k, self.distance, exclude, stats)
+            raise DatabaseBusyError(f"database {self.store.path} changed during each of {_SEARCH_ATTEMPTS}"
+                                    " attempts to answer the query; try again")
         elapsed_ms = 1e3 * (time.perf_counter() - started)
-        rows = self._row_cache()
         hits = [Hit(m.motion_id, rows[m.motion_id].name, rows[m.motion_id].label, m.distance) for m in matches]
         return QueryResult(hits, self.settings.backend, elapsed_ms, stats, radius)
 

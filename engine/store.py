@@ -243,18 +243,24 @@ class MotionStore:
         """``BEGIN IMMEDIATE`` ... ``COMMIT``; any exception rolls everything back."""
         try:
             self._db.execute("BEGIN IMMEDIATE")
-        except sqlite3.OperationalError as exc:
+        except sqlite3.Error as exc:
             raise self._translate(exc) from None
         try:
             yield self._db
         except BaseException:
-            self._db.execute("ROLLBACK")
+            self._rollback()
             raise
         try:
             self._db.execute("COMMIT")
         except sqlite3.Error as exc:
-            self._db.execute("ROLLBACK")
+            self._rollback()
             raise self._translate(exc) from None
+
+    def _rollback(self) -> None:
+        # SQLite has already rolled back after some errors (corruption, I/O, full disk); a
+        # second ROLLBACK would then raise and hide the error that matters
+        if self._db.in_transaction:
+            self._db.execute("ROLLBACK")
 
     def _translate(self, exc: sqlite3.Error) -> DatabaseError:
         text = str(exc)

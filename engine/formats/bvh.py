@@ -34,6 +34,8 @@ from engine.errors import FormatError, MotionError
 from engine.formats.clip import (
     CHANNELS,
     DEFAULT_MAX_BYTES,
+    MAX_ABS_VALUE,
+    MAX_JOINTS,
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
     Clip,
@@ -106,6 +108,8 @@ def _floats(lines: _Lines, line: int, fields: list[str], count: int, what: str) 
             raise lines.error(line, f"{what}: {_shown(text)} is not a number") from None
         if not math.isfinite(value):
             raise lines.error(line, f"{what}: {text} is not a finite number")
+        if abs(value) > MAX_ABS_VALUE:
+            raise lines.error(line, f"{what}: {text} is out of range (beyond ±{MAX_ABS_VALUE:g})")
         values.append(value)
     return tuple(values)
 
@@ -147,6 +151,8 @@ def _parse_hierarchy(lines: _Lines) -> list[_JointEntry]:
     def open_joint(name: str, parent: int, line: int) -> None:
         if not name:
             raise lines.error(line, "ROOT/JOINT without a name")
+        if len(joints) >= MAX_JOINTS:
+            raise lines.error(line, f"more than {MAX_JOINTS} joints; this reader accepts at most {MAX_JOINTS}")
         if name in first_line:
             raise lines.error(line, f"joint name {name!r} is repeated (first on line {first_line[name]});"
                                     " joint names must be unique")
@@ -240,8 +246,9 @@ def _parse_motion_header(lines: _Lines) -> tuple[int, float, int]:
                 frame_time = float(value)
             except ValueError:
                 raise lines.error(line, f"Frame Time: {_shown(value)} is not a number") from None
-            if not math.isfinite(frame_time) or frame_time <= 0:
-                raise lines.error(line, f"Frame Time: {value}; expected a positive number of seconds")
+            if not math.isfinite(frame_time) or frame_time <= 0 or frame_time > MAX_ABS_VALUE:
+                raise lines.error(line, f"Frame Time: {value}; expected a positive number of seconds"
+                                        f" (at most {MAX_ABS_VALUE:g})")
         else:
             missing = "Frames:" if frames is None else "Frame Time:"
             raise lines.error(line, f"expected {missing!r}, found {_shown(text)}")
@@ -256,7 +263,8 @@ def _parse_motion_data(lines: _Lines, frames: int, frames_line: int, n_channels:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             values = np.loadtxt(io.BytesIO(block), dtype=np.float64, comments=None, ndmin=2, encoding="latin-1")
-        if values.shape == (frames, n_channels) and np.isfinite(values).all():
+        if (values.shape == (frames, n_channels) and np.isfinite(values).all()
+                and np.abs(values).max() <= MAX_ABS_VALUE):
             return values
     except ValueError:
         pass
@@ -285,6 +293,9 @@ def _diagnose_motion_data(lines: _Lines, block: bytes, frames: int, frames_line:
                 raise lines.error(line, f"value {k + 1} of frame {found}, {_shown(text)}, is not a number") from None
             if not math.isfinite(value):
                 raise lines.error(line, f"value {k + 1} of frame {found} is {text}; values must be finite")
+            if abs(value) > MAX_ABS_VALUE:
+                raise lines.error(line, f"value {k + 1} of frame {found} is {text}; values must be within"
+                                        f" ±{MAX_ABS_VALUE:g}")
     if found < frames:
         if block.endswith(b"\n"):
             line -= 1  # the empty piece after the last line break is not a line

@@ -37,6 +37,15 @@ CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
 #: Files larger than this are refused before reading (readers take ``max_bytes=``).
 DEFAULT_MAX_BYTES = 512 * 2**20
 
+#: Largest magnitude a number in a motion file may have (angles, offsets, translations, key
+#: and frame times). Real files stay far below it; a bigger value is garbage that would
+#: overflow later (squared distances, float32 codewords) instead of failing here, clearly.
+MAX_ABS_VALUE = 1e9
+
+#: Most joints (BVH) or bones (Milkshape) a file may declare; real rigs have tens to hundreds,
+#: and a million-joint header would cost minutes and gigabytes before failing anywhere else.
+MAX_JOINTS = 10_000
+
 
 def default_channel_layout(skeleton: Skeleton, with_positions: set[str] | frozenset[str] = frozenset(),
                            root_positions: bool = True) -> tuple[tuple[str, ...], ...]:

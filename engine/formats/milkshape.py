@@ -42,6 +42,8 @@ import numpy as np
 from engine.errors import FormatError, InvalidMotionError, SkeletonError
 from engine.formats.clip import (
     DEFAULT_MAX_BYTES,
+    MAX_ABS_VALUE,
+    MAX_JOINTS,
     POSITION_CHANNELS,
     Clip,
     decode_line,
@@ -52,6 +54,10 @@ from engine.formats.clip import (
 from engine.skeleton import Joint, Skeleton
 
 MILKSHAPE_FPS = 30.0
+#: Most bone poses (frames x bones) :func:`milkshape_to_clip` samples. Sampling takes about
+#: 300 bytes per pose, so this keeps a conversion under ~600 MB whatever ``Frames:`` claims
+#: (BVH needs no such limit: its values are in the file, whose size is capped).
+MAX_SAMPLED_POSES = 2_000_000
 _NO_KEYS = np.zeros((0, 4))
 _NO_KEYS.setflags(write=False)
 
@@ -183,37 +189,63 @@ _MESH_HEADER = re.compile(r'"(.*)"\s+(\S+)\s+(\S+)')
 
 
 class _Cursor:
-    """The file's meaningful lines (not blank, not ``//`` comments) with their numbers."""
+    """The file's meaningful lines (not blank, not ``//`` comments) with their numbers, read
+    one at a time from the bytes (a list of every line would take several times the file's
+    size in memory before the first count could be refused)."""
 
     def __init__(self, data: bytes, label: str) -> None:
         self.label = label
-        self.lines: list[tuple[int, str]] = []
         nul = data.find(b"\x00")
         if nul >= 0:
             raise self.error(data.count(b"\n", 0, nul) + 1,
                              "binary data (NUL bytes); this is not a Milkshape 3D ASCII text file")
-        number = 0
-        for number, raw in enumerate(data.split(b"\n"), start=1):
-            text = decode_line(raw).strip()
-            if number == 1:
-                text = text.lstrip("\ufeff").strip()
-            if text and not text.startswith("//"):
-                self.lines.append((number, text))
-        self.last_line = max(number - 1 if data.endswith(b"\n") else number, 1)
-        self.index = 0
+        self.data = data
+        self.pos = 0      # byte offset of the first line not read yet
+        self.number = 0   # number of the last line read
+        self.peeked: tuple[int, str] | None = None
+        pieces = data.count(b"\n") + 1
+        self.last_line = max(pieces - 1 if data.endswith(b"\n") else pieces, 1)
 
     def error(self, line: int, message: str) -> FormatError:
         return FormatError(f"{self.label} line {line}: {message}")
 
+    def _read(self) -> tuple[int, str] | None:
+        data = self.data
+        while self.pos <= len(data):
+            end = data.find(b"\n", self.pos)
+            end = len(data) if end < 0 else end
+            raw, self.pos = data[self.pos:end], end + 1
+            self.number += 1
+            text = decode_line(raw).strip()
+            if self.number == 1:
+                text = text.lstrip("\ufeff").strip()
+            if text and not text.startswith("//"):
+                return self.number, text
+        return None
+
     def more(self) -> bool:
-        return self.index < len(self.lines)
+        if self.peeked is None:
+            self.peeked = self._read()
+        return self.peeked is not None
 
     def next(self, expecting: str) -> tuple[int, str]:
-        if self.index >= len(self.lines):
+        item, self.peeked = (self.peeked, None) if self.peeked is not None else (self._read(), None)
+        if item is None:
             raise self.error(self.last_line, f"the file ends where {expecting} was expected")
-        item = self.lines[self.index]
-        self.index += 1
         return item
+
+    def remaining(self, enough: int) -> int:
+        """Meaningful lines left, counted exactly only when fewer than ``enough`` may be left
+        (a line count bounds them cheaply); otherwise ``enough``."""
+        if self.data.count(b"\n", self.pos) + 2 < enough:
+            saved = (self.pos, self.number, self.peeked)
+            count = int(self.more())
+            self.peeked = None
+            while self._read() is not None:
+                count += 1
+            self.pos, self.number, self.peeked = saved
+            return count
+        return enough
 
     def count(self, what: str) -> tuple[int, int]:
         line, text = self.next(what)
@@ -242,6 +274,8 @@ class _Cursor:
                 raise self.error(line, f"{what}: {_shown(item)} is not a number") from None
             if not math.isfinite(value):
                 raise self.error(line, f"{what}: {item} is not a finite number")
+            if abs(value) > MAX_ABS_VALUE:
+                raise self.error(line, f"{what}: {item} is out of range (beyond ±{MAX_ABS_VALUE:g})")
             values.append(value)
         return line, values
 
@@ -253,7 +287,7 @@ class _Cursor:
 
     def keys(self, what: str, bone: str) -> np.ndarray:
         line, n = self.count(f"number of {what} of bone {bone!r}")
-        remaining = len(self.lines) - self.index
+        remaining = self.remaining(n)
         if n > remaining:
             raise self.error(line, f"bone {bone!r} declares {n} {what} but the file has only {remaining} more lines")
         keys = np.empty((n, 4))
@@ -320,6 +354,9 @@ def _read_bones(cursor: _Cursor, count: int) -> list[MilkshapeBone]:
                 raise cursor.error(line, f"rest pose of bone {name!r}: {_shown(item)} is not a number") from None
             if not math.isfinite(value):
                 raise cursor.error(line, f"rest pose of bone {name!r}: {item} is not a finite number")
+            if abs(value) > MAX_ABS_VALUE:
+                raise cursor.error(line, f"rest pose of bone {name!r}: {item} is out of range"
+                                         f" (beyond ±{MAX_ABS_VALUE:g})")
             rest.append(value)
         position_keys = cursor.keys("position keys", name)
         rotation_keys = cursor.keys("rotation keys", name)
@@ -380,6 +417,8 @@ def read_milkshape(path_or_text: str | os.PathLike | bytes, *, max_bytes: int = 
         elif section == "Materials":
             _skip_materials(cursor, count)
         elif section == "Bones":
+            if count > MAX_JOINTS:
+                raise cursor.error(line, f"'Bones: {count}' is more than the {MAX_JOINTS} bones this reader accepts")
             bones = _read_bones(cursor, count)
         elif section.endswith("Comments") or section == "ModelComment":
             _skip_comments(cursor, section, count)
@@ -526,12 +565,21 @@ def keyframe_times(model: MilkshapeModel) -> np.ndarray:
 
 # -- conversions ------------------------------------------------------------------------------
 
-def _default_times(model: MilkshapeModel) -> np.ndarray:
+def _check_samples(model: MilkshapeModel, frames: int, label: str) -> None:
+    poses = frames * max(len(model.bones), 1)
+    if poses > MAX_SAMPLED_POSES:
+        raise FormatError(f"{label}: sampling {frames} frames of {len(model.bones)} bone(s) would make {poses} bone"
+                          f" poses, more than the limit of {MAX_SAMPLED_POSES} (is 'Frames:' or a key time wrong?)")
+
+
+def _default_times(model: MilkshapeModel, label: str = "<text>") -> np.ndarray:
     if model.frames:
-        return np.arange(1, model.frames + 1, dtype=np.float64)
-    key_times = keyframe_times(model)
-    last = math.ceil(key_times[-1]) if len(key_times) else 1
-    return np.arange(1, max(last, 1) + 1, dtype=np.float64)
+        count = model.frames
+    else:
+        key_times = keyframe_times(model)
+        count = max(math.ceil(key_times[-1]) if len(key_times) else 1, 1)
+    _check_samples(model, count, label)
+    return np.arange(1, count + 1, dtype=np.float64)
 
 
 def milkshape_to_clip(model: MilkshapeModel, times=None, *, axes: str = "ZYX", fps: float = MILKSHAPE_FPS) -> Clip:
@@ -558,7 +606,8 @@ def milkshape_to_clip(model: MilkshapeModel, times=None, *, axes: str = "ZYX", f
         and ``positions_channels`` (bones with position keys) hold full local positions.
     """
     label = Path(model.source).name if model.source else "<text>"
-    sample_times = _default_times(model) if times is None else np.atleast_1d(np.asarray(times, dtype=np.float64))
+    sample_times = _default_times(model, label) if times is None else np.atleast_1d(np.asarray(times, dtype=np.float64))
+    _check_samples(model, len(sample_times), label)
     if len(sample_times) > 1:
         steps = np.diff(sample_times)
         if steps[0] <= 0 or not np.allclose(steps, steps[0], rtol=1e-9, atol=1e-9):

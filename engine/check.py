@@ -1,0 +1,667 @@
+"""Consistency check and repair of a motion database (what ``biped check`` runs).
+
+:func:`check_database` reads the file in one snapshot and reports :class:`Finding` s:
+
+* **integrity** — SQLite's own ``PRAGMA integrity_check`` (pages, b-trees, table indexes);
+* **whole motions** — every ``animation`` row has its skeleton, its ``codebook`` row and its
+  codewords numbered 0..n-1; no ``codebook`` or ``representation`` row belongs to a motion
+  that does not exist (orphans, which outside SQL with foreign keys off can leave);
+* **shapes and dtypes** — keyframe times float64 (n,) strictly increasing, state vectors
+  float64 (n, D) with D the layout's dimension, codewords float32 (D,), the index sequence
+  int32 (n,) with values in 0..n_codewords-1; every value finite;
+* **codebook parameters** — the quantizer JSON makes valid parameters, the stored distortion
+  is the one the stored codewords give the stored state vectors, and every keyframe's
+  codeword is a nearest one (what every quantizer guarantees when it stores a codebook);
+* **meta** — database id, generation counter, and the layout (skeleton, feature, dimension)
+  every motion must share;
+* **index files** beside the database (``DB.<backend>.index``) — readable (magic, version,
+  SHA-256), current (same database id and generation), and equal *by content* to the
+  database: the same motions with exactly the same codewords. The content comparison is
+  what catches edits made by outside SQL, which do not bump the generation and so leave a
+  saved index that looks current.
+
+Severity: a *problem* is something the program would not notice or cannot work around
+(a broken motion, an orphan, an index that looks current but is wrong); a *note* is a state
+the program already handles (a stale or corrupt index file is rebuilt when the database is
+next opened; a temporary file left by a killed save is ignored).
+
+``repair=True`` fixes what it can in one write transaction (``BEGIN IMMEDIATE``): a motion
+whose state vectors are sound but whose codebook is broken or missing is quantized again
+(with its stored parameters when they are valid: the codebook comes back bit for bit, as
+quantizing is deterministic); a motion whose own data is broken (times, state vectors,
+skeleton, feature) cannot be made whole and is removed with its codebook; orphan rows are
+deleted; a missing layout or generation is restored. Then every index file that is not
+current and equal to the database is rebuilt, leftover temporary files are removed, and the
+check runs again: :attr:`CheckReport.remaining` is what is still wrong (SQLite-level
+corruption is never "repaired" here: restore a backup or use ``sqlite3 DB .recover``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sqlite3
+import time
+import uuid
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from engine.config import Settings
+from engine.errors import ConfigError, DatabaseError, IndexFileError, MotionError, NotADatabaseError
+from engine.features import FeatureSpec
+from engine.quantize import QuantizerParams, quantize
+from engine.skeleton import Skeleton
+from engine.store import BUSY_TIMEOUT_MS, MotionStore, pack_array, unpack_array
+
+PROBLEM = "problem"
+NOTE = "note"
+
+#: A temporary index file younger than this may belong to a save in progress: left alone.
+LEFTOVER_AGE_S = 10.0
+
+_DISTORTION_RTOL = 1e-6
+_LAYOUT_KEYS = {"skeleton", "layout_hash", "dof", "feature", "dimension"}
+_CANNOT_MEND = ("nothing changed in the database: SQLite reports corruption, which a check cannot mend"
+                " (restore a backup, or salvage with: sqlite3 DB .recover)")
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One thing the check found: its severity, kind, a one-line message, and what it is about."""
+
+    severity: str
+    kind: str
+    message: str
+    motion_id: int | None = None
+    path: str | None = None
+
+    def to_dict(self) -> dict:
+        return {"severity": self.severity, "kind": self.kind, "message": self.message,
+                "motion_id": self.motion_id, "path": self.path}
+
+
+@dataclass
+class CheckReport:
+    """What :func:`check_database` found, what a repair did, and what is still wrong."""
+
+    path: str
+    motions: int = 0
+    codewords: int = 0
+    generation: int | None = None
+    integrity: list[str] = field(default_factory=list)
+    findings: list[Finding] = field(default_factory=list)
+    actions: list[str] = field(default_factory=list)
+    remaining: list[Finding] = field(default_factory=list)
+    repaired: bool = False
+
+    @property
+    def problems(self) -> list[Finding]:
+        """Problems still present (after the repair, when one ran)."""
+        return [f for f in self.remaining if f.severity == PROBLEM]
+
+    @property
+    def healthy(self) -> bool:
+        return not self.problems
+
+    def to_dict(self) -> dict:
+        return {"path": self.path, "healthy": self.healthy, "repaired": self.repaired, "motions": self.motions,
+                "codewords": self.codewords, "generation": self.generation, "integrity": self.integrity,
+                "findings": [f.to_dict() for f in self.findings], "actions": list(self.actions),
+                "remaining": [f.to_dict() for f in self.remaining]}
+
+
+# -- the scan of one snapshot ------------------------------------------------------------------
+@dataclass
+class _Scan:
+    findings: list[Finding] = field(default_factory=list)
+    integrity: list[str] = field(default_factory=list)
+    motions: int = 0
+    codewords: int = 0
+    database_id: str | None = None
+    generation: int | None = None
+    layout: dict | None = None
+    layout_fix: dict | None = None            # a layout to store (it was missing or broken)
+    remove: dict[int, str] = field(default_factory=dict)        # motion id -> name
+    requantize: dict[int, tuple[str, QuantizerParams | None]] = field(default_factory=dict)
+    orphan_codebooks: list[int] = field(default_factory=list)
+    orphan_codewords: list[int] = field(default_factory=list)
+    codebooks: dict[int, np.ndarray] = field(default_factory=dict)  # what an index built now would hold
+
+    def problem(self, kind: str, message: str, motion_id: int | None = None) -> None:
+        self.findings.append(Finding(PROBLEM, kind, message, motion_id))
+
+    @property
+    def integrity_ok(self) -> bool:
+        return self.integrity == ["ok"]
+
+
+class _Broken(Exception):
+    """A part of one motion that is not sound (its message says how)."""
+
+
+def _array(blob: object, what: str, dtype: str, shape: tuple[int | None, ...]) -> np.ndarray:
+    """A stored array of the given dtype and shape (None: any length), finite, or _Broken."""
+    if not isinstance(blob, bytes):
+        raise _Broken(f"{what} is not an array blob")
+    try:
+        array = unpack_array(blob)
+    except NotADatabaseError as exc:
+        raise _Broken(f"{what} is a malformed array ({str(exc).split('(', 1)[-1].rstrip(')')})") from None
+    if array.dtype != np.dtype(dtype):
+        raise _Broken(f"{what} has dtype {array.dtype}, expected {np.dtype(dtype)}")
+    if len(array.shape) != len(shape) or any(n is not None and n != m for n, m in zip(shape, array.shape)) \
+            or 0 in array.shape:
+        shown = tuple("any" if n is None else n for n in shape)
+        raise _Broken(f"{what} has shape {array.shape}, expected {shown}".replace("'", ""))
+    if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+        raise _Broken(f"{what} holds NaN or infinite values")
+    return array
+
+
+def _parse(make, what: str):
+    """``make()``, or a _Broken naming ``what`` when the stored text does not make one."""
+    try:
+        return make()
+    except (ValueError, TypeError, AttributeError, KeyError, MotionError) as exc:
+        return _Broken(f"its {what} is not valid ({exc})")
+
+
+def _codewords(blobs: list[tuple[int, bytes]], dim: int) -> np.ndarray:
+    """The codewords of one motion, float32 (n, dim): one comparison of each blob with the
+    header every well-formed codeword has, then a single read of the payloads."""
+    header = pack_array(np.zeros(dim, dtype=np.float32))[: -4 * dim]
+    size = len(header) + 4 * dim
+    if all(isinstance(b, bytes) and len(b) == size and b.startswith(header) for _, b in blobs):
+        codewords = np.frombuffer(b"".join(b[len(header):] for _, b in blobs), dtype="<f4").reshape(len(blobs), dim)
+        if np.all(np.isfinite(codewords)):
+            return codewords
+    return np.stack([_array(b, f"codeword {n}", "<f4", (dim,)) for n, b in blobs])  # says which and why
+
+
+def _scan(db: sqlite3.Connection) -> _Scan:
+    """Every check of the module docstring on the connection's current snapshot."""
+    scan = _Scan()
+    try:
+        rows = [str(row[0]) for row in db.execute("PRAGMA integrity_check(20)")]
+        scan.integrity = [line for row in rows for line in row.splitlines() if not line.startswith("***")]
+    except sqlite3.DatabaseError as exc:
+        scan.integrity = [str(exc)]
+    if not scan.integrity_ok:
+        shown = 5
+        for message in scan.integrity[:shown]:
+            scan.problem("integrity", f"SQLite integrity check: {message}")
+        if len(scan.integrity) > shown:
+            scan.problem("integrity", f"SQLite integrity check: {len(scan.integrity) - shown} more message(s)")
+    try:
+        _scan_meta(db, scan)
+        _scan_motions(db, scan)
+        _scan_orphans(db, scan)
+    except sqlite3.DatabaseError as exc:
+        scan.problem("integrity", f"the database cannot be read to the end: {exc}")
+    return scan
+
+
+def _scan_meta(db: sqlite3.Connection, scan: _Scan) -> None:
+    meta = {str(key): value for key, value in db.execute("SELECT key, value FROM meta")}
+    database_id = meta.get("database_id")
+    if isinstance(database_id, str) and re.fullmatch(r"[0-9a-f]{32}", database_id):
+        scan.database_id = database_id
+    else:
+        scan.problem("meta", f"meta database_id is {database_id!r}, not a 32-digit hex id")
+    try:
+        scan.generation = int(meta.get("generation"))
+        if scan.generation < 0:
+            raise ValueError
+    except (TypeError, ValueError):
+        scan.generation = None
+        scan.problem("meta", f"meta generation is {meta.get('generation')!r}, not a count of writes;"
+                             " saved indexes cannot tell whether they are stale")
+    if "layout" in meta:
+        try:
+            layout = json.loads(meta["layout"])
+            if not isinstance(layout, dict) or not _LAYOUT_KEYS <= set(layout):
+                raise ValueError(f"it needs the fields {', '.join(sorted(_LAYOUT_KEYS))}")
+            FeatureSpec.from_dict(layout["feature"])
+            if not isinstance(layout["dimension"], int) or layout["dimension"] < 1:
+                raise ValueError(f"dimension {layout['dimension']!r}")
+            scan.layout = layout
+        except (ValueError, TypeError, AttributeError, ConfigError) as exc:
+            scan.problem("meta", f"meta layout is not valid ({exc})")
+
+
+def _scan_motions(db: sqlite3.Connection, scan: _Scan) -> None:
+    rows = db.execute(
+        "SELECT a.number_animation, a.name, a.feature, a.n_keyframes, a.keyframe_times, a.state_vectors,"
+        " s.definition, s.layout_hash FROM animation a LEFT JOIN skeleton s USING (skeleton_id)"
+        " ORDER BY a.number_animation").fetchall()
+    scan.motions = len(rows)
+    parsed = []
+    skeletons: dict[object, Skeleton | _Broken] = {}  # motions share a few definitions: parse each once
+    features: dict[object, dict | _Broken] = {}
+    for motion_id, name, feature, n_keyframes, times, vectors, definition, layout_hash in rows:
+        try:
+            if definition is None:
+                raise _Broken("its skeleton row is missing")
+            if definition not in skeletons:
+                skeletons[definition] = _parse(lambda: Skeleton.from_dict(json.loads(definition)), "skeleton definition")
+            skeleton = skeletons[definition]
+            if isinstance(skeleton, _Broken):
+                raise skeleton
+            if skeleton.layout_hash != layout_hash:
+                raise _Broken("its skeleton's stored layout hash does not match the definition")
+            if feature not in features:
+                features[feature] = _parse(lambda: FeatureSpec.from_dict(json.loads(feature)).to_dict(), "feature")
+            feature_dict = features[feature]
+            if isinstance(feature_dict, _Broken):
+                raise feature_dict
+            if not isinstance(n_keyframes, int) or n_keyframes < 1:
+                raise _Broken(f"n_keyframes is {n_keyframes!r}")
+            times_s = _array(times, "keyframe times", "<f8", (n_keyframes,))
+            if np.any(np.diff(times_s) <= 0):
+                raise _Broken("keyframe times do not increase")
+            state = _array(vectors, "state vectors", "<f8", (n_keyframes, None))
+        except _Broken as broken:
+            scan.problem("motion", f"motion {motion_id} ({name!r}) cannot be made whole: {broken}; --repair removes it",
+                         motion_id)
+            scan.remove[motion_id] = name
+            continue
+        parsed.append((motion_id, name, skeleton, feature_dict, state))
+
+    layout = scan.layout
+    if layout is None and parsed:
+        # the layout is missing or broken: the one most motions share is taken as the database's
+        signature = Counter((s.layout_hash, json.dumps(f, sort_keys=True), v.shape[1]) for _, _, s, f, v in parsed)
+        (common_hash, common_feature, common_dim), _ = signature.most_common(1)[0]
+        skeleton = next(s for _, _, s, _, _ in parsed if s.layout_hash == common_hash)
+        layout = {"skeleton": skeleton.name, "layout_hash": common_hash, "dof": skeleton.dof,
+                  "feature": json.loads(common_feature), "dimension": int(common_dim)}
+        scan.layout_fix = layout
+        scan.problem("meta", "meta layout is missing although the database holds motions; --repair restores it"
+                             " from the motions")
+    if layout is None:
+        return
+    expected_feature = FeatureSpec.from_dict(layout["feature"]).to_dict()
+    for motion_id, name, skeleton, feature_dict, state in parsed:
+        what = f"motion {motion_id} ({name!r})"
+        if skeleton.layout_hash != layout["layout_hash"] or feature_dict != expected_feature \
+                or state.shape[1] != layout["dimension"]:
+            scan.problem("motion", f"{what} cannot be made whole: its skeleton, feature or state-vector length"
+                                   f" ({state.shape[1]}) differs from the database layout ({layout['dimension']});"
+                                   " --repair removes it", motion_id)
+            scan.remove[motion_id] = name
+            continue
+        _scan_codebook(db, scan, motion_id, what, state)
+
+
+def _scan_codebook(db: sqlite3.Connection, scan: _Scan, motion_id: int, what: str, state: np.ndarray) -> None:
+    row = db.execute("SELECT quantizer, n_codewords, distortion, index_sequence FROM codebook"
+                     " WHERE number_animation = ?", (motion_id,)).fetchone()
+    blobs = db.execute("SELECT number_representation, codeword FROM representation WHERE number_animation = ?"
+                       " ORDER BY number_representation", (motion_id,)).fetchall()
+    params = None
+    try:
+        if row is None:
+            raise _Broken("its codebook row is missing")
+        quantizer, n_codewords, distortion, sequence = row
+        try:
+            params = QuantizerParams.from_dict(json.loads(quantizer))
+        except (ValueError, TypeError, AttributeError, MotionError) as exc:
+            raise _Broken(f"its quantizer parameters are not valid ({exc})") from None
+        if not blobs:
+            raise _Broken("it has no codewords")
+        if not isinstance(n_codewords, int) or [n for n, _ in blobs] != list(range(n_codewords)):
+            raise _Broken(f"its codewords are numbered {[n for n, _ in blobs][:8]} but the codebook says"
+                          f" {n_codewords!r}")
+        dim = state.shape[1]
+        codewords = _codewords(blobs, dim)
+        assignment = _array(sequence, "index sequence", "<i4", (state.shape[0],))
+        if assignment.min() < 0 or assignment.max() >= n_codewords:
+            raise _Broken(f"its index sequence names codewords outside 0..{n_codewords - 1}")
+        if not isinstance(distortion, (int, float)) or not np.isfinite(distortion) or distortion < 0:
+            raise _Broken(f"its distortion is {distortion!r}")
+        _check_quantization(state, codewords, assignment, float(distortion), params)
+    except _Broken as broken:
+        if blobs or row is not None:
+            scan.problem("codebook", f"{what}: {broken}; --repair quantizes its state vectors again", motion_id)
+        else:
+            scan.problem("incomplete", f"{what} is incomplete: {broken} and no codewords; --repair quantizes"
+                                       " its state vectors again", motion_id)
+        scan.requantize[motion_id] = (what, params)
+        return
+    scan.codewords += len(codewords)
+    scan.codebooks[motion_id] = codewords
+
+
+def _check_quantization(state: np.ndarray, codewords: np.ndarray, assignment: np.ndarray,
+                        distortion: float, params: QuantizerParams) -> None:
+    """The index sequence names a nearest codeword of every keyframe and the stored distortion
+    is what those codewords give (mean distance, or mean squared distance for ``mse``)."""
+    stored = codewords.astype(np.float64)
+    diff = state[:, None, :] - stored[None, :, :]
+    distances = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    assigned = distances[np.arange(len(state)), assignment]
+    nearest = distances.min(axis=1)
+    slack = 1e-9 * (1.0 + nearest)
+    if np.any(assigned > nearest + slack):
+        frame = int(np.argmax(assigned - nearest))
+        raise _Broken(f"keyframe {frame} is assigned codeword {int(assignment[frame])}, which is not its nearest")
+    measured = float(np.mean(nearest ** 2) if params.distortion == "mse" else np.mean(nearest))
+    if not np.isclose(measured, distortion, rtol=_DISTORTION_RTOL, atol=1e-9):
+        raise _Broken(f"its stored distortion {distortion:.6g} is not the {measured:.6g} its codewords give")
+
+
+def _scan_orphans(db: sqlite3.Connection, scan: _Scan) -> None:
+    for (motion_id,) in db.execute("SELECT number_animation FROM codebook WHERE number_animation NOT IN"
+                                   " (SELECT number_animation FROM animation) ORDER BY 1"):
+        scan.orphan_codebooks.append(int(motion_id))
+        scan.problem("orphan", f"a codebook row belongs to motion {motion_id}, which does not exist", motion_id)
+    for motion_id, count in db.execute("SELECT number_animation, count(*) FROM representation WHERE"
+                                       " number_animation NOT IN (SELECT number_animation FROM animation)"
+                                       " GROUP BY number_animation ORDER BY 1"):
+        scan.orphan_codewords.append(int(motion_id))
+        scan.problem("orphan", f"{count} codeword row(s) belong to motion {motion_id}, which does not exist",
+                     motion_id)
+
+
+# -- index files ------------------------------------------------------------------------------
+def index_files(path: str | os.PathLike) -> dict[str, Path]:
+    """The saved index files of the database at ``path``: back-end name -> file."""
+    path = Path(path)
+    prefix, suffix = path.name + ".", ".index"
+    found = {}
+    for file in sorted(path.parent.glob(f"{_glob_escape(path.name)}.*.index")):
+        backend = file.name[len(prefix): -len(suffix)]
+        if backend and file.is_file():
+            found[backend] = file
+    return found
+
+
+def _glob_escape(name: str) -> str:
+    return re.sub(r"([*?\[])", r"[\1]", name)
+
+
+def leftover_files(path: str | os.PathLike) -> list[Path]:
+    """Temporary files an interrupted index save left beside the database."""
+    path = Path(path)
+    return sorted(f for f in path.parent.glob(f"{_glob_escape(path.name)}.*.index*.tmp") if f.is_file())
+
+
+@dataclass(frozen=True)
+class _IndexState:
+    backend: str
+    path: Path
+    current: bool           # current token and equal to the database by content
+    finding: Finding | None
+    options: dict
+
+
+def _check_index(backend: str, file: Path, scan: _Scan) -> _IndexState:
+    from indexes.base import read_index_file
+
+    shown = file.name
+
+    def state(severity: str | None, message: str = "", options: dict | None = None) -> _IndexState:
+        finding = None if severity is None else Finding(severity, "index", message, path=str(file))
+        return _IndexState(backend, file, severity is None, finding, options or {})
+
+    try:
+        header, arrays = read_index_file(file)
+    except IndexFileError as exc:
+        return state(NOTE, f"{exc}; it is rebuilt when the database is next opened")
+    token = str(header.get("token", ""))
+    database_id, _, rest = token.partition(":")
+    saved_generation, _, opened_with = rest.partition(":")
+    try:  # the back-end options of the session that saved it (what a rebuild should use)
+        options = json.loads(opened_with)
+        options = options if isinstance(options, dict) else {}
+    except ValueError:
+        options = {}
+    if database_id != scan.database_id:
+        return state(NOTE, f"{shown} belongs to another database (id {database_id[:12] or '?'}..., this one is"
+                           f" {(scan.database_id or '?')[:12]}...); it is rebuilt when the database is next opened",
+                     options)
+    if saved_generation != str(scan.generation):
+        return state(NOTE, f"{shown} is stale (saved at generation {saved_generation}, the database is at"
+                           f" {scan.generation}); it is rebuilt when the database is next opened", options)
+    if header.get("backend") != backend:
+        return state(NOTE, f"{shown} holds a {header.get('backend')!r} index; it is rebuilt when the database"
+                           " is next opened", options)
+    if any(f.severity == PROBLEM for f in scan.findings):
+        return state(NOTE, f"{shown} was not compared with the database, which has problems of its own", options)
+    mismatch = _compare_index(arrays.get("vectors"), arrays.get("ids"), scan.codebooks)
+    if mismatch:
+        return state(PROBLEM, f"{shown} looks current (generation {saved_generation}) but {mismatch}: the"
+                              " database was edited outside this program; --repair rebuilds it", options)
+    return state(None, options=options)
+
+
+def _compare_index(vectors: np.ndarray | None, ids: np.ndarray | None, codebooks: dict[int, np.ndarray]) -> str:
+    """How an index file's codeword table differs from the database's codebooks ("" when it
+    does not). The search structures saved beside it come from the same in-memory index in
+    the same checksummed file, and a loaded index that lacks them rebuilds them from this table."""
+    from indexes.base import codeword_ids, split_codeword_ids
+
+    expected_rows = sum(len(c) for c in codebooks.values())
+    if vectors is None or ids is None or vectors.ndim != 2 or ids.shape != (len(vectors),):
+        return "its codeword table is malformed"
+    motions, _ = split_codeword_ids(ids)
+    held = set(np.unique(motions).tolist())
+    missing, extra = sorted(set(codebooks) - held), sorted(held - set(codebooks))
+    if missing:
+        return f"it lacks motion(s) {missing[:5]}"
+    if extra:
+        return f"it holds motion(s) {extra[:5]} that the database does not"
+    if len(ids) != expected_rows:
+        return f"it holds {len(ids)} codewords, the database {expected_rows}"
+    dims = {c.shape[1] for c in codebooks.values()}
+    if codebooks and dims != {vectors.shape[1]}:
+        return f"its codewords have {vectors.shape[1]} numbers, the database's {sorted(dims)}"
+    order = sorted(codebooks)
+    want_ids = np.concatenate([codeword_ids(m, len(codebooks[m])) for m in order]) if order else ids[:0]
+    want = np.concatenate([codebooks[m] for m in order]) if order else vectors[:0]
+    position = np.argsort(ids, kind="stable")
+    if not np.array_equal(ids[position], want_ids):
+        return "its codewords are numbered differently from the database's"
+    differs = np.flatnonzero(np.any(vectors[position] != want, axis=1)) if len(want) else []
+    if len(differs):
+        return f"its codewords of motion {int(split_codeword_ids(want_ids[differs[:1]])[0][0])} differ from the database's"
+    return ""
+
+
+# -- the entry point --------------------------------------------------------------------------
+def check_database(path: str | os.PathLike, *, repair: bool = False, settings: Settings | None = None,
+                   backends: tuple[str, ...] = ()) -> CheckReport:
+    """Check the database at ``path`` (and its index files); with ``repair``, fix what can be
+    fixed and check again.
+
+    Parameters
+    ----------
+    path
+        A database file. A missing file, or one that is not a motion database, raises the
+        error :meth:`MotionStore.open` raises; nothing is created or changed then.
+    repair
+        Fix what the module docstring lists, saying what was done in
+        :attr:`CheckReport.actions`.
+    settings
+        Quantizer parameters for a motion whose own are lost, back-end options for rebuilt
+        indexes (default: :class:`Settings`).
+    backends
+        Back-ends whose index file should exist; a repair builds any that is missing.
+
+    Returns
+    -------
+    CheckReport
+        ``healthy`` is true when no problem is left (notes may remain).
+    """
+    settings = settings or Settings()
+    if str(path) == ":memory:":
+        raise MotionError("biped check needs a database file; an in-memory database has nothing to check")
+    path = Path(path)
+    store = MotionStore.open(path)  # refuses what is not a motion database, changing nothing
+    report = CheckReport(str(path))
+    try:
+        first = _snapshot_scan(path)
+        if repair and first.integrity_ok:
+            with store.transaction() as db:
+                scan = _scan(db)  # again, under the write lock: the state the repair acts on
+                _fill(report, scan, path)
+                _repair_database(db, scan, settings, report)
+            report.repaired = True
+        else:
+            _fill(report, first, path)
+            if repair:  # never write to a file SQLite calls corrupt
+                report.actions.append(_CANNOT_MEND)
+    finally:
+        store.close()
+    if not report.repaired:
+        report.remaining = list(report.findings)
+        return report
+    _repair_files(path, settings, backends, report)
+    again = check_database(path, settings=settings)
+    report.remaining = again.findings
+    report.motions, report.codewords, report.generation = again.motions, again.codewords, again.generation
+    return report
+
+
+def _snapshot_scan(path: Path) -> _Scan:
+    """The scan in one read transaction on a read-only connection: a consistent snapshot
+    that never blocks writers (WAL) and cannot change the file."""
+    uri = f"file:{path.absolute().as_posix()}?mode=ro"
+    try:
+        db = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=BUSY_TIMEOUT_MS / 1000)
+    except sqlite3.Error as exc:
+        raise DatabaseError(f"cannot read database {path}: {exc}") from None
+    try:
+        db.execute("BEGIN")
+        scan = _scan(db)  # reports what it cannot read as findings
+        if db.in_transaction:
+            db.execute("COMMIT")
+        return scan
+    except sqlite3.Error as exc:
+        if "scan" in locals():  # only the end of the read transaction failed: the findings stand
+            return scan
+        raise DatabaseError(f"cannot read database {path}: {exc}") from None
+    finally:
+        db.close()
+
+
+def _fill(report: CheckReport, scan: _Scan, path: Path) -> None:
+    report.motions, report.codewords, report.generation = scan.motions, scan.codewords, scan.generation
+    report.integrity = scan.integrity
+    report.findings = list(scan.findings)
+    for backend, file in index_files(path).items():
+        finding = _check_index(backend, file, scan).finding
+        if finding is not None:
+            report.findings.append(finding)
+    now = time.time()
+    for file in leftover_files(path):
+        young = now - file.stat().st_mtime < LEFTOVER_AGE_S
+        report.findings.append(Finding(NOTE, "leftover", f"{file.name} is left from an interrupted index save"
+                                       + (" (or one in progress)" if young else "; --repair removes it"),
+                                       path=str(file)))
+
+
+def _repair_database(db: sqlite3.Connection, scan: _Scan, settings: Settings, report: CheckReport) -> None:
+    """Apply the fixes of one scan inside its write transaction."""
+    if not scan.integrity_ok:
+        report.actions.append(_CANNOT_MEND)
+        return
+    changed = False
+    if scan.layout_fix is not None:
+        db.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('layout', ?)",
+                   (json.dumps(scan.layout_fix, sort_keys=True),))
+        report.actions.append(f"restored the layout from the motions ({scan.layout_fix['skeleton']!r},"
+                              f" {scan.layout_fix['dimension']} numbers per state vector)")
+        changed = True
+    if scan.database_id is None:
+        db.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('database_id', ?)", (uuid.uuid4().hex,))
+        report.actions.append("gave the database a new id")
+        changed = True
+    for motion_id, name in scan.remove.items():
+        db.execute("DELETE FROM representation WHERE number_animation = ?", (motion_id,))
+        db.execute("DELETE FROM codebook WHERE number_animation = ?", (motion_id,))
+        db.execute("DELETE FROM animation WHERE number_animation = ?", (motion_id,))
+        report.actions.append(f"removed motion {motion_id} ({name!r}), which could not be made whole")
+        changed = True
+    for motion_id, (what, params) in scan.requantize.items():
+        used = params or settings.quantizer
+        (blob,) = db.execute("SELECT state_vectors FROM animation WHERE number_animation = ?", (motion_id,)).fetchone()
+        book = quantize(unpack_array(blob), used)
+        # the codebook part of a motion, as MotionStore._insert writes it
+        db.execute("DELETE FROM representation WHERE number_animation = ?", (motion_id,))
+        db.execute("DELETE FROM codebook WHERE number_animation = ?", (motion_id,))
+        db.execute("INSERT INTO codebook(number_animation, quantizer, n_codewords, distortion, index_sequence)"
+                   " VALUES (?, ?, ?, ?, ?)",
+                   (motion_id, json.dumps(book.params.to_dict(), sort_keys=True), len(book.codewords),
+                    float(book.distortion), pack_array(np.asarray(book.assignment, dtype=np.int32))))
+        db.executemany("INSERT INTO representation(number_animation, number_representation, codeword) VALUES (?, ?, ?)",
+                       [(motion_id, n, pack_array(np.asarray(v, dtype=np.float32))) for n, v in enumerate(book.codewords)])
+        report.actions.append(f"quantized {what} again ({len(book.codewords)} codewords, "
+                              + ("its stored parameters)" if params else "the configured parameters: its own were lost)"))
+        changed = True
+    for motion_id in sorted(set(scan.orphan_codebooks) | set(scan.orphan_codewords)):
+        db.execute("DELETE FROM codebook WHERE number_animation = ?", (motion_id,))
+        db.execute("DELETE FROM representation WHERE number_animation = ?", (motion_id,))
+        report.actions.append(f"deleted the orphan rows of missing motion {motion_id}")
+        changed = True
+    if scan.generation is None:
+        db.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('generation', '1')")
+        report.actions.append("reset the generation counter (every saved index is now stale)")
+    elif changed:
+        # a change like any other write: saved indexes become stale (as MotionStore._bump does)
+        db.execute("UPDATE meta SET value = CAST(value AS INTEGER) + 1 WHERE key = 'generation'")
+
+
+def _repair_files(path: Path, settings: Settings, backends: tuple[str, ...], report: CheckReport) -> None:
+    """Rebuild every index file that is not current and equal to the database (and any of
+    ``backends`` that is missing); remove old leftovers of interrupted saves."""
+    from indexes.registry import available_backends
+
+    now = time.time()
+    for file in leftover_files(path):
+        if now - file.stat().st_mtime >= LEFTOVER_AGE_S:
+            file.unlink(missing_ok=True)
+            report.actions.append(f"removed {file.name}, left from an interrupted index save")
+    scan = _snapshot_scan(path)
+    if any(f.severity == PROBLEM for f in scan.findings):
+        report.actions.append("no index rebuilt: the database still has problems")
+        return
+    states = {b: _check_index(b, f, scan) for b, f in index_files(path).items()}
+    for backend in dict.fromkeys(list(states) + list(backends)):
+        state = states.get(backend)
+        if state is not None and state.current:
+            continue
+        file = state.path if state else Path(f"{path}.{backend}.index")
+        if backend not in available_backends():
+            report.actions.append(f"left {file.name}: no back-end is named {backend!r}")
+            continue
+        file.unlink(missing_ok=True)
+        options = state.options if state else (settings.backend_options if backend == settings.backend else {})
+        report.actions.append(_rebuild_index(path, replace(settings, backend=backend), options, file.name,
+                                             existed=state is not None))
+
+
+def _rebuild_index(path: Path, settings: Settings, options: dict, shown: str, *, existed: bool) -> str:
+    """Build one back-end's index from the database and save it; what happened, in words."""
+    from engine.database import MotionDatabase
+
+    for attempt in (options, {}):
+        try:
+            with MotionDatabase.open(path, replace(settings, backend_options=dict(attempt))) as db:
+                if db.index is None:
+                    return (f"removed {shown}: " if existed else f"did not build {shown}: ") + \
+                        "the database is empty, so there is no index to keep"
+                db.save_index()
+        except ConfigError:
+            if attempt:
+                continue
+            raise
+        except MotionError as exc:
+            return f"removed {shown} but could not rebuild it: {exc}"
+        return f"{'rebuilt' if existed else 'built'} {shown} from the database" + (
+            "" if attempt == options else " (with default options: the saved ones are not valid)")
+    return f"removed {shown}"
