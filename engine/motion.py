@@ -17,6 +17,10 @@ from engine.errors import InvalidMotionError
 from engine.skeleton import Skeleton
 
 
+MAX_ABS_ANGLE = 1e9
+"""Largest angle magnitude a motion accepts, in degrees (the file readers' number limit too)."""
+
+
 def wrap_degrees(angles_deg: np.ndarray) -> np.ndarray:
     """Map angles to [-180, 180)."""
     return (np.asarray(angles_deg, dtype=np.float64) + 180.0) % 360.0 - 180.0
@@ -50,6 +54,12 @@ class Motion:
             raise InvalidMotionError(
                 f"{what} has a non-finite value ({angles[row, col]}) at keyframe {row},"
                 f" {self.skeleton.dof_names[col]}; {int(bad.sum())} such values in all")
+        huge = np.abs(angles) > MAX_ABS_ANGLE
+        if huge.any():
+            row, col = map(int, np.argwhere(huge)[0])
+            raise InvalidMotionError(
+                f"{what} has an angle of {angles[row, col]:g} degrees at keyframe {row}, {self.skeleton.dof_names[col]}:"
+                f" beyond ±{MAX_ABS_ANGLE:g} no angle means anything (wrapping it would hide a broken file)")
         if times.shape != (angles.shape[0],):
             raise InvalidMotionError(f"{what} has {times.size} keyframe times for {angles.shape[0]} keyframes")
         if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):

@@ -449,3 +449,19 @@ def test_quotes_and_sql_in_names_are_only_data(tmp_path):
         stored = db.get(motion_id).record
         assert (stored.name, stored.label, stored.file) == (name, 'l"a\'b', "x'y")
     assert check_database(path).healthy
+
+
+def test_a_motion_built_in_code_refuses_absurd_angles():
+    import numpy as np
+
+    from engine.errors import InvalidMotionError
+    from engine.motion import Motion
+    from engine.skeleton import default_biped
+
+    skeleton = default_biped()
+    angles = np.zeros((3, skeleton.dof))
+    angles[1, 4] = 1e308
+    with pytest.raises(InvalidMotionError, match=r"angle of 1e\+308 degrees at keyframe 1"):
+        Motion(skeleton, np.arange(3.0), angles)
+    angles[1, 4] = 720.0  # two turns: a real angle, wrapped
+    assert Motion(skeleton, np.arange(3.0), angles).angles_deg[1, 4] == 0.0
