@@ -23,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.codebooks import brute_force_hausdorff, make_codebooks
+from bench.codebooks import LATENT, SMALLEST, brute_force_hausdorff, make_codebooks
 from bench.compare import backend_class_or_reason, versions
 from bench.metrics import percentile_ms, same_ranking
 from bench.report import PLOT_HINT, format_table, plot_available, write_results
 from engine.distances import get_distance
 from engine.errors import MotionError
-from engine.search import top_k, within_radius
+from engine.search import SearchStats, top_k, within_radius
 from indexes import available_backends
 
 DEFAULT_SIZES = (30, 1_000, 10_000, 100_000, 1_000_000)
@@ -48,6 +48,8 @@ class ScaleConfig:
     budget_s: float = 600.0
     threads: int = 1
     seed: int = 0
+    latent: int = LATENT        # the synthetic codebooks' spectrum (bench/codebooks.py); no flag yet
+    smallest: float = SMALLEST
 
 
 def _rss_bytes() -> int:
@@ -96,8 +98,9 @@ def run_scale(config: ScaleConfig, log=print, after_size=None) -> dict:
     with threadpool_limits(limits=config.threads):
         for n in config.sizes:
             started = time.perf_counter()
-            data = make_codebooks(n, config.dim, seed=config.seed)
-            queries = make_codebooks(config.queries, config.dim, seed=config.seed, stream=1)
+            world = dict(seed=config.seed, latent=config.latent, smallest=config.smallest)
+            data = make_codebooks(n, config.dim, **world)
+            queries = make_codebooks(config.queries, config.dim, stream=1, **world)
             norms = _squared_norms(data.vectors)
             log(f"N={n}: {len(data.vectors)} codewords of {config.dim} dims generated in {time.perf_counter() - started:.1f} s")
             reference, brute_s = [], []
@@ -136,7 +139,8 @@ def run_scale(config: ScaleConfig, log=print, after_size=None) -> dict:
 
 
 def _document(config: ScaleConfig, rows: list[dict], skipped: list[dict]) -> dict:
-    return {"benchmark": "scale", "dataset": "synthetic-codebooks", "dim": config.dim, "queries": config.queries,
+    return {"benchmark": "scale", "dataset": "synthetic-codebooks", "latent": config.latent,
+            "smallest_singular_value": config.smallest, "dim": config.dim, "queries": config.queries,
             "k": config.k, "threshold_hits": THRESHOLD_HITS, "threads": config.threads, "sizes": list(config.sizes),
             "budget_s": config.budget_s, "versions": versions(), "rows": rows, "skipped": skipped}
 
@@ -162,13 +166,15 @@ def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute
     build_s = time.perf_counter() - started
     memory = index.memory_bytes()  # what the index declares (numpy arrays it holds)
     rss_growth = _rss_bytes() - rss_before  # what the process grew by (includes library internals)
-    topk_s, radius_s, agree, found = [], [], 0, 0
+    topk_s, radius_s, agree, found, work = [], [], 0, 0, []
     for i in range(queries.n_motions):
         q = queries.codebook(i)
         exact, order = reference[i]
+        stats = SearchStats()
         t = time.perf_counter()
-        best = top_k(index, q, config.k, distance)
+        best = top_k(index, q, config.k, distance, stats=stats)
         topk_s.append(time.perf_counter() - t)
+        work.append((stats.candidates, stats.refined))
         # halfway between the 30th and 31st distances, so no motion sits on the boundary
         if len(order) > THRESHOLD_HITS:
             radius = float(exact[order[THRESHOLD_HITS - 1]] + exact[order[THRESHOLD_HITS]]) / 2
@@ -189,7 +195,9 @@ def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute
            "rss_growth_mb": rss_growth / 2**20, "rss_ratio": rss_growth / data.vectors.nbytes,
            "topk_ms_p50": percentile_ms(topk_s, 50), "topk_ms_p95": percentile_ms(topk_s, 95),
            "radius_ms_p50": percentile_ms(radius_s, 50), "radius_ms_p95": percentile_ms(radius_s, 95),
-           "agreement": agree / queries.n_motions, "recall": found / (queries.n_motions * min(config.k, data.n_motions))}
+           "agreement": agree / queries.n_motions, "recall": found / (queries.n_motions * min(config.k, data.n_motions)),
+           "topk_candidates_p50": float(np.median([c for c, _ in work])),
+           "topk_refined_p50": float(np.median([r for _, r in work]))}
     row["speedup_topk"] = brute_p50 / row["topk_ms_p50"]
     row["speedup_radius"] = brute_p50 / row["radius_ms_p50"]
     del index
@@ -211,7 +219,7 @@ def plot_scale(document: dict, path: Path) -> Path | None:
                            (axes[1], "radius_ms_p50", f"threshold (~{document['threshold_hits']} hits)")):
         for name in names:
             points = sorted((r["n"], r[key]) for r in document["rows"] if r["backend"] == name)
-            style = "k--" if name == "numpy-brute-force" else "-o"
+            style = "k--x" if name == "numpy-brute-force" else "-o"
             ax.plot([p[0] for p in points], [p[1] for p in points], style, label=name, markersize=4)
         ax.set_xscale("log")
         ax.set_yscale("log")
@@ -228,10 +236,11 @@ def plot_scale(document: dict, path: Path) -> Path | None:
 # -- command line ----------------------------------------------------------------------------
 SCALE_COLUMNS = [
     ("n", "N", ""), ("backend", "backend", ""), ("exact", "exact", ""), ("build_s", "build s", ".2f"),
+    ("build_codewords_per_s", "build cw/s", ".0f"),
     ("memory_ratio", "mem/raw", ".2f"), ("rss_ratio", "rss/raw", ".2f"), ("topk_ms_p50", "top-k p50 ms", ".2f"), ("topk_ms_p95", "p95", ".2f"),
     ("radius_ms_p50", "thr p50 ms", ".2f"), ("radius_ms_p95", "p95", ".2f"),
     ("speedup_topk", "top-k x", ".1f"), ("speedup_radius", "thr x", ".1f"), ("agreement", "agree", ".3f"),
-    ("recall", "recall@k", ".3f"),
+    ("recall", "recall@k", ".3f"), ("topk_refined_p50", "refined", ".0f"),
 ]
 
 

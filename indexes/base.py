@@ -27,6 +27,7 @@ import hashlib
 import json
 import os
 import struct
+import tempfile
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -143,6 +144,32 @@ class CodewordTable:
     def nbytes(self) -> int:
         return self._vectors.nbytes + self._ids.nbytes + self._alive.nbytes
 
+    def append_many(self, motion_ids: list[int], codebooks: list[np.ndarray]) -> slice:
+        """Append many codebooks at once (one copy into place); returns the rows they took."""
+        counts = np.array([len(c) for c in codebooks], dtype=np.int64)
+        total = int(counts.sum())
+        self.reserve(total)
+        first = self._used
+        rows = slice(first, first + total)
+        if total:
+            with np.errstate(over="ignore", invalid="ignore"):  # the caller checks finiteness after
+                np.concatenate(codebooks, axis=0, out=self._vectors[rows], casting="unsafe")
+        starts = first + np.cumsum(counts) - counts
+        motions = np.asarray(motion_ids, dtype=np.int64)
+        self._ids[rows] = np.repeat(motions << CODEWORD_BITS, counts) + np.arange(total) - np.repeat(starts - first, counts)
+        self._alive[rows] = True
+        self._rows.update(zip(motions.tolist(), zip(starts.tolist(), counts.tolist())))
+        self._used = first + total
+        return rows
+
+    def truncate(self, rows: slice) -> None:
+        """Undo the :meth:`append_many` that returned ``rows`` (the last one)."""
+        motions, _ = split_codeword_ids(self._ids[rows][self._ids[rows] & (MAX_CODEWORDS_PER_MOTION - 1) == 0])
+        for motion in motions.tolist():
+            self._rows.pop(motion, None)
+        self._alive[rows] = False
+        self._used = rows.start
+
     def append(self, motion_id: int, codewords: np.ndarray) -> slice:
         count = len(codewords)
         needed = self._used + count
@@ -228,11 +255,24 @@ class CodewordIndex(ABC):
             self._rebuild()
 
     def build(self, codebooks: dict[int, np.ndarray] | list[tuple[int, np.ndarray]]) -> None:
-        """Add many codebooks at once (faster than repeated :meth:`add` for tree back-ends)."""
+        """Add many codebooks at once (much faster than repeated :meth:`add`: validated and
+        copied in bulk, then the back-end's structures are built once)."""
         items = list(codebooks.items() if isinstance(codebooks, dict) else codebooks)
-        self.table.reserve(sum(len(codewords) for _, codewords in items))
+        motion_ids, books, seen = [], [], set()
         for motion_id, codewords in items:
-            self.table.append(*self._check_codebook(motion_id, codewords))
+            motion_id, vectors = self._check_codebook(motion_id, codewords, finite=False)
+            if motion_id in seen:
+                raise InvalidMotionError(f"motion {motion_id} is already in the index")
+            seen.add(motion_id)
+            motion_ids.append(motion_id)
+            books.append(vectors)
+        rows = self.table.append_many(motion_ids, books)
+        del books
+        vectors = self.table.arrays()[0]
+        for start in range(rows.start, rows.stop, 1 << 20):
+            if not np.isfinite(vectors[start: min(start + (1 << 20), rows.stop)]).all():
+                self.table.truncate(rows)
+                raise InvalidMotionError("codewords holds NaN or infinite values (or values beyond float32 range)")
         self._rebuild()
 
     # -- queries ------------------------------------------------------------------------
@@ -325,17 +365,24 @@ class CodewordIndex(ABC):
             offset += value.nbytes
         blob = json.dumps(header).encode()
         path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        digest = hashlib.sha256()
-        with open(tmp, "wb") as out:
-            for chunk in (_MAGIC, struct.pack("<II", _FORMAT_VERSION, len(blob)), blob,
-                          *(memoryview(a).cast("B") for a in arrays.values())):
-                digest.update(chunk)
-                out.write(chunk)
-            out.write(digest.digest())
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(tmp, path)
+        # A temporary file of this process's own (two processes saving at once must not write
+        # into one file), moved into place when complete; removed if anything fails.
+        handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+        try:
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; keep the usual permissions
+            digest = hashlib.sha256()
+            with open(handle, "wb") as out:
+                for chunk in (_MAGIC, struct.pack("<II", _FORMAT_VERSION, len(blob)), blob,
+                              *(memoryview(a).cast("B") for a in arrays.values())):
+                    digest.update(chunk)
+                    out.write(chunk)
+                out.write(digest.digest())
+                out.flush()
+                os.fsync(out.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
 
     @classmethod
     def load(cls, path: str | os.PathLike, *, token: str | None = None) -> CodewordIndex:
@@ -351,8 +398,11 @@ class CodewordIndex(ABC):
             raise IndexFileError(f"index file {path} belongs to back-end {header.get('backend')!r}, not {cls.name!r}")
         if token is not None and header.get("token") != token:
             raise IndexFileError(f"index file {path} is stale or from another database")
-        index = cls(int(header["dim"]), **header.get("options", {}))
-        vectors, ids = arrays.pop("vectors"), arrays.pop("ids")
+        try:
+            index = cls(int(header["dim"]), **header.get("options", {}))
+            vectors, ids = arrays.pop("vectors"), arrays.pop("ids")
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:  # ConfigError is a ValueError
+            raise IndexFileError(f"index file {path} is corrupt (bad header: {exc})") from None
         if vectors.shape != (len(ids), index.dim) or vectors.dtype != np.float32 or ids.dtype != np.int64:
             raise IndexFileError(f"index file {path} is corrupt: codeword table has the wrong shape or type")
         motions, numbers = split_codeword_ids(ids)
@@ -439,19 +489,20 @@ class CodewordIndex(ABC):
         return np.array(ids, dtype=np.int64), deflate(np.array(bounds, dtype=np.float64))
 
     # -- validation ---------------------------------------------------------------------
-    def _check_codebook(self, motion_id: int, codewords: np.ndarray) -> tuple[int, np.ndarray]:
-        """A valid new motion id and its codewords as float32, or InvalidMotionError."""
+    def _check_codebook(self, motion_id: int, codewords: np.ndarray, finite: bool = True) -> tuple[int, np.ndarray]:
+        """A valid new motion id and its codewords as float32, or InvalidMotionError
+        (``finite=False``: the caller checks for NaN and infinity itself, in bulk)."""
         motion_id = int(motion_id)
         if not 0 <= motion_id <= MAX_MOTION_ID:
             raise InvalidMotionError(f"motion id must be in 0..{MAX_MOTION_ID}, got {motion_id}")
         if motion_id in self.table:
             raise InvalidMotionError(f"motion {motion_id} is already in the index")
-        vectors = self._check_vectors(codewords, "codewords")
+        vectors = self._check_vectors(codewords, "codewords", finite)
         if len(vectors) > MAX_CODEWORDS_PER_MOTION:
             raise InvalidMotionError(f"a codebook may hold at most {MAX_CODEWORDS_PER_MOTION} codewords, got {len(vectors)}")
         return motion_id, vectors
 
-    def _check_vectors(self, vectors: np.ndarray, what: str) -> np.ndarray:
+    def _check_vectors(self, vectors: np.ndarray, what: str, finite: bool = True) -> np.ndarray:
         array = np.asarray(vectors)
         if array.ndim == 1:
             array = array[None, :]
@@ -461,14 +512,35 @@ class CodewordIndex(ABC):
             raise InvalidMotionError(f"{what} is empty")
         if not np.issubdtype(array.dtype, np.number):
             raise InvalidMotionError(f"{what} must be numeric, got dtype {array.dtype}")
+        if not finite:  # the caller converts (and checks) in bulk
+            return array
         array = array.astype(np.float32)
-        if not np.all(np.isfinite(array)):
+        if not np.isfinite(array).all():
             raise InvalidMotionError(f"{what} holds NaN or infinite values (or values beyond float32 range)")
         return array
 
 
 _MAGIC = b"BIPEDIDX"
 _FORMAT_VERSION = 1
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def read_index_file(path: str | os.PathLike) -> tuple[dict, dict[str, np.ndarray]]:
+    """The header (back-end, dim, token, options) and the arrays (``vectors``, ``ids``,
+    ``state.*``) of an index file, after checking its magic, version and checksum, without
+    building any search structure; :class:`IndexFileError` otherwise. ``biped check`` uses
+    it to say why a file is not current and to compare its codewords with the database."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise IndexFileError(f"index file {path} cannot be read: {exc.strerror or exc}") from None
+    return _parse_index_file(path, data)
 
 
 def _parse_index_file(path: Path, data: bytes) -> tuple[dict, dict[str, np.ndarray]]:
@@ -485,14 +557,16 @@ def _parse_index_file(path: Path, data: bytes) -> tuple[dict, dict[str, np.ndarr
         raise IndexFileError(f"index file {path} has format version {version}; this program reads {_FORMAT_VERSION}")
     try:
         header = json.loads(data[fixed: fixed + header_len])
+        if not isinstance(header, dict):
+            raise corrupt("the header is not a JSON object")
         base = fixed + header_len
         payload_end = len(data) - 32
         arrays = {}
         for entry in header["arrays"]:
             start = base + int(entry["offset"])
             stop = start + int(entry["nbytes"])
-            if stop > payload_end:
-                raise corrupt(f"array {entry['name']} runs past the end")
+            if start < base or stop > payload_end:
+                raise corrupt(f"array {entry['name']} lies outside the payload")
             arrays[entry["name"]] = np.frombuffer(data, dtype=np.dtype(entry["dtype"]), offset=start,
                                                   count=int(np.prod(entry["shape"], dtype=np.int64))
                                                   ).reshape(entry["shape"]).copy()

@@ -18,6 +18,38 @@ GEMM_ERROR = 1e-12
 fraction of |a|^2 + |b|^2 (float64; generous for dimensions up to a few thousand)."""
 
 
+UNIT32 = 2.0 ** -24
+"""Unit roundoff of float32."""
+
+
+def product_error(dim: int) -> float:
+    """Bound, relative to |a|^2 + |b|^2, on the error of |a|^2 + |b|^2 - 2 a.b when a.b is a
+    float32 product of length ``dim`` (twice the worst-case accumulation error)."""
+    return 2.0 * (dim + 2) * UNIT32
+
+
+def lower_distances32(a: np.ndarray, b: np.ndarray, a_sq: np.ndarray, b_sq: np.ndarray) -> np.ndarray:
+    """Lower bounds of the distances between rows of float32 ``a`` and ``b`` (float64 out),
+    given their squared norms in float64: one float32 matrix product, lowered by its error."""
+    scale = a_sq[:, None] + b_sq[None, :]
+    squared = scale - 2.0 * (a @ b.T).astype(np.float64)
+    return np.sqrt(np.maximum(squared - product_error(a.shape[1]) * scale, 0.0))
+
+
+def lower_distances32_fast(a: np.ndarray, b: np.ndarray, a_sq_lowered: np.ndarray, b_sq: np.ndarray) -> np.ndarray:
+    """Float32 lower bounds of the distances between rows of float32 ``a`` and ``b``, shape
+    (len(a), len(b)), in a few in-place passes: ``a_sq_lowered`` is |a|^2 already lowered by
+    at least ``(product_error(dim) + 16 u) (|a|^2 + max |b|^2)``, which covers the float32
+    product and every later rounding (sums, square root: the result is lowered by 4 u)."""
+    squared = a @ (-2.0 * b).T   # -2 a.b: scaling by 2 is exact
+    squared += a_sq_lowered.astype(np.float32)[:, None]
+    squared += b_sq.astype(np.float32)[None, :]
+    np.maximum(squared, 0.0, out=squared)
+    distances = np.sqrt(squared, out=squared)
+    distances *= np.float32(1.0 - 4 * UNIT32)
+    return distances
+
+
 def exact_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Euclidean distances between rows of ``a`` and ``b`` by direct differences, float64."""
     a = np.asarray(a, dtype=np.float64)
@@ -141,6 +173,18 @@ def project_rows(vectors: np.ndarray, centre: np.ndarray, basis: np.ndarray, blo
     return projected, spread
 
 
+def contiguous_codebooks(table) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(vectors, motion_ids, offsets)`` of a :class:`~indexes.base.CodewordTable`, codebook i
+    at rows ``offsets[i]:offsets[i+1]``. A table with dead rows is compacted first, so call
+    this only when rebuilding every structure that records row positions."""
+    if len(table) != len(table.arrays()[1]):
+        table.compact()
+    vectors, ids = table.live()
+    motions, numbers = split_codeword_ids(ids)
+    starts = np.flatnonzero(numbers == 0)
+    return vectors, motions[starts], np.r_[starts, len(ids)].astype(np.int64)
+
+
 class CodebookRows:
     """Which codebook each row of a :class:`~indexes.base.CodewordTable` belongs to (dead rows
     included), kept beside a back-end's structure: codebooks are numbered in row order."""
@@ -244,30 +288,74 @@ def codebook_bounds(query: np.ndarray, radius: float, aggregate: Aggregate, numb
     numbers = np.asarray(numbers, dtype=np.int64)
     first = starts[numbers]
     count = np.r_[starts, len(vectors)][numbers + 1] - first
-    centre = query.mean(axis=0)
-    centred = query - centre
-    centred_sq = squared_norms(centred)
+    kept, bounds = measured_bounds(query, radius, aggregate, first, count, vectors, batch_rows)
+    motions, _ = split_codeword_ids(ids[first[kept]])
+    return motions, bounds
+
+
+def measured_bounds(query: np.ndarray, radius: float, aggregate: Aggregate, first: np.ndarray,
+                    count: np.ndarray, vectors: np.ndarray, batch_rows: int = 1 << 16, precision: str = "float64"
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """``(positions, lower_bounds)``: which of the codebooks ``vectors[first[i]:first[i] +
+    count[i]]`` may be within ``radius`` of ``query``, and their set distances measured by
+    one matrix product, lowered by its rounding bound. ``"float64"``: about the query's centre,
+    so the bounds are the exact distances up to about 1e-12 of the codewords' spread;
+    ``"float32"`` (float32 ``vectors``): twice as fast, the bounds up to about 1e-5 of the
+    codewords' squared norms below the distances."""
+    first = np.asarray(first, dtype=np.int64)
+    count = np.asarray(count, dtype=np.int64)
+    if precision == "float32":
+        left = np.asarray(query, dtype=np.float32)
+        left_sq = squared_norms(left)
+    else:
+        query = np.asarray(query, dtype=np.float64)
+        centre = query.mean(axis=0)
+        left = query - centre
+        left_sq = squared_norms(left)
     found, bounds = [], []
     ends = np.cumsum(count)
     begin = 0
-    while begin < len(numbers):
+    while begin < len(first):
         stop = max(int(np.searchsorted(ends, ends[begin] - count[begin] + batch_rows, side="right")), begin + 1)
-        part_first, part_count = first[begin:stop], count[begin:stop]
+        part_count = count[begin:stop]
         offsets = np.r_[0, np.cumsum(part_count)[:-1]]
-        rows = np.repeat(part_first - offsets, part_count) + np.arange(int(part_count.sum()))
-        d = lower_distances(centred, vectors[rows].astype(np.float64) - centre, centred_sq)  # (n, rows)
-        forward = np.minimum.reduceat(d, offsets, axis=1)   # d(q, M) per query codeword, motion
-        backward = d.min(axis=0)                              # d(m, Q) per stored codeword
+        rows = np.repeat(first[begin:stop] - offsets, part_count) + np.arange(int(part_count.sum()))
+        if precision == "float32":
+            forward, backward = _measured32(left, left_sq, np.take(vectors, rows, axis=0), offsets)
+        else:
+            d = lower_distances(left, vectors[rows].astype(np.float64) - centre, left_sq)
+            forward = np.minimum.reduceat(d, offsets, axis=1)   # d(q, M) per query codeword, motion
+            backward = d.min(axis=0)                              # d(m, Q) per stored codeword
         if aggregate == "max":
             bound = np.maximum(forward.max(axis=0), np.maximum.reduceat(backward, offsets))
         else:
             bound = np.maximum(forward.mean(axis=0), np.add.reduceat(backward, offsets) / part_count)
         bound = deflate(bound)
-        inside = bound <= radius
-        found.append(part_first[inside])
+        inside = np.flatnonzero(bound <= radius)
+        found.append(begin + inside)
         bounds.append(bound[inside])
         begin = stop
     if not found:
         return np.empty(0, dtype=np.int64), np.empty(0)
-    motions, _ = split_codeword_ids(ids[np.concatenate(found)])
-    return motions, np.concatenate(bounds)
+    return np.concatenate(found), np.concatenate(bounds)
+
+
+def _measured32(left: np.ndarray, left_sq: np.ndarray, right: np.ndarray, offsets: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """``(forward (n, motions), backward (rows,))`` lower bounds of d(q, M) for each query
+    codeword and codebook ``right[offsets[i]:...]``, and of d(m, Q) for each row: squared
+    distances by one float32 product, reduced before the square root; the error allowance
+    is ``product_error + 16 u`` (plus the float32 norms' ``(D + 2) u``) times the larger
+    norms involved (per codebook for the forward side, per row for the backward side)."""
+    dim = left.shape[1]
+    right_sq = np.einsum("ij,ij->i", right, right).astype(np.float64)  # float32 sum: relative (D + 2) u
+    coefficient = product_error(dim) + (dim + 18) * UNIT32
+    squared = left @ (-2.0 * right).T   # (n, rows); -2 q.m exactly twice the product
+    squared += right_sq.astype(np.float32)[None, :]
+    squared += left_sq.astype(np.float32)[:, None]
+    forward = np.minimum.reduceat(squared, offsets, axis=1).astype(np.float64)
+    backward = squared.min(axis=0).astype(np.float64)
+    largest = np.maximum.reduceat(right_sq, offsets)
+    forward -= coefficient * (left_sq[:, None] + largest[None, :] * (1 + 4 * (dim + 2) * UNIT32))
+    backward -= coefficient * (left_sq.max() + right_sq * (1 + 4 * (dim + 2) * UNIT32))
+    return np.sqrt(np.maximum(forward, 0.0)), np.sqrt(np.maximum(backward, 0.0))

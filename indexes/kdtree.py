@@ -1,19 +1,21 @@
 """Exact KD-tree search (scipy ``cKDTree``).
 
 Good at: low dimensions (up to ~10) and data of low intrinsic dimension, where a tree visits
-a small part of the codewords; motion search at a tight radius. For that a second tree holds
-a PCA projection of the codewords (``dims`` axes, default 8; projected distances are lower
-bounds, so the filter is exact): with the Hausdorff (max) distance a motion within r has a
-codeword within r of *every* query codeword, so the balls of a few spread-out query codewords
-(``query_probes``) are intersected, and only the motions hit by all of them are measured,
-by one matrix product. Bad at: many dimensions without structure (a tree then visits almost
-everything, no faster than a scan), wide radii (balls hold codewords of many motions), the
-mean aggregate (any one ball hit qualifies, so every query codeword's ball is searched and
-their union measured), and frequent updates: trees are static, so new codewords wait in a
-linearly scanned buffer until it grows past ``pending`` times the tree, removed ones are
-masked, and both lead to rebuilds. The full-dimensional tree (codeword k-NN and radius
-queries, a float64 copy: 8 D bytes a codeword) is built on first use; neither tree is saved,
-loading rebuilds them.
+a small part of the points. Motion search (Hausdorff) runs on a tree of *motions*, not
+codewords: each motion is a point of its projected extents (the largest and smallest
+projection of its codewords on the top principal axes, :mod:`indexes.summaries`), and a
+query's largest coordinate gap to that point bounds its distance from below, so an L-infinity
+ball of the search radius (scipy's ``p=inf``) holds every motion that can be within it; the
+motion summaries (all extents, probe codewords) and one matrix product per batch then leave
+little more than the answers for the exact refinement. Bad at: many dimensions without
+structure (a codeword tree then visits almost everything, no faster than a scan), wide radii,
+the modified (mean) Hausdorff distance, which has no extents bound and falls back on a tree
+of codewords over a PCA projection (``dims`` axes, default 8): the balls of every query
+codeword are searched and their union measured; and frequent updates: trees are static, so
+new motions and codewords wait in linearly scanned tails until they grow past ``pending``
+times the tree, removed ones are masked, and both lead to rebuilds. The codeword trees
+(projected, and full-dimensional for codeword k-NN and radius queries, a float64 copy: 8 D
+bytes a codeword) are built on first use; no tree is saved, loading rebuilds them.
 """
 
 from __future__ import annotations
@@ -23,73 +25,108 @@ from scipy.spatial import cKDTree
 
 from engine.errors import ConfigError
 from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours, check_positive_ints
-from indexes.bounds import (PROJECTION_SLACK, CodebookRows, candidate_probes, codebook_bounds, exact_knn,
-                            exact_within, live_codebooks, motions_hit, pca_basis, project_rows,
-                            rank_rows, seed_motions)
+from indexes.bounds import (PROJECTION_SLACK, CodebookRows, candidate_probes, codebook_bounds, contiguous_codebooks,
+                            exact_knn, exact_within, motions_hit, pca_basis, project_rows,
+                            rank_rows)
+from indexes.summaries import MotionSummaries, extent_tree_columns
 
 _TIE_SLACK = 1e-9  # relative: tree distances and exact distances differ by far less
-_SEED_PROBES = 8   # query codewords whose nearest rows propose seed motions (cheap here)
 
 
 class KDTreeIndex(CodewordIndex):
-    """Exact KD-tree search over all codewords, with a PCA-projected tree for motion search."""
+    """Exact KD-tree search: a tree of motion extents for Hausdorff search, trees of codewords."""
 
     name = "kdtree"
     capabilities = Capabilities(
         exact=True, incremental_add=True, incremental_remove=True,
         good_at="low or low-intrinsic dimension; tight radii; fast static rebuilds",
-        bad_at="high dimension without structure; wide radii; updates wait in a scanned buffer")
+        bad_at="high dimension without structure; wide radii; modified Hausdorff; updates wait in a scanned buffer")
 
-    def __init__(self, dim: int, dims: int = 8, query_probes: int = 4, pending: float = 0.05) -> None:
-        counts = check_positive_ints("kdtree", dims=dims, query_probes=query_probes)
+    def __init__(self, dim: int, dims: int = 8, query_probes: int = 4, pending: float = 0.05, probes: int = 8) -> None:
+        counts = check_positive_ints("kdtree", dims=dims, query_probes=query_probes, probes=probes)
         if not pending > 0:
             raise ConfigError(f"kdtree option pending must be > 0, got {pending!r}")
         super().__init__(dim, **counts, pending=float(pending))
+        self._motions = MotionSummaries(dim, probes=counts["probes"], group_size=None)
         self._rebuild()
 
     # -- maintenance --------------------------------------------------------------------
     def _rebuild(self) -> None:
-        vectors, ids, alive = self.table.arrays()
-        self._tree_rows = len(vectors)
-        self._codebooks = CodebookRows(ids)
-        self._centre, self._basis = pca_basis(vectors[alive], self.options["dims"])
-        self._identity = self._basis.shape[0] == self._basis.shape[1]
-        points, self._spread = project_rows(vectors, self._centre, self._basis)
-        self._projected = cKDTree(points, balanced_tree=False) if len(vectors) else None
-        self._full = self._projected if self._identity else None
+        vectors, motions, offsets = contiguous_codebooks(self.table)  # summaries record table rows
+        self._motions.rebuild(motions, vectors, offsets)
+        self._codebooks = CodebookRows(self.table.arrays()[1])
+        self._drop_codeword_trees()
+        self._build_motion_tree()
+
+    def _build_motion_tree(self) -> None:
+        m = self._motions
+        self._columns = extent_tree_columns(len(m.directions))
+        self._tree_slots = m.used
+        points = m.extents[: m.used][:, self._columns].astype(np.float64)
+        self._motion_tree = cKDTree(points, balanced_tree=False) if m.used else None
+
+    def _drop_codeword_trees(self) -> None:
+        self._tree_rows = 0  # codeword rows in the codeword trees; the rest are scanned
+        self._projected = self._full = None
+
+    def _codeword_trees(self) -> cKDTree | None:
+        """The PCA-projected codeword tree, built (with its projection) on first use."""
+        vectors, _, alive = self.table.arrays()
+        if self._projected is None and len(vectors):
+            self._tree_rows = len(vectors)
+            self._centre, self._basis = pca_basis(vectors[alive], self.options["dims"])
+            self._identity = self._basis.shape[0] == self._basis.shape[1]
+            points, self._spread = project_rows(vectors, self._centre, self._basis)
+            self._projected = cKDTree(points, balanced_tree=False)
+            self._full = self._projected if self._identity else None
+        return self._projected
 
     def _added(self, motion_id: int, rows: slice) -> None:
         self._codebooks.append(rows)
-        if rows.stop - self._tree_rows > max(64, self.options["pending"] * self._tree_rows):
-            self._rebuild()
+        if self.n_motions > 2 * self._motions.fitted + 64:
+            self._rebuild()  # refit the extent directions once the data has doubled
+            return
+        m = self._motions
+        m.extend(np.array([motion_id]), self.table.codewords(motion_id), np.array([0, rows.stop - rows.start]),
+                 row_starts=np.array([rows.start]))
+        limit = max(64, self.options["pending"] * self._tree_slots)
+        if m.used - self._tree_slots > limit:
+            self._build_motion_tree()
+        if self._projected is not None and rows.stop - self._tree_rows > max(64, self.options["pending"] * self._tree_rows):
+            self._drop_codeword_trees()  # rebuilt on next use
 
     def _removed(self, motion_id: int, rows: slice) -> None:
-        pass  # the table's alive mask hides the rows until it compacts (then: rebuild)
+        self._motions.discard(motion_id)  # the table's alive mask hides the rows until it compacts
+
+    def _structure_bytes(self) -> int:
+        tree = 0 if self._motion_tree is None else self._motion_tree.data.nbytes + self._motion_tree.indices.nbytes
+        return self._motions.nbytes() + tree
 
     def _project(self, vectors: np.ndarray) -> np.ndarray:
         vectors = np.asarray(vectors, dtype=np.float64)
         return vectors if self._identity else (vectors - self._centre) @ self._basis
 
     def _full_tree(self) -> cKDTree | None:
+        self._codeword_trees()
         if self._full is None and self._tree_rows:
             self._full = cKDTree(self.table.arrays()[0][: self._tree_rows].astype(np.float64),
                                  balanced_tree=False)
         return self._full
 
     def _pending(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(rows, vectors, ids)`` of the live rows not in the trees yet (scanned linearly)."""
+        """``(rows, vectors, ids)`` of the live rows not in the codeword trees (scanned linearly)."""
         vectors, ids, alive = self.table.arrays()
         rows = self._tree_rows + np.flatnonzero(alive[self._tree_rows:])
         return rows, vectors[rows], ids[rows]
 
     # -- codeword queries ---------------------------------------------------------------
     def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
+        tree = self._full_tree()
         vectors, ids, alive = self.table.arrays()
         _, pending_vectors, pending_ids = self._pending()
         pending_d, pending_i = exact_knn(queries, pending_vectors, pending_ids, k)
         distances = np.full((len(queries), k), np.inf)
         found = np.full((len(queries), k), -1, dtype=np.int64)
-        tree = self._full_tree()
         want = min(k + 8, self._tree_rows)
         if want:
             batch_d, batch_rows = (a.reshape(len(queries), want) for a in tree.query(queries, k=want))
@@ -110,14 +147,14 @@ class KDTreeIndex(CodewordIndex):
         return Neighbours(distances, found)
 
     def _within(self, queries: np.ndarray, radius: float) -> list[Neighbours]:
+        tree = self._full_tree()
         vectors, ids, alive = self.table.arrays()
         _, pending_vectors, pending_ids = self._pending()
         pending = exact_within(queries, pending_vectors, pending_ids, radius)
         if not np.isfinite(radius) or not self._tree_rows:
             hits = [np.flatnonzero(alive[: self._tree_rows])] * len(queries)
         else:
-            hits = self._full_tree().query_ball_point(queries, radius * (1 + _TIE_SLACK) + 1e-300,
-                                                      return_sorted=False)
+            hits = tree.query_ball_point(queries, radius * (1 + _TIE_SLACK) + 1e-300, return_sorted=False)
         results = []
         for query, rows, (more_d, more_i) in zip(queries, hits, pending):
             rows = np.asarray(rows, dtype=np.int64)
@@ -128,39 +165,52 @@ class KDTreeIndex(CodewordIndex):
         return results
 
     # -- motion queries -----------------------------------------------------------------
+    def _motion_slots(self, q_ext: np.ndarray, reach: float | None = None, count: int = 0) -> np.ndarray:
+        """Slots of the motion tree within ``reach`` (L-infinity, on the tree's extents
+        coordinates) of the query's extents, or its ``count`` nearest; plus the pending slots."""
+        pending = np.arange(self._tree_slots, self._motions.used)
+        if self._motion_tree is None:
+            return pending
+        point = q_ext[self._columns].astype(np.float64)
+        if reach is not None:
+            found = np.sort(np.asarray(self._motion_tree.query_ball_point(point, reach, p=np.inf,
+                                                                          return_sorted=False), dtype=np.int64))
+        else:
+            _, found = self._motion_tree.query(point, k=min(count, self._tree_slots), p=np.inf)
+            found = np.atleast_1d(found)
+        return np.r_[found, pending]
+
     def _seeds(self, query: np.ndarray, count: int) -> np.ndarray:
-        vectors, ids, alive = self.table.arrays()
-        probes = query[candidate_probes(query, "max", _SEED_PROBES)]
-        pending_rows, pending_vectors, _ = self._pending()
-        want = 2 * count + 4
-        found = [exact_knn(probes, pending_vectors, pending_rows, want)[1].ravel()]
-        if self._tree_rows:  # nearest in the projection: good enough for seeds
-            _, rows = self._projected.query(self._project(probes), k=min(want, self._tree_rows))
-            rows = np.asarray(rows).ravel()
-            rows = rows[rows < self._tree_rows]
-            found.append(rows[alive[rows]])
-        return seed_motions(query, np.concatenate(found), vectors, ids, self._codebooks, count)
+        m = self._motions
+        q_ext, _ = m.query_extents(np.asarray(query, dtype=np.float32))
+        slots = self._motion_slots(q_ext, count=2 * m.SEED_POOL * count)
+        return m.seed_motions(query, count, self.table.arrays()[0], slots=slots)
 
     def _candidates(self, query: np.ndarray, radius: float, aggregate: Aggregate
                     ) -> tuple[np.ndarray, np.ndarray]:
         vectors, ids, alive = self.table.arrays()
-        if not np.isfinite(radius):
-            numbers = live_codebooks(self._codebooks, alive)
-        else:
-            probes = query[candidate_probes(query, aggregate, self.options["query_probes"])]
-            rows, which = [np.empty(0, np.int64)], [np.empty(0, np.int64)]
-            if self._tree_rows:  # projected balls: a superset of the true balls
-                slack = PROJECTION_SLACK * (np.sqrt(((probes - self._centre) ** 2).sum(axis=1)) + self._spread)
-                hits = self._projected.query_ball_point(self._project(probes), radius + slack,
-                                                        return_sorted=False)
-                rows += [np.asarray(h, dtype=np.int64) for h in hits]
-                which += [np.full(len(h), p) for p, h in enumerate(hits)]
-            pending_rows, pending_vectors, _ = self._pending()
-            for p, (_, position) in enumerate(exact_within(probes, pending_vectors, np.arange(len(pending_rows)),
-                                                           radius)):
-                rows.append(pending_rows[position])
-                which.append(np.full(len(position), p))
-            rows, which = np.concatenate(rows), np.concatenate(which)
-            live = alive[rows]
-            numbers = motions_hit(self._codebooks, rows[live], which[live], len(probes), aggregate)
+        if aggregate == "max" or not np.isfinite(radius):
+            m = self._motions
+            slots = None
+            if np.isfinite(radius):
+                q_ext, slack = m.query_extents(np.asarray(query, dtype=np.float32))
+                slots = self._motion_slots(q_ext, reach=m.extent_reach(radius, slack))
+            return m.candidate_motions(query, radius, aggregate, vectors, slots=slots)
+        # mean aggregate: a motion within r has some codeword within r of some query codeword
+        self._codeword_trees()
+        reach = radius
+        probes = query[candidate_probes(query, aggregate, self.options["query_probes"])]
+        rows, which = [np.empty(0, np.int64)], [np.empty(0, np.int64)]
+        if self._tree_rows:  # projected balls: a superset of the true balls
+            slack = PROJECTION_SLACK * (np.sqrt(((probes - self._centre) ** 2).sum(axis=1)) + self._spread)
+            hits = self._projected.query_ball_point(self._project(probes), reach + slack, return_sorted=False)
+            rows += [np.asarray(h, dtype=np.int64) for h in hits]
+            which += [np.full(len(h), p) for p, h in enumerate(hits)]
+        pending_rows, pending_vectors, _ = self._pending()
+        for p, (_, position) in enumerate(exact_within(probes, pending_vectors, np.arange(len(pending_rows)), reach)):
+            rows.append(pending_rows[position])
+            which.append(np.full(len(position), p))
+        rows, which = np.concatenate(rows), np.concatenate(which)
+        live = alive[rows]
+        numbers = motions_hit(self._codebooks, rows[live], which[live], len(probes), aggregate)
         return codebook_bounds(query, radius, aggregate, numbers, vectors, ids, self._codebooks)

@@ -1,19 +1,23 @@
-"""Exact R-tree search (``rtree``, libspatialindex) over a PCA projection of the codewords.
+"""Exact R-tree search (``rtree``, libspatialindex) over projections of motions and codewords.
 
-Good at: few dimensions, native incremental insert (new codewords go straight into the tree,
-projected on the axes of the last fit; removed ones are masked until the table compacts),
-and box queries. The tree holds each codeword as a point in ``dims`` principal axes
-(default 8): projected distances are lower bounds of true ones, so a box around a query
-codeword, filtered to the ball, returns a superset of its true ball. Radius queries measure
-that superset exactly; k-NN takes the tree's nearest rows in the projection, measures them,
-and collects every row projected within the k-th exact distance found, so it is exact too.
-Motion search intersects the boxes of a few spread-out query codewords (``query_probes``:
-with the Hausdorff distance a motion within r has a codeword within r of every one) and
-measures the motions in all of them by one matrix product; the mean aggregate needs the
-union of every query codeword's box. Bad at: many dimensions (R-trees degrade past ~10 axes,
-which is why only a projection is indexed; a box holds several times its ball), data
-whose variance is spread over many axes, wide radii, bulk building, and per-item Python
-overhead on insert. The tree is not saved; loading rebuilds it.
+Good at: few dimensions, native incremental insert, and box queries. Motion search
+(Hausdorff) runs on an R-tree of *motions*: each motion is a point of its projected extents
+(the largest and smallest projection of its codewords on the top principal axes,
+:mod:`indexes.summaries`); a query's largest coordinate gap to that point bounds its distance
+from below, so the box of half-width r around the query's extents holds every motion that
+can be within r. The motion summaries (all extents, probe codewords) and one matrix product
+per batch then leave little more than the answers for the exact refinement. New motions go
+straight into the tree; removed ones are masked. Codeword k-NN, radius queries and the
+modified (mean) Hausdorff distance use a second tree of every codeword as a point in ``dims``
+principal axes (default 8), built on first use: projected distances are lower bounds of true
+ones, so a box around a query codeword, filtered to the ball, returns a superset of its true
+ball, measured exactly; k-NN takes the tree's nearest rows in the projection, measures them,
+and collects every row projected within the k-th exact distance found; the mean aggregate
+needs the union of every query codeword's box (``query_probes`` spread-out ones suffice for
+the max rule). Bad at: many dimensions (R-trees degrade past ~10 axes, which is why only
+projections are indexed; a box holds several times its ball), data whose variance is spread
+over many axes, wide radii, bulk building, and per-item Python overhead on insert. No tree is
+saved; loading rebuilds them.
 """
 
 from __future__ import annotations
@@ -22,60 +26,89 @@ import numpy as np
 from rtree import index as rtree_index
 
 from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours, check_positive_ints
-from indexes.bounds import (PROJECTION_SLACK, CodebookRows, candidate_probes, codebook_bounds,
-                            live_codebooks, motions_hit, pca_basis, project_rows, rank_rows,
-                            seed_motions)
-
-_SEED_PROBES = 4  # query codewords whose nearest rows propose seed motions (each search is slow)
+from indexes.bounds import (PROJECTION_SLACK, CodebookRows, candidate_probes, codebook_bounds, contiguous_codebooks,
+                            motions_hit, pca_basis, project_rows, rank_rows)
+from indexes.summaries import MotionSummaries, extent_tree_columns
 
 
 class RTreeIndex(CodewordIndex):
-    """Exact R-tree search over a PCA projection of all codewords, refined exactly."""
+    """Exact R-tree search: a tree of motion extents for Hausdorff search, a tree of projected codewords."""
 
     name = "rtree"
     capabilities = Capabilities(
         exact=True, incremental_add=True, incremental_remove=True,
         good_at="few dimensions; native incremental insert; box and radius queries",
-        bad_at="many dimensions (only a projection is indexed); wide radii; slow bulk builds")
+        bad_at="many dimensions (only projections are indexed); wide radii; slow bulk builds")
 
-    def __init__(self, dim: int, dims: int = 8, query_probes: int = 4, leaf_capacity: int = 64) -> None:
+    def __init__(self, dim: int, dims: int = 8, query_probes: int = 4, leaf_capacity: int = 64, probes: int = 8) -> None:
         super().__init__(dim, **check_positive_ints("rtree", dims=dims, query_probes=query_probes,
-                                                    leaf_capacity=leaf_capacity))
+                                                    leaf_capacity=leaf_capacity, probes=probes))
+        self._motions = MotionSummaries(dim, probes=self.options["probes"], group_size=None)
         self._rebuild()
 
     # -- maintenance --------------------------------------------------------------------
-    def _rebuild(self) -> None:
-        vectors, ids, alive = self.table.arrays()
-        self._fitted = len(self.table)
-        self._codebooks = CodebookRows(ids)
-        self._centre, self._basis = pca_basis(vectors[alive], self.options["dims"])
-        if self._basis.shape[1] == 1:  # libspatialindex needs 2 axes: add a constant one
-            self._basis = np.c_[self._basis, np.zeros(self.dim)]
-        self._points, self._spread = project_rows(vectors, self._centre, self._basis)  # dead rows too
-        self._new_points: list[np.ndarray] = []
-        live = np.flatnonzero(alive)
+    def _properties(self, dimension: int):
         properties = rtree_index.Property()
-        properties.dimension = self._basis.shape[1]
+        properties.dimension = dimension
         properties.leaf_capacity = self.options["leaf_capacity"]
-        if len(live):  # bulk load (sort-tile-recursive) from arrays
-            points = self._points[live]
-            self._tree = rtree_index.Index((live, points, points), properties=properties)
+        return properties
+
+    def _rebuild(self) -> None:
+        vectors, motions, offsets = contiguous_codebooks(self.table)  # summaries record table rows
+        m = self._motions
+        m.rebuild(motions, vectors, offsets)
+        self._codebooks = CodebookRows(self.table.arrays()[1])
+        self._tree = None  # the codeword tree: built on first use
+        self._columns = extent_tree_columns(len(m.directions))
+        if len(self._columns) == 1:  # libspatialindex needs 2 axes: repeat the one
+            self._columns = np.r_[self._columns, self._columns]
+        properties = self._properties(len(self._columns))
+        if m.used:  # bulk load (sort-tile-recursive) from arrays; ids are slots
+            points = m.extents[: m.used][:, self._columns].astype(np.float64)
+            self._motion_tree = rtree_index.Index((np.arange(m.used), points, points), properties=properties)
         else:
-            self._tree = rtree_index.Index(properties=properties)
+            self._motion_tree = rtree_index.Index(properties=properties)
+
+    def _codeword_tree(self):
+        """The R-tree of projected codewords, built (with its projection) on first use."""
+        if self._tree is None:
+            vectors, _, alive = self.table.arrays()
+            self._centre, self._basis = pca_basis(vectors[alive], self.options["dims"])
+            if self._basis.shape[1] == 1:  # libspatialindex needs 2 axes: add a constant one
+                self._basis = np.c_[self._basis, np.zeros(self.dim)]
+            self._points, self._spread = project_rows(vectors, self._centre, self._basis)  # dead rows too
+            self._new_points: list[np.ndarray] = []
+            live = np.flatnonzero(alive)
+            properties = self._properties(self._basis.shape[1])
+            if len(live):  # bulk load (sort-tile-recursive) from arrays
+                points = self._points[live]
+                self._tree = rtree_index.Index((live, points, points), properties=properties)
+            else:
+                self._tree = rtree_index.Index(properties=properties)
+        return self._tree
 
     def _added(self, motion_id: int, rows: slice) -> None:
-        if len(self.table) > 2 * self._fitted:  # refit the axes once the data has doubled
+        if self.n_motions > 2 * self._motions.fitted + 64:  # refit the axes once the data has doubled
             self._rebuild()
             return
         self._codebooks.append(rows)
-        points, spread = project_rows(self.table.arrays()[0][rows], self._centre, self._basis)
-        self._spread = max(self._spread, spread)
-        self._new_points.append(points)
-        for row, point in zip(range(rows.start, rows.stop), points):
-            self._tree.insert(row, np.r_[point, point])
+        m = self._motions
+        m.extend(np.array([motion_id]), self.table.codewords(motion_id), np.array([0, rows.stop - rows.start]),
+                 row_starts=np.array([rows.start]))
+        point = m.extents[m.used - 1, self._columns].astype(np.float64)
+        self._motion_tree.insert(m.used - 1, np.r_[point, point])
+        if self._tree is not None:
+            points, spread = project_rows(self.table.arrays()[0][rows], self._centre, self._basis)
+            self._spread = max(self._spread, spread)
+            self._new_points.append(points)
+            for row, point in zip(range(rows.start, rows.stop), points):
+                self._tree.insert(row, np.r_[point, point])
 
     def _removed(self, motion_id: int, rows: slice) -> None:
-        pass  # the table's alive mask hides the rows until it compacts (then: rebuild)
+        self._motions.discard(motion_id)  # the table's alive mask hides the rows until it compacts
+
+    def _structure_bytes(self) -> int:
+        return self._motions.nbytes()
 
     def _merge(self) -> None:
         """Fold rows added since the last query into the projected points."""
@@ -86,6 +119,7 @@ class RTreeIndex(CodewordIndex):
     def _query_points(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(projected queries, slack)``: a row within r of a query is within r + slack of it
         in the projection, and its projected distance minus slack is a lower bound."""
+        self._codeword_tree()
         centred = queries - self._centre
         slack = PROJECTION_SLACK * (np.sqrt((centred ** 2).sum(axis=1)) + self._spread)
         return centred @ self._basis, slack
@@ -142,19 +176,33 @@ class RTreeIndex(CodewordIndex):
                 for query, rows in zip(queries, hits)]
 
     # -- motion queries -----------------------------------------------------------------
+    def _motion_point(self, query: np.ndarray) -> tuple[np.ndarray, float]:
+        q_ext, slack = self._motions.query_extents(np.asarray(query, dtype=np.float32))
+        return q_ext, slack
+
     def _seeds(self, query: np.ndarray, count: int) -> np.ndarray:
-        vectors, ids, alive = self.table.arrays()
-        projected, _ = self._query_points(query[candidate_probes(query, "max", _SEED_PROBES)])
-        rows, _ = self._tree.nearest_v(projected, projected, num_results=2 * count + 4, strict=True)
-        return seed_motions(query, rows[alive[rows]], vectors, ids, self._codebooks, count)
+        m = self._motions
+        q_ext, _ = self._motion_point(query)
+        point = q_ext[self._columns].astype(np.float64)
+        slots, _ = self._motion_tree.nearest_v(point, point, num_results=2 * m.SEED_POOL * count)
+        return m.seed_motions(query, count, self.table.arrays()[0], slots=np.sort(slots))
 
     def _candidates(self, query: np.ndarray, radius: float, aggregate: Aggregate
                     ) -> tuple[np.ndarray, np.ndarray]:
         vectors, ids, alive = self.table.arrays()
-        if not np.isfinite(radius):
-            numbers = live_codebooks(self._codebooks, alive)
-        else:
-            probes = query[candidate_probes(query, aggregate, self.options["query_probes"])]
-            which, rows, _ = self._box_pairs(probes, np.full(len(probes), radius))
-            numbers = motions_hit(self._codebooks, rows, which, len(probes), aggregate)
+        if aggregate == "max" or not np.isfinite(radius):
+            m = self._motions
+            slots = None
+            if np.isfinite(radius):
+                q_ext, slack = self._motion_point(query)
+                point = q_ext[self._columns].astype(np.float64)
+                reach = m.extent_reach(radius, slack)
+                slots, _ = self._motion_tree.intersection_v(point - reach, point + reach)
+                slots = np.sort(slots)
+            return m.candidate_motions(query, radius, aggregate, vectors, slots=slots)
+        # mean aggregate: a motion within r has some codeword within r of some query codeword
+        self._codeword_tree()
+        probes = query[candidate_probes(query, aggregate, self.options["query_probes"])]
+        which, rows, _ = self._box_pairs(probes, np.full(len(probes), radius))
+        numbers = motions_hit(self._codebooks, rows, which, len(probes), aggregate)
         return codebook_bounds(query, radius, aggregate, numbers, vectors, ids, self._codebooks)
