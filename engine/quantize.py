@@ -216,8 +216,8 @@ def _lloyd(data: np.ndarray, codewords: np.ndarray, params: QuantizerParams, rng
             break
         previous = distortion
         counts = np.bincount(assignment, minlength=len(codewords))
-        sums = np.zeros_like(codewords)
-        np.add.at(sums, assignment, data)
+        members = (assignment[None, :] == np.arange(len(codewords))[:, None]).astype(np.float64)
+        sums = members @ data
         filled = counts > 0
         codewords[filled] = sums[filled] / counts[filled, None]
         for empty in np.flatnonzero(~filled):
@@ -262,13 +262,12 @@ def _finish(data: np.ndarray, codewords: np.ndarray, params: QuantizerParams, it
 
 def distinct_rows(data: np.ndarray, first_index: bool = False) -> np.ndarray:
     """The distinct rows of ``data`` in order of first occurrence, or with ``first_index``
-    their indices. (Hashing the rows: ``np.unique(axis=0)`` is ten times slower on the small
-    arrays of one motion.)"""
+    their indices. (Rows compared as raw bytes, -0.0 made 0.0 first: ``np.unique(axis=0)``
+    is ten times slower on the small arrays of one motion.)"""
     normal = np.ascontiguousarray(data, dtype=np.float64) + 0.0  # -0.0 becomes 0.0
-    first: dict[bytes, int] = {}
-    for i, row in enumerate(normal):
-        first.setdefault(row.tobytes(), i)
-    index = np.fromiter(first.values(), dtype=np.int64, count=len(first))
+    rows = normal.view(np.dtype((np.void, normal.dtype.itemsize * max(normal.shape[1], 1))))
+    _, first = np.unique(rows.ravel(), return_index=True)
+    index = np.sort(first)
     return index if first_index else np.asarray(data)[index]
 
 

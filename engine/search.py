@@ -89,8 +89,10 @@ def top_k(index: CodewordIndex, query: np.ndarray, k: int, distance: CodebookDis
     position = 0
     while position < len(ids) and bounds[position] <= threshold():
         # measure the next few candidates whose bound can still win, in one pass
+        # until k are measured, just enough to fill the best k: with tight bounds those are the answer
         batch, limit = [], threshold()
-        while position < len(ids) and bounds[position] <= limit and len(batch) < REFINE_BATCH:
+        size = k - len(best) if len(best) < k else REFINE_BATCH
+        while position < len(ids) and bounds[position] <= limit and len(batch) < size:
             if ids[position] not in measured:
                 batch.append(ids[position])
             position += 1

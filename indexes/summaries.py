@@ -625,10 +625,24 @@ class MotionSummaries:
                                        vectors, precision="float32")
         return self.motion_ids[slots[kept]], bounds
 
+    DIRECT_MOTIONS = 512
+    """Up to this many live motions, every one is measured by one matrix product instead of
+    going through the staged bounds, whose fixed cost per stage dominates small collections."""
+
+    def _direct(self, slots: np.ndarray | None) -> np.ndarray | None:
+        """All live slots when the collection is small enough to measure whole, else None."""
+        if slots is not None or len(self.slot_of) > self.DIRECT_MOTIONS:
+            return None
+        return np.flatnonzero(self.alive[: self.used])
+
     def seed_motions(self, query: np.ndarray, count: int, vectors: np.ndarray, slots: np.ndarray | None = None
                      ) -> np.ndarray:
         """Up to ``count`` motion ids likely nearest to ``query`` by Hausdorff distance, nearest
-        first: the best by summary bounds (among ``slots`` when given), measured."""
+        first: the best by summary bounds (among ``slots`` when given), measured. None in a
+        small collection: its candidates are measured whole, so their bounds are the distances
+        up to rounding and the search needs no first threshold."""
+        if self._direct(slots) is not None:
+            return np.empty(0, dtype=np.int64)
         best, _ = self.nearest_slots(query, self.SEED_MEASURED * count, "max", vectors,
                                      pool=self.SEED_POOL * count, slots=slots)
         motions, bounds = self.measure(query, best, np.inf, "max", vectors)
@@ -637,10 +651,13 @@ class MotionSummaries:
     def candidate_motions(self, query: np.ndarray, radius: float, aggregate: Aggregate, vectors: np.ndarray,
                           slots: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(motion_ids, lower_bounds)`` of every motion that may be within ``radius``: summary
-        bounds, then (Hausdorff, finite radius) the survivors measured, so the bounds are
+        bounds, then (finite radius) the survivors measured, so the bounds are
         their distances up to rounding and the exact refinement measures little more than
         the answers."""
+        live = self._direct(slots)
+        if live is not None:
+            return self.measure(query, live, radius, aggregate, vectors)
         found, bounds = self.bounded_slots(query, radius, aggregate, vectors, slots=slots)
-        if aggregate != "max" or not np.isfinite(radius):
+        if not np.isfinite(radius):
             return self.motion_ids[found], bounds
         return self.measure(query, found, radius, aggregate, vectors)

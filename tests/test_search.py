@@ -16,6 +16,18 @@ from indexes.registry import create_index
 EXACT = [name for name in available_backends() if backend_class(name).capabilities.exact]
 
 
+@pytest.fixture(autouse=True, scope="module", params=["measured whole", "staged bounds"])
+def small_collections(request):
+    """Run every test twice: with small collections measured whole (the default up to
+    MotionSummaries.DIRECT_MOTIONS motions) and through the staged bounds of large ones."""
+    from indexes.summaries import MotionSummaries
+
+    with pytest.MonkeyPatch.context() as patch:
+        if request.param == "staged bounds":
+            patch.setattr(MotionSummaries, "DIRECT_MOTIONS", 0)
+        yield request.param
+
+
 def oracle(codebooks, query, kind, exclude=()):
     """[(distance, id)] of every motion, ascending by (distance, id)."""
     q = query.astype(np.float64)
