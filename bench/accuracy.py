@@ -582,7 +582,7 @@ def lever_variants(mocap: Settings, paper: Settings) -> list[Variant]:
         Variant("velocities off", replace(mocap, feature=feature(velocity_horizon_s=0.0)), mocap.distance),
         Variant("velocity horizon 0.25 s", replace(mocap, feature=feature(velocity_horizon_s=0.25)), mocap.distance),
         Variant("velocity horizon 1 s", replace(mocap, feature=feature(velocity_horizon_s=1.0)), mocap.distance),
-        Variant("keyframe step 1/12 s", replace(mocap, keyframes=replace(mocap.keyframes, step_s=1 / 12)), mocap.distance),
+        Variant("keyframe step 1/6 s", replace(mocap, keyframes=replace(mocap.keyframes, step_s=1 / 6)), mocap.distance),
         Variant("keyframe step 1/3 s", replace(mocap, keyframes=replace(mocap.keyframes, step_s=1 / 3)), mocap.distance),
         Variant("scaling standardize", mocap, mocap.distance, scaling="standardize"),
         Variant("quantizer lbg 8", quantizer(size=8), mocap.distance),

@@ -9,9 +9,10 @@
     and confirmed on the other half (docs/quality.md has the numbers and the rules):
     joint positions (independent of the rig's Euler orders and rest pose) with their
     velocities over half a second (the direction of travel, which a set of poses forgets),
-    16 codewords by LBG (codebook size saturates at 16), modified Hausdorff (less ruled by
-    one outlying codeword), and a threshold calibrated to the database: the distance under
-    which the closest 5% of pairs of stored motions fall.
+    keyframes every 1/12 s from dense files (a codebook keeps its 16 codewords however dense
+    the keyframes, so they cost little), 16 codewords by LBG (codebook size saturates at 16),
+    modified Hausdorff (less ruled by one outlying codeword), and a threshold calibrated to
+    the database: the distance under which the closest 5% of pairs of stored motions fall.
 
 A preset is a partial config document; keys given in the config file or by flags override
 its values, key by key.
@@ -31,7 +32,7 @@ PRESETS: dict[str, dict[str, dict]] = {
         "search": {"distance": "hausdorff", "radius": 15.0},
     },
     "mocap": {
-        "features": {"kind": "positions", "params": {"velocity_horizon_s": 0.5}},
+        "features": {"kind": "positions", "params": {"velocity_horizon_s": 0.5}, "keyframes": {"step_s": 1 / 12}},
         "quantizer": {"method": "lbg", "size": 16, "improvement_threshold": 0.2},
         "search": {"distance": "modified_hausdorff", "radius": "auto", "radius_quantile": 0.05},
     },

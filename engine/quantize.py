@@ -249,10 +249,12 @@ def _finish(data: np.ndarray, codewords: np.ndarray, params: QuantizerParams, it
     """Round codewords to the storage type (float32), drop unused and duplicate ones, and
     measure the final assignment and distortion against exactly what is stored."""
     stored = _as_stored(codewords)
-    assignment, _ = _assign(data, stored, params.distortion)
-    stored = stored[np.unique(assignment)]
-    stored = stored[np.sort(distinct_rows(stored, first_index=True))]
     assignment, distortion = _assign(data, stored, params.distortion)
+    used = np.unique(assignment)
+    kept = used[np.sort(distinct_rows(stored[used], first_index=True))]
+    if len(kept) < len(stored):  # unused or duplicate codewords dropped: assign again
+        stored = stored[kept]
+        assignment, distortion = _assign(data, stored, params.distortion)
     final = stored.astype(np.float32)
     final.setflags(write=False)
     assignment = assignment.astype(np.int32)

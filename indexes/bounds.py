@@ -321,7 +321,9 @@ def measured_bounds(query: np.ndarray, radius: float, aggregate: Aggregate, firs
         offsets = np.r_[0, np.cumsum(part_count)[:-1]]
         rows = np.repeat(first[begin:stop] - offsets, part_count) + np.arange(int(part_count.sum()))
         if precision == "float32":
-            forward, backward = _measured32(left, left_sq, np.take(vectors, rows, axis=0), offsets)
+            contiguous = len(rows) > 0 and bool(np.all(np.diff(rows) == 1))  # e.g. a whole small table
+            right = vectors[rows[0]: rows[-1] + 1] if contiguous else np.take(vectors, rows, axis=0)
+            forward, backward = _measured32(left, left_sq, right, offsets)
         else:
             d = lower_distances(left, vectors[rows].astype(np.float64) - centre, left_sq)
             forward = np.minimum.reduceat(d, offsets, axis=1)   # d(q, M) per query codeword, motion
@@ -350,7 +352,7 @@ def _measured32(left: np.ndarray, left_sq: np.ndarray, right: np.ndarray, offset
     dim = left.shape[1]
     right_sq = np.einsum("ij,ij->i", right, right).astype(np.float64)  # float32 sum: relative (D + 2) u
     coefficient = product_error(dim) + (dim + 18) * UNIT32
-    squared = left @ (-2.0 * right).T   # (n, rows); -2 q.m exactly twice the product
+    squared = (-2.0 * left) @ right.T   # (n, rows); -2 q.m exactly twice the product (scale the small side)
     squared += right_sq.astype(np.float32)[None, :]
     squared += left_sq.astype(np.float32)[:, None]
     forward = np.minimum.reduceat(squared, offsets, axis=1).astype(np.float64)

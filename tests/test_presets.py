@@ -27,6 +27,7 @@ def test_the_mocap_preset_and_keys_that_override_it_one_by_one():
     mocap = load_settings(env={}, preset="mocap")
     assert mocap.preset == "mocap" and mocap.feature == FeatureSpec("positions", {"velocity_horizon_s": 0.5})
     assert (mocap.quantizer.method, mocap.quantizer.size, mocap.distance, mocap.radius) == ("lbg", 16, "modified_hausdorff", "auto")
+    assert mocap.keyframes.step_s == pytest.approx(1 / 12) and Settings().keyframes.step_s == pytest.approx(1 / 6, abs=1e-4)
     # a file's key wins over the preset's, and the rest of the preset stays
     mine = settings_from_mapping({"preset": "mocap", "features": {"params": {"velocity_horizon_s": 0.25}},
                                   "search": {"distance": "hausdorff"}})
