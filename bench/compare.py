@@ -107,7 +107,7 @@ def run_compare(config: CompareConfig) -> dict:
         "dof": int(motions[0].skeleton.dof), "queries_per_repeat": len(motions), "repeats": config.repeats,
         "k": config.k, "radius": config.radius, "radius_quantile": config.radius_quantile, "distance": config.distance,
         "preset": config.settings.preset, "feature": config.settings.feature.to_dict(),
-        "quantizer": replace(config.settings.quantizer, seed=-1).to_dict() | {"seed": "0..repeats-1"},
+        "quantizer": config.settings.quantizer.to_dict() | {"seed": "0..repeats-1"},
         "versions": versions(), "rows": rows, "skipped": skipped,
     }
 

@@ -68,8 +68,8 @@ class QuantizerParams:
             raise ConfigError(f"size must be a positive integer, got {self.size!r}")
         if not isinstance(self.max_iterations, int) or self.max_iterations < 1:
             raise ConfigError(f"max_iterations must be a positive integer, got {self.max_iterations!r}")
-        if not isinstance(self.seed, int):
-            raise ConfigError(f"seed must be an integer, got {self.seed!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

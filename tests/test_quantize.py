@@ -125,3 +125,10 @@ def test_enhanced_lbg_reaches_target_and_never_exceeds_distinct_count(vectors, t
 def test_fixed_size_methods_never_exceed_distinct_count(vectors, size, method):
     book = quantize(vectors, QuantizerParams(method=method, size=size))
     assert 1 <= book.size <= len(np.unique(vectors, axis=0))
+
+
+def test_quantizer_params_built_in_code_refuse_a_negative_seed():
+    from engine.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="seed must be an integer >= 0, got -1"):
+        QuantizerParams(seed=-1)
