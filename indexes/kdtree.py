@@ -182,6 +182,8 @@ class KDTreeIndex(CodewordIndex):
 
     def _seeds(self, query: np.ndarray, count: int) -> np.ndarray:
         m = self._motions
+        if m.small():
+            return m.seed_motions(query, count, self.table.arrays()[0])
         q_ext, _ = m.query_extents(np.asarray(query, dtype=np.float32))
         slots = self._motion_slots(q_ext, count=2 * m.SEED_POOL * count)
         return m.seed_motions(query, count, self.table.arrays()[0], slots=slots)
@@ -189,6 +191,8 @@ class KDTreeIndex(CodewordIndex):
     def _candidates(self, query: np.ndarray, radius: float, aggregate: Aggregate
                     ) -> tuple[np.ndarray, np.ndarray]:
         vectors, ids, alive = self.table.arrays()
+        if self._motions.small():
+            return self._motions.candidate_motions(query, radius, aggregate, vectors)
         if aggregate == "max" or not np.isfinite(radius):
             m = self._motions
             slots = None

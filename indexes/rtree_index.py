@@ -182,6 +182,8 @@ class RTreeIndex(CodewordIndex):
 
     def _seeds(self, query: np.ndarray, count: int) -> np.ndarray:
         m = self._motions
+        if m.small():
+            return m.seed_motions(query, count, self.table.arrays()[0])
         q_ext, _ = self._motion_point(query)
         point = q_ext[self._columns].astype(np.float64)
         slots, _ = self._motion_tree.nearest_v(point, point, num_results=2 * m.SEED_POOL * count)
@@ -190,6 +192,8 @@ class RTreeIndex(CodewordIndex):
     def _candidates(self, query: np.ndarray, radius: float, aggregate: Aggregate
                     ) -> tuple[np.ndarray, np.ndarray]:
         vectors, ids, alive = self.table.arrays()
+        if self._motions.small():
+            return self._motions.candidate_motions(query, radius, aggregate, vectors)
         if aggregate == "max" or not np.isfinite(radius):
             m = self._motions
             slots = None

@@ -629,6 +629,11 @@ class MotionSummaries:
     """Up to this many live motions, every one is measured by one matrix product instead of
     going through the staged bounds, whose fixed cost per stage dominates small collections."""
 
+    def small(self) -> bool:
+        """Whether the collection is measured whole (see :attr:`DIRECT_MOTIONS`): a back-end
+        with its own tree then passes no slots, since the tree costs more than it saves."""
+        return len(self.slot_of) <= self.DIRECT_MOTIONS
+
     def _direct(self, slots: np.ndarray | None) -> np.ndarray | None:
         """All live slots when the collection is small enough to measure whole, else None."""
         if slots is not None or len(self.slot_of) > self.DIRECT_MOTIONS:
