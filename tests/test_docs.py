@@ -35,9 +35,6 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SHARED = ROOT.parent / "shared"
 FENCE = re.compile(r"^```([^\n]*)\n(.*?)^```[ \t]*$", flags=re.M | re.S)
 #: Pages written before the shell convention; their bare blocks are not checked yet.
-UNLABELLED_PAGES = {"benchmarks.md", "real-files.md"}
-
-
 def python_blocks(page: Path) -> list[str]:
     return re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)
 
@@ -188,8 +185,6 @@ def test_shell_commands_run(page, tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
 def test_commands_are_in_labelled_blocks(page):
-    if page.name in UNLABELLED_PAGES:
-        pytest.skip("written before the shell-block convention")
     for lang, _, body, line in fenced_blocks(page):
         if lang == "" and re.search(r"^\s*(\$ )?(biped|bench|make) ", body, flags=re.M):
             pytest.fail(f"{page.name} line {line}: a command in a bare block; label it ```sh (run by the tests)"
