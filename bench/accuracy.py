@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import platform
 import re
 import time
 from collections import Counter
@@ -42,7 +41,7 @@ import numpy as np
 
 from bench.baselines import BASELINES, DTWBaseline, dtw_unavailable
 from bench.metrics import average_precision, percentile_ms, precision_at
-from bench.report import format_table, write_results
+from bench.report import format_table, library_versions, write_results
 from engine import progress
 from engine.config import Settings, load_settings
 from engine.database import MotionDatabase
@@ -371,16 +370,6 @@ def run_baseline(name: str, sequences: list[np.ndarray], label: str) -> MethodRe
     return MethodResult([ranking(distances[k], k) for k in range(n)], distances, latency)
 
 
-def versions() -> dict[str, str]:
-    found = {"python": platform.python_version(), "numpy": np.__version__}
-    for module in ("scipy", "dtaidistance"):
-        try:
-            found[module] = __import__(module).__version__
-        except (ImportError, AttributeError):
-            found[module] = "missing"
-    return found
-
-
 def feature_label(spec: FeatureSpec) -> str:
     """A short name of a feature spec for tables, e.g. ``positions+v0.5``."""
     params = spec.params
@@ -471,7 +460,8 @@ def run_accuracy(config: AccuracyConfig) -> dict:
         "keyframes_mean": float(keyframes.mean()), "radius_quantile": config.radius_quantile,
         "threads": config.threads, "skipped": skipped,
         "skipped_methods": [{"method": n, "reason": r} for n, r in unavailable.items()],
-        "versions": versions(), "read_s": read_s, "total_s": time.perf_counter() - started, "rows": rows,
+        "versions": library_versions("scipy", "dtaidistance"), "read_s": read_s,
+        "total_s": time.perf_counter() - started, "rows": rows,
     }
 
 

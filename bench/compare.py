@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from collections import Counter
@@ -23,7 +22,7 @@ import numpy as np
 
 from bench.datasets import load_motions
 from bench.metrics import average_precision, percentile_ms, precision_at, same_ranking
-from bench.report import PLOT_HINT, format_table, plot_latency_bars, write_results
+from bench.report import PLOT_HINT, format_table, library_versions, plot_latency_bars, write_results
 from engine import progress
 from engine.config import Settings, load_settings
 from engine.database import MotionDatabase
@@ -67,13 +66,7 @@ class _Tally:
 
 def versions() -> dict[str, str]:
     """Versions of Python and of the libraries behind the back-ends."""
-    found = {"python": platform.python_version(), "numpy": np.__version__}
-    for module in ("scipy", "rtree", "faiss"):
-        try:
-            found[module] = __import__(module).__version__
-        except (ImportError, AttributeError):
-            found[module] = "missing"
-    return found
+    return library_versions("scipy", "rtree", "faiss")
 
 
 def run_compare(config: CompareConfig) -> dict:

@@ -5,7 +5,22 @@ from __future__ import annotations
 import csv
 import json
 import math
+import platform
 from pathlib import Path
+
+
+def library_versions(*modules: str) -> dict[str, str]:
+    """Versions of Python, numpy and ``modules`` ("missing" for one that cannot be imported),
+    recorded with every benchmark's results."""
+    import numpy as np
+
+    found = {"python": platform.python_version(), "numpy": np.__version__}
+    for module in modules:
+        try:
+            found[module] = __import__(module).__version__
+        except (ImportError, AttributeError):
+            found[module] = "missing"
+    return found
 
 
 def write_results(document: dict, folder: Path, rows_key: str = "rows") -> list[Path]:

@@ -15,6 +15,7 @@ from engine.distances import get_distance
 from engine.search import top_k, within_radius
 from indexes.registry import create_index
 from indexes.summaries import GroupBoxes, MotionSummaries, extent_directions, extents, kd_groups, ranges
+from test_search import assert_same  # one definition of "the same answer"
 
 
 def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
@@ -25,23 +26,6 @@ def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
 
 def brute(books: dict[int, np.ndarray], query: np.ndarray) -> list[tuple[float, int]]:
     return sorted((hausdorff(query, book), motion) for motion, book in books.items())
-
-
-def assert_same(got, want) -> None:
-    """Same distances (1e-9) and, within each run of equal distances, the same motions."""
-    got_d = np.array([m.distance for m in got])
-    want_d = np.array([d for d, _ in want])
-    assert got_d.shape == want_d.shape, (len(got), len(want))
-    np.testing.assert_allclose(got_d, want_d, rtol=1e-9, atol=1e-9)
-    start = 0
-    while start < len(want):
-        stop = start + 1
-        while stop < len(want) and np.isclose(want_d[stop], want_d[start], rtol=1e-9, atol=1e-9):
-            stop += 1
-        assert {m.motion_id for m in got[start:stop]} == {i for _, i in want[start:stop]}
-        start = stop
-    ids = [m.motion_id for m in got]
-    assert all((a.distance, a.motion_id) <= (b.distance, b.motion_id) for a, b in zip(got, got[1:])), ids
 
 
 def clustered(rng, n: int, dim: int, offset: float = 0.0) -> dict[int, np.ndarray]:

@@ -46,7 +46,9 @@ def oracle(codebooks, query, kind, exclude=()):
     return sorted(out)
 
 
-def assert_same(got, want):
+def assert_same(got, want) -> None:
+    """Same distances (1e-9), within each run of equal distances the same motions, and the
+    hits in (distance, id) order."""
     got_d = np.array([m.distance for m in got])
     want_d = np.array([d for d, _ in want])
     assert got_d.shape == want_d.shape, (len(got), len(want))
@@ -58,6 +60,8 @@ def assert_same(got, want):
             stop += 1
         assert {m.motion_id for m in got[start:stop]} == {i for _, i in want[start:stop]}
         start = stop
+    ids = [m.motion_id for m in got]
+    assert all((a.distance, a.motion_id) <= (b.distance, b.motion_id) for a, b in zip(got, got[1:])), ids
 
 
 def random_codebooks(rng, n_motions, dim, classes=6, ties=True):
