@@ -44,10 +44,13 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
+
 from engine.distances import DISTANCES
 from engine.errors import ConfigError
 from engine.features import FeatureSpec
 from engine.keyframes import KeyframeSpec
+from engine.limits import MAX_CONFIG_DEPTH, MAX_K, MAX_RADIUS, bounded, nesting_depth
 from engine.presets import PRESETS, layered, preset_document
 from engine.quantize import QuantizerParams
 
@@ -55,9 +58,8 @@ AUTO = "auto"
 """The radius that is calibrated to the database (:meth:`MotionDatabase.calibrated_radius`)."""
 
 
-#: Largest ``max_iterations`` accepted: ample for LBG (the default is 100), and a bound on the
-#: time one codebook can take whatever a config file says.
-MAX_ITERATIONS = 10_000
+# The bounds on every number here (k, radius, max_iterations, nesting depth, ...) and their
+# reasons live in engine/limits.py.
 
 
 @dataclass(frozen=True)
@@ -78,11 +80,10 @@ class Settings:
     def __post_init__(self) -> None:
         if self.distance not in DISTANCES:
             raise ConfigError(f"unknown distance {self.distance!r}; valid: {', '.join(sorted(DISTANCES))}")
-        if not isinstance(self.k, int) or isinstance(self.k, bool) or self.k < 1:
-            raise ConfigError(f"k must be a positive integer, got {self.k!r}")
+        bounded("k", self.k, low=1, high=MAX_K, integer=True)
         if self.radius != AUTO and (not isinstance(self.radius, (int, float)) or isinstance(self.radius, bool)
-                                    or not self.radius >= 0 or self.radius == float("inf")):
-            raise ConfigError(f"radius must be a number >= 0 or \"auto\", got {self.radius!r}")
+                                    or not 0 <= self.radius <= MAX_RADIUS):
+            raise ConfigError(f"radius must be a number >= 0 or \"auto\" (at most {MAX_RADIUS:g}), got {self.radius!r}")
         quantile = self.radius_quantile
         if isinstance(quantile, bool) or not isinstance(quantile, (int, float)) or not 0 < quantile < 1:
             raise ConfigError(f"radius_quantile must be a number between 0 and 1 (exclusive), got {quantile!r}")
@@ -90,13 +91,6 @@ class Settings:
             raise ConfigError(f"unknown preset {self.preset!r}; valid: {', '.join(PRESETS)}")
         if not isinstance(self.backend, str) or not self.backend:
             raise ConfigError(f"backend must be a back-end name, got {self.backend!r}")
-        # limits QuantizerParams leaves open but a run needs: numpy seeds are >= 0, and with
-        # improvement_threshold 0 an LBG run stops only at max_iterations
-        if self.quantizer.seed < 0:
-            raise ConfigError(f"quantizer seed must be an integer >= 0, got {self.quantizer.seed!r}")
-        if self.quantizer.max_iterations > MAX_ITERATIONS:
-            raise ConfigError(f"quantizer max_iterations must be at most {MAX_ITERATIONS},"
-                              f" got {self.quantizer.max_iterations!r}")
 
     def with_preset(self) -> Settings:
         """The settings of preset ``self.preset`` alone (no file, no flags)."""
@@ -186,6 +180,35 @@ def _check_type(source: str, what: str, value: Any, expected: type) -> None:
         raise ConfigError(f"{source}: {what} must be {kind}, got {value!r}")
 
 
+def parse_toml(text: str, source: str) -> dict:
+    """A TOML document whose arrays and tables nest at most :data:`~engine.limits.MAX_CONFIG_DEPTH`
+    deep; ConfigError otherwise. The TOML reader recurses once a level, so a document nested
+    thousands deep is refused by its bracket depth before it is parsed (or, should the
+    count miss a form, when the reader runs out of stack), never with a RecursionError."""
+    too_deep = ConfigError(f"config file {source}: arrays and tables nest too deep; at most {MAX_CONFIG_DEPTH}"
+                           f" levels are read")
+    if _bracket_depth(text) > 4 * MAX_CONFIG_DEPTH:  # a quick bound: brackets in strings count too
+        raise too_deep
+    try:
+        document = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {source} is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise too_deep from None
+    if nesting_depth(document) > MAX_CONFIG_DEPTH:
+        raise too_deep
+    return document
+
+
+def _bracket_depth(text: str) -> int:
+    """The deepest nesting of ``[`` and ``{`` in ``text``, quotes ignored (an upper bound of the
+    document's nesting, up to brackets inside strings), without a Python loop over the text."""
+    codes = np.frombuffer(text.encode("utf-8", "replace"), dtype=np.uint8)
+    steps = (np.isin(codes, (ord("["), ord("{"))).astype(np.int64)
+             - np.isin(codes, (ord("]"), ord("}"))).astype(np.int64))
+    return int(np.cumsum(steps).max(initial=0))
+
+
 def load_settings(path: str | Path | None = None, *, env: Mapping[str, str] | None = None,
                   fallback_preset: str | None = None, **overrides: Any) -> Settings:
     """Defaults, then the preset, then the config file (``path`` or ``$BIPED_CONFIG``), then
@@ -204,10 +227,7 @@ def load_settings(path: str | Path | None = None, *, env: Mapping[str, str] | No
             raise ConfigError(f"config file {file} does not exist") from None
         except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"config file {file} cannot be read: {exc}") from None
-        try:
-            document = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"config file {file} is not valid TOML: {exc}") from None
+        document = parse_toml(text, str(file))
     if preset is not None:
         document["preset"] = preset
     elif fallback_preset is not None:

@@ -68,6 +68,7 @@ from functools import lru_cache
 import numpy as np
 
 from engine.errors import ConfigError, InvalidMotionError
+from engine.limits import MAX_HORIZON_S, MAX_PAIRED_CHILDREN, MAX_SCALE, bounded
 from engine.motion import Motion
 from engine.skeleton import Skeleton, axis_rotation
 
@@ -115,18 +116,16 @@ class FeatureSpec:
         if self.kind == "expmap":
             params["reference"] = _check_reference(params["reference"])
         if self.kind == "positions":
-            scale = params["scale"]
-            if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale <= 0:
-                raise ConfigError(f"feature parameter scale must be a positive number, got {scale!r}")
-            params["scale"] = float(scale)
-        horizon = params["velocity_horizon_s"]
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, float)) or not math.isfinite(horizon) or horizon < 0:
-            raise ConfigError(f"feature parameter velocity_horizon_s must be a number >= 0, got {horizon!r}")
-        params["velocity_horizon_s"] = float(horizon)
+            params["scale"] = bounded("feature parameter scale", params["scale"], low=0, low_open=True,
+                                      high=MAX_SCALE)
+        params["velocity_horizon_s"] = bounded("feature parameter velocity_horizon_s", params["velocity_horizon_s"],
+                                               low=0, high=MAX_HORIZON_S)
         weights = params["column_weights"]
         if not isinstance(weights, (list, tuple)) or not all(
-                isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and w >= 0 for w in weights):
-            raise ConfigError(f"feature parameter column_weights must be a list of numbers >= 0, got {weights!r}")
+                isinstance(w, (int, float)) and not isinstance(w, bool) and math.isfinite(w) and 0 <= w <= MAX_SCALE
+                for w in weights):
+            raise ConfigError(f"feature parameter column_weights must be a list of numbers >= 0 (at most"
+                              f" {MAX_SCALE:g}), got {weights!r}")
         params["column_weights"] = [float(w) for w in weights]
         object.__setattr__(self, "params", params)
 
@@ -284,26 +283,32 @@ def _effective_vector(skeleton: Skeleton, children: list[list[int]], j: int) -> 
 
 def _forward_axis(skeleton: Skeleton, children: list[list[int]], pelvis: int) -> np.ndarray:
     """The pelvis' forward axis from its children: the mirror-image pair (the hips) gives the
-    lateral axis L, the rest (the spine) the up axis U; forward = L x U. Falls back to +Z."""
+    lateral axis L, the rest (the spine) the up axis U; forward = L x U. Falls back to +Z.
+
+    The pair is sought among the first :data:`~engine.limits.MAX_PAIRED_CHILDREN` children
+    (a biped's pelvis has two to five), so the cost is linear in the number of children."""
     kids = children[pelvis]
     vectors = {k: _effective_vector(skeleton, children, k) for k in kids}
+    paired = kids[:MAX_PAIRED_CHILDREN]
+    points = np.array([vectors[k] for k in paired], dtype=np.float64)
+    norms = np.linalg.norm(points, axis=1)
+    first, second = np.triu_indices(len(paired), k=1)  # pairs in the order of the old double loop
+    gaps = np.linalg.norm(points[first] - points[second], axis=1)
+    usable = gaps >= 1e-9
     best = None
-    for a_pos, a in enumerate(kids):
-        for b in kids[a_pos + 1:]:
-            va, vb = vectors[a], vectors[b]
-            gap = float(np.linalg.norm(va - vb))
-            if gap < 1e-9:
-                continue
-            score = abs(float(np.linalg.norm(va)) - float(np.linalg.norm(vb))) / gap
-            if best is None or (score, -gap) < (best[0], -best[1]):
-                best = (score, gap, a, b)
+    if usable.any():
+        first, second, gaps = first[usable], second[usable], gaps[usable]
+        scores = np.abs(norms[first] - norms[second]) / gaps
+        # lowest score, then the widest gap, then the first pair in file order
+        pick = int(np.lexsort((np.arange(len(scores)), -gaps, scores))[0])
+        best = (float(scores[pick]), float(gaps[pick]), paired[first[pick]], paired[second[pick]])
     fallback = np.array([0.0, 0.0, 1.0])
     if best is None or best[0] > 0.25:
         return fallback
     _, _, a, b = best
     lateral = vectors[a] - vectors[b]
     middle = (vectors[a] + vectors[b]) / 2
-    others = [vectors[k] for k in kids if k not in (a, b)]
+    others = [vectors[k] for k in kids if k != a and k != b]
     up = (np.mean(others, axis=0) - middle) if others else -middle
     forward = np.cross(lateral, up)
     norm = float(np.linalg.norm(forward))

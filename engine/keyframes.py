@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from engine.errors import ConfigError
+from engine.limits import KEYFRAME_STEP_S, MAX_KEYFRAMES, bounded
 
 KEYFRAME_RULES = ("fixed", "adaptive")
 
@@ -51,13 +52,10 @@ class KeyframeSpec:
     def __post_init__(self) -> None:
         if self.rule not in KEYFRAME_RULES:
             raise ConfigError(f"unknown keyframe rule {self.rule!r}; valid: {', '.join(KEYFRAME_RULES)}")
-        step = self.step_s
-        if isinstance(step, bool) or not isinstance(step, (int, float)) or not math.isfinite(step) or step < 0:
-            raise ConfigError(f"keyframe step_s must be a number of seconds >= 0, got {step!r}")
-        object.__setattr__(self, "step_s", float(step))
-        count = self.max_keyframes
-        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
-            raise ConfigError(f"max_keyframes must be a positive integer, got {count!r}")
+        object.__setattr__(self, "step_s", bounded("keyframe step_s", self.step_s, low=KEYFRAME_STEP_S[0],
+                                                   high=KEYFRAME_STEP_S[1], unit="seconds"))
+        object.__setattr__(self, "max_keyframes", bounded("max_keyframes", self.max_keyframes, low=1,
+                                                          high=MAX_KEYFRAMES, integer=True))
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -73,8 +71,11 @@ class KeyframeSpec:
 
 
 def stride_frames(n_frames: int, frame_time_s: float, spec: KeyframeSpec) -> int:
-    """Frames between keyframes of the fixed rule (after the ``max_keyframes`` cap)."""
-    stride = max(1, int(round(spec.step_s / frame_time_s))) if frame_time_s > 0 else 1
+    """Frames between keyframes of the fixed rule (after the ``max_keyframes`` cap). A frame
+    time below the readers' bound (:data:`~engine.limits.FRAME_TIME_S`) still gives a finite
+    stride: at most ``n_frames``."""
+    ratio = spec.step_s / frame_time_s if frame_time_s > 0 else 1.0
+    stride = max(1, int(round(min(ratio, float(max(n_frames, 1))))))
     if math.ceil(n_frames / stride) > spec.max_keyframes:
         stride = math.ceil(n_frames / spec.max_keyframes)
     return stride

@@ -14,11 +14,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from engine.errors import InvalidMotionError
+from engine.limits import MAX_ABS_VALUE
 from engine.skeleton import Skeleton
 
 
-MAX_ABS_ANGLE = 1e9
-"""Largest angle magnitude a motion accepts, in degrees (the file readers' number limit too)."""
+MAX_ABS_ANGLE = MAX_ABS_VALUE
+"""Largest angle magnitude a motion accepts, in degrees: the file readers' number limit
+(:data:`engine.limits.MAX_ABS_VALUE`)."""
 
 
 def wrap_degrees(angles_deg: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from engine.errors import ConfigError, InvalidMotionError
+from engine.limits import MAX_CODEBOOK_SIZE, MAX_DISTORTION, MAX_ITERATIONS, bounded
 
 Insertion = Literal["random", "farthest", "split-worst"]
 Distortion = Literal["mean", "mse"]
@@ -60,16 +61,12 @@ class QuantizerParams:
         _choice("target_unit", self.target_unit, TARGET_UNITS)
         _choice("insertion", self.insertion, INSERTIONS)
         _choice("distortion", self.distortion, DISTORTIONS)
-        if not (np.isfinite(self.target_distortion) and self.target_distortion >= 0):
-            raise ConfigError(f"target_distortion must be a finite number >= 0, got {self.target_distortion!r}")
-        if not (np.isfinite(self.improvement_threshold) and self.improvement_threshold >= 0):
-            raise ConfigError(f"improvement_threshold must be a finite number >= 0, got {self.improvement_threshold!r}")
-        if not isinstance(self.size, int) or self.size < 1:
-            raise ConfigError(f"size must be a positive integer, got {self.size!r}")
-        if not isinstance(self.max_iterations, int) or self.max_iterations < 1:
-            raise ConfigError(f"max_iterations must be a positive integer, got {self.max_iterations!r}")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
+        # every number checked before any work (engine/limits.py has each bound's reason)
+        bounded("target_distortion", self.target_distortion, low=0, high=MAX_DISTORTION)
+        bounded("improvement_threshold", self.improvement_threshold, low=0, high=MAX_DISTORTION)
+        bounded("size", self.size, low=1, high=MAX_CODEBOOK_SIZE, integer=True)
+        bounded("max_iterations", self.max_iterations, low=1, high=MAX_ITERATIONS, integer=True)
+        bounded("seed", self.seed, low=0, integer=True)  # numpy takes any integer >= 0
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -143,20 +143,38 @@ PCA_SAMPLE = 200_000
 def pca_basis(vectors: np.ndarray, dims: int) -> tuple[np.ndarray, np.ndarray]:
     """``(centre, basis)``: mean and ``dims`` orthonormal principal axes (columns) of
     ``vectors``, so ``|(x - centre) @ basis - (y - centre) @ basis| <= |x - y|``. With
-    ``dims >= dim`` (or too few rows) the basis is the identity and the centre is zero.
+    ``dims >= dim`` the basis is the identity and the centre is zero; with fewer than two
+    rows it is the first ``dims`` coordinate axes. Rows that span fewer than ``dims``
+    directions get their principal axes first, then orthonormal completions.
     The axes are fitted on at most ``PCA_SAMPLE`` rows (a fixed, evenly spaced subset): any
-    orthonormal basis keeps the bound, and a float64 copy of millions of rows would not fit."""
+    orthonormal basis keeps the bound, and a float64 copy of millions of rows would not fit.
+    Memory is the sample plus ``min(rows, dim) x dim`` (the covariance when rows outnumber
+    dimensions, else a thin SVD of the rows), never ``dim x dim`` for a few rows of a wide
+    state vector, and the basis is ``dim x dims``."""
     vectors = np.asarray(vectors)
     if len(vectors) > PCA_SAMPLE:
         vectors = vectors[:: -(-len(vectors) // PCA_SAMPLE)]
-    vectors = vectors.astype(np.float64)
     dim = vectors.shape[1]
+    dims = min(int(dims), dim)
     if dims >= dim or len(vectors) < 2:
-        return np.zeros(dim), np.eye(dim)[:, : min(dims, dim)]
+        basis = np.zeros((dim, dims))
+        basis[np.arange(dims), np.arange(dims)] = 1.0
+        return np.zeros(dim), basis
+    vectors = vectors.astype(np.float64)
     centre = vectors.mean(axis=0)
     centred = vectors - centre
-    _, axes = np.linalg.eigh(centred.T @ centred)  # ascending eigenvalues
-    return centre, np.ascontiguousarray(axes[:, ::-1][:, :dims])
+    if len(centred) >= dim:
+        _, axes = np.linalg.eigh(centred.T @ centred)  # ascending eigenvalues
+        return centre, np.ascontiguousarray(axes[:, ::-1][:, :dims])
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)  # rows: axes, descending
+    axes = vt[:dims].T
+    if axes.shape[1] < dims:  # fewer rows than axes: complete with coordinate axes
+        completion = np.zeros((dim, dims))
+        completion[np.arange(dims), np.arange(dims)] = 1.0
+        q, _ = np.linalg.qr(np.c_[axes, completion])  # orthonormal; its first columns span ``axes``
+        q[:, : axes.shape[1]] = axes
+        axes = q[:, :dims]
+    return centre, np.ascontiguousarray(axes)
 
 
 def project_rows(vectors: np.ndarray, centre: np.ndarray, basis: np.ndarray, block: int = 1 << 16

@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours, check_positive_ints
+from engine.limits import check_options
+from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
 from indexes.bounds import contiguous_codebooks, exact_knn, exact_within
 from indexes.summaries import GROUP_SIZE, MotionSummaries
 
@@ -36,7 +37,7 @@ class FastScanIndex(CodewordIndex):
         bad_at="codeword queries scan every codeword; modified Hausdorff scans every motion's summary")
 
     def __init__(self, dim: int, probes: int = 8, group_size: int = GROUP_SIZE) -> None:
-        super().__init__(dim, **check_positive_ints("fastscan", probes=probes, group_size=group_size))
+        super().__init__(dim, **check_options("fastscan", probes=probes, group_size=group_size))
         self.summaries = MotionSummaries(dim, probes=self.options["probes"], group_size=self.options["group_size"])
 
     # -- maintenance --------------------------------------------------------------------

@@ -23,8 +23,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from engine.errors import ConfigError
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours, check_positive_ints
+from engine.limits import PENDING, bounded, check_options
+from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
 from indexes.bounds import (PROJECTION_SLACK, CodebookRows, candidate_probes, codebook_bounds, contiguous_codebooks,
                             exact_knn, exact_within, motions_hit, pca_basis, project_rows,
                             rank_rows)
@@ -43,10 +43,9 @@ class KDTreeIndex(CodewordIndex):
         bad_at="high dimension without structure; wide radii; modified Hausdorff; updates wait in a scanned buffer")
 
     def __init__(self, dim: int, dims: int = 8, query_probes: int = 4, pending: float = 0.05, probes: int = 8) -> None:
-        counts = check_positive_ints("kdtree", dims=dims, query_probes=query_probes, probes=probes)
-        if not pending > 0:
-            raise ConfigError(f"kdtree option pending must be > 0, got {pending!r}")
-        super().__init__(dim, **counts, pending=float(pending))
+        counts = check_options("kdtree", dims=dims, query_probes=query_probes, probes=probes)
+        pending = bounded("kdtree option pending", pending, low=PENDING[0], low_open=True, high=PENDING[1])
+        super().__init__(dim, **counts, pending=pending)
         self._motions = MotionSummaries(dim, probes=counts["probes"], group_size=None)
         self._rebuild()
 

@@ -25,7 +25,8 @@ from __future__ import annotations
 import numpy as np
 from rtree import index as rtree_index
 
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours, check_positive_ints
+from engine.limits import check_options
+from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
 from indexes.bounds import (PROJECTION_SLACK, CodebookRows, candidate_probes, codebook_bounds, contiguous_codebooks,
                             motions_hit, pca_basis, project_rows, rank_rows)
 from indexes.summaries import MotionSummaries, extent_tree_columns
@@ -41,8 +42,8 @@ class RTreeIndex(CodewordIndex):
         bad_at="many dimensions (only projections are indexed); wide radii; slow bulk builds")
 
     def __init__(self, dim: int, dims: int = 8, query_probes: int = 4, leaf_capacity: int = 64, probes: int = 8) -> None:
-        super().__init__(dim, **check_positive_ints("rtree", dims=dims, query_probes=query_probes,
-                                                    leaf_capacity=leaf_capacity, probes=probes))
+        super().__init__(dim, **check_options("rtree", dims=dims, query_probes=query_probes,
+                                               leaf_capacity=leaf_capacity, probes=probes))
         self._motions = MotionSummaries(dim, probes=self.options["probes"], group_size=None)
         self._rebuild()
 

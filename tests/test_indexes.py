@@ -443,12 +443,12 @@ def test_faiss_hnsw_mode_is_declared_approximate():
 
 
 @pytest.mark.parametrize("name, options, message", [
-    ("kdtree", {"dims": 0}, "kdtree option dims must be a positive integer, got 0"),
-    ("kdtree", {"pending": 0}, "kdtree option pending must be > 0, got 0"),
-    ("rtree", {"query_probes": 0}, "rtree option query_probes must be a positive integer, got 0"),
+    ("kdtree", {"dims": 0}, "kdtree option dims must be a positive integer (at most 32), got 0"),
+    ("kdtree", {"pending": 0}, "kdtree option pending must be a positive number (at most 100), got 0"),
+    ("rtree", {"query_probes": 0}, "rtree option query_probes must be a positive integer (at most 256), got 0"),
     ("faiss", {"mode": "ivf"}, "faiss option mode must be 'flat' or 'hnsw', got 'ivf'"),
-    ("faiss", {"threads": 0}, "faiss option threads must be a positive integer, got 0"),
-    ("faiss-hnsw", {"ef_search": 0}, "faiss option ef_search must be a positive integer, got 0"),
+    ("faiss", {"threads": 0}, "faiss option threads must be a positive integer (at most 1024), got 0"),
+    ("faiss-hnsw", {"ef_search": 0}, "faiss option ef_search must be a positive integer (at most 65536), got 0"),
 ])
 def test_bad_options_name_the_option_and_value(name, options, message):
     with pytest.raises(ConfigError, match=re.escape(message)):

@@ -36,6 +36,7 @@ from engine.formats.clip import (
     DEFAULT_MAX_BYTES,
     MAX_ABS_VALUE,
     MAX_JOINTS,
+    FRAME_TIME_S,
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
     Clip,
@@ -246,9 +247,10 @@ def _parse_motion_header(lines: _Lines) -> tuple[int, float, int]:
                 frame_time = float(value)
             except ValueError:
                 raise lines.error(line, f"Frame Time: {_shown(value)} is not a number") from None
-            if not math.isfinite(frame_time) or frame_time <= 0 or frame_time > MAX_ABS_VALUE:
+            low, high = FRAME_TIME_S
+            if not low <= frame_time <= high:  # NaN fails too
                 raise lines.error(line, f"Frame Time: {value}; expected a positive number of seconds"
-                                        f" (at most {MAX_ABS_VALUE:g})")
+                                        f" from {low:g} to {high:g} (a physical frame time)")
         else:
             missing = "Frames:" if frames is None else "Frame Time:"
             raise lines.error(line, f"expected {missing!r}, found {_shown(text)}")
@@ -257,25 +259,76 @@ def _parse_motion_header(lines: _Lines) -> tuple[int, float, int]:
 
 def _parse_motion_data(lines: _Lines, frames: int, frames_line: int, n_channels: int) -> np.ndarray:
     """All frame values as (frames, n_channels): numpy's C reader first, then, only if it
-    fails or the shape is wrong, a line-by-line pass that names the line."""
+    fails or the shape is wrong, :func:`_diagnose_motion_data` names the line."""
     block = memoryview(lines.data)[lines.pos:]
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            values = np.loadtxt(io.BytesIO(block), dtype=np.float64, comments=None, ndmin=2, encoding="latin-1")
-        if (values.shape == (frames, n_channels) and np.isfinite(values).all()
-                and np.abs(values).max() <= MAX_ABS_VALUE):
-            return values
-    except ValueError:
-        pass
-    _diagnose_motion_data(lines, bytes(block), frames, frames_line, n_channels)
+    values = _load_values(block)
+    if values is not None and values.shape == (frames, n_channels) and _in_range(values):
+        return values
+    _diagnose_motion_data(lines, block, frames, frames_line, n_channels)
     raise lines.error(lines.line + 1, "cannot parse the MOTION data")  # not reached in practice
 
 
-def _diagnose_motion_data(lines: _Lines, block: bytes, frames: int, frames_line: int, n_channels: int) -> None:
-    line = lines.line
-    found = 0
-    for raw in block.split(b"\n"):
+def _load_values(block) -> np.ndarray | None:
+    """The numbers of ``block`` (bytes-like) as rows by numpy's C reader, or None if it fails."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return np.loadtxt(io.BytesIO(block), dtype=np.float64, comments=None, ndmin=2, encoding="latin-1")
+    except ValueError:
+        return None
+
+
+def _in_range(values: np.ndarray) -> bool:
+    return bool(values.size == 0 or (np.isfinite(values).all() and np.abs(values).max() <= MAX_ABS_VALUE))
+
+
+#: Bytes of MOTION data checked at once when a file is refused: the C reader passes over the
+#: chunks that are fine, and only the first chunk that is not is read line by line.
+_DIAGNOSE_CHUNK = 1 << 20
+
+
+def _diagnose_motion_data(lines: _Lines, block, frames: int, frames_line: int, n_channels: int) -> None:
+    """Raise the FormatError naming the first bad line of the MOTION data ``block``.
+
+    The block is cut at line breaks into chunks of about :data:`_DIAGNOSE_CHUNK` bytes; each
+    is read by numpy's C reader and counted (lines and frames) without a Python loop, and the
+    first chunk that does not read cleanly (a bad number, a wrong count, too many frames) is
+    read line by line. Refusing a file so costs about one more read of it, and the memory of
+    one chunk, wherever the bad value lies."""
+    line, found = lines.line, 0
+    start = 0
+    size = len(block)
+    while start < size:
+        stop = min(start + _DIAGNOSE_CHUNK, size)
+        if stop < size:
+            newline = lines.data.find(b"\n", lines.pos + stop)
+            stop = size if newline < 0 else newline - lines.pos + 1
+        chunk = block[start:stop]
+        values = _load_values(chunk)
+        clean = (values is not None and _in_range(values) and found + len(values) <= frames
+                 and (len(values) == 0 or values.shape[1] == n_channels))
+        if clean:  # lines as pieces between line breaks: the last chunk has one after its last break
+            line += bytes(chunk).count(b"\n") + (stop >= size)
+            found += len(values)
+        else:
+            line, found = _diagnose_lines(lines, bytes(chunk), line, found, frames, frames_line, n_channels,
+                                          last=stop >= size)
+        start = stop
+    if found < frames:
+        if size and block[size - 1: size] == b"\n":
+            line -= 1  # the empty piece after the last line break is not a line
+        raise lines.error(max(line, 1), f"the file ends after {found} of {frames} frames (declared on line {frames_line}):"
+                                f" expected {frames * n_channels} values, found {found * n_channels}")
+
+
+def _diagnose_lines(lines: _Lines, chunk: bytes, line: int, found: int, frames: int, frames_line: int,
+                    n_channels: int, last: bool) -> tuple[int, int]:
+    """Check ``chunk`` line by line (its first line is number ``line + 1``, ``found`` frames
+    before it); raise the error of its first bad line, else return the updated counts."""
+    pieces = chunk.split(b"\n")
+    if not last:
+        pieces = pieces[:-1]  # a middle chunk ends with its line break
+    for raw in pieces:
         line += 1
         tokens = raw.split()
         if not tokens:
@@ -296,11 +349,7 @@ def _diagnose_motion_data(lines: _Lines, block: bytes, frames: int, frames_line:
             if abs(value) > MAX_ABS_VALUE:
                 raise lines.error(line, f"value {k + 1} of frame {found} is {text}; values must be within"
                                         f" ±{MAX_ABS_VALUE:g}")
-    if found < frames:
-        if block.endswith(b"\n"):
-            line -= 1  # the empty piece after the last line break is not a line
-        raise lines.error(max(line, 1), f"the file ends after {found} of {frames} frames (declared on line {frames_line}):"
-                                f" expected {frames * n_channels} values, found {found * n_channels}")
+    return line, found
 
 
 def read_bvh(path_or_text: str | os.PathLike | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> Clip:

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.errors import FormatError, InvalidMotionError
+from engine.limits import FRAME_TIME_S, MAX_ABS_VALUE, MAX_JOINTS, bounded  # noqa: F401  (MAX_*: re-exported)
 from engine.skeleton import Skeleton
 
 #: Channel names in their canonical spelling; readers map any capitalisation onto these.
@@ -37,14 +38,8 @@ CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
 #: Files larger than this are refused before reading (readers take ``max_bytes=``).
 DEFAULT_MAX_BYTES = 512 * 2**20
 
-#: Largest magnitude a number in a motion file may have (angles, offsets, translations, key
-#: and frame times). Real files stay far below it; a bigger value is garbage that would
-#: overflow later (squared distances, float32 codewords) instead of failing here, clearly.
-MAX_ABS_VALUE = 1e9
-
-#: Most joints (BVH) or bones (Milkshape) a file may declare; real rigs have tens to hundreds,
-#: and a million-joint header would cost minutes and gigabytes before failing anywhere else.
-MAX_JOINTS = 10_000
+# The bounds on what a file holds live in engine/limits.py, with their reasons:
+# MAX_ABS_VALUE (any number in a file), MAX_JOINTS (joints or bones), FRAME_TIME_S.
 
 
 def default_channel_layout(skeleton: Skeleton, with_positions: set[str] | frozenset[str] = frozenset(),
@@ -117,10 +112,9 @@ class Clip:
         if not isinstance(skeleton, Skeleton):
             raise InvalidMotionError(f"clip skeleton must be an engine.skeleton.Skeleton, not {type(skeleton).__name__}")
         _check_depth_first(skeleton)
-        frame_time = float(self.frame_time_s)
-        if not math.isfinite(frame_time) or frame_time <= 0:
-            raise InvalidMotionError(f"clip frame time must be a positive number of seconds, got {self.frame_time_s!r}")
-        object.__setattr__(self, "frame_time_s", frame_time)
+        object.__setattr__(self, "frame_time_s", bounded(
+            "clip frame time", self.frame_time_s, low=FRAME_TIME_S[0], high=FRAME_TIME_S[1], unit="seconds",
+            error=InvalidMotionError))
 
         rotations = np.asarray(self.rotations_deg, dtype=np.float64)
         if rotations.ndim != 2 or rotations.shape[0] == 0:
