@@ -2,7 +2,10 @@
 approximate (``"faiss-hnsw"``, also reached as ``mode="hnsw"``).
 
 Good at: raw float32 throughput (SIMD and BLAS, one matrix product per batch of queries),
-cheap incremental add, and a compact serialized form saved with the index. The exact mode
+cheap incremental add. No FAISS blob is saved or read (``faiss.deserialize_index`` would run
+FAISS's C++ reader on whatever a hand-made index file holds): the flat index is rebuilt from
+the saved codewords on load, the HNSW graph is saved as plain integer arrays that are checked
+before FAISS walks them. The exact mode
 shortlists with float32 squared distances widened by a rigorous rounding margin (vectors are
 centred first, which keeps the margin small) and re-measures the shortlist in float64, so it
 returns exactly what brute force returns, ties by lower id. Motion search range-searches a
@@ -22,11 +25,13 @@ import faiss
 import numpy as np
 
 from engine.errors import ConfigError
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours, check_positive_ints
+from engine.limits import check_options
+from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
 from indexes.bounds import (CodebookRows, candidate_probes, codebook_bounds, live_codebooks, motions_hit,
                             rank_rows, seed_motions)
 
 _UNIT = 2.0 ** -24  # float32 unit roundoff
+MAX_CODEWORDS = 2 ** 62  # a saved fit count beyond this is corrupt
 _SEED_PROBES = 4     # query codewords whose nearest rows propose seed motions (each is a full scan)
 
 
@@ -36,7 +41,7 @@ class FaissIndex(CodewordIndex):
     name = "faiss"
     capabilities = Capabilities(
         exact=True, incremental_add=True, incremental_remove=True,
-        good_at="raw float32 throughput; cheap add; any dimension; serialized with the index",
+        good_at="raw float32 throughput; cheap add; any dimension; rebuilt from the codewords on load",
         bad_at="no pruning: every query codeword is compared with every stored codeword")
     mode = "flat"
 
@@ -53,7 +58,7 @@ class FaissIndex(CodewordIndex):
             raise ConfigError(f"faiss option mode must be 'flat' or 'hnsw', got {mode!r}")
         if mode != self.mode:
             raise ConfigError(f"back-end {self.name!r} has mode {self.mode!r}, not {mode!r}")
-        super().__init__(dim, mode=mode, **check_positive_ints("faiss", threads=threads, query_probes=query_probes),
+        super().__init__(dim, mode=mode, **check_options("faiss", threads=threads, query_probes=query_probes),
                          **extra)
         faiss.omp_set_num_threads(self.options["threads"])
         self._rebuild()
@@ -94,26 +99,13 @@ class FaissIndex(CodewordIndex):
         self._selector = None  # rows stay in FAISS, masked until the table compacts (then: rebuild)
 
     def _state(self) -> dict[str, np.ndarray]:
-        if len(self.table) != self._faiss.ntotal:
-            return {}  # masked rows are not saved: the loaded table is compacted, so rebuild
-        return {"faiss": faiss.serialize_index(self._faiss),
-                "geometry": np.r_[self._centre, self._spread, self._fitted]}
+        """Nothing: the flat index is rebuilt from the saved codewords on load (as fast as
+        reading it back). No FAISS blob is ever saved or read: a checksum is no proof of
+        origin, and ``faiss.deserialize_index`` would hand a hand-made file's bytes to C++."""
+        return {}
 
     def _restore(self, state: dict[str, np.ndarray]) -> bool:
-        try:
-            restored = faiss.deserialize_index(np.ascontiguousarray(state["faiss"], dtype=np.uint8))
-        except (KeyError, RuntimeError, ValueError):
-            return False
-        expected = type(self._new_faiss())
-        geometry = state.get("geometry", np.empty(0))
-        if (type(restored) is not expected or restored.d != self.dim or restored.ntotal != len(self.table)
-                or geometry.shape != (self.dim + 2,)):
-            return False
-        self._faiss = restored
-        self._centre, self._spread, self._fitted = geometry[: self.dim], float(geometry[-2]), int(geometry[-1])
-        self._configure()
-        self._reset_derived()
-        return True
+        return False
 
     def _configure(self) -> None:
         """Settings not kept by serialization (none for the flat index)."""
@@ -233,7 +225,7 @@ class FaissHNSWIndex(FaissIndex):
     def __init__(self, dim: int, mode: str = "hnsw", threads: int = 1, query_probes: int = 2, M: int = 32,
                  ef_search: int = 64, ef_construction: int = 80) -> None:
         self._setup(dim, mode=mode, threads=threads, query_probes=query_probes,
-                    **check_positive_ints("faiss", M=M, ef_search=ef_search, ef_construction=ef_construction))
+                    **check_options("faiss", M=M, ef_search=ef_search, ef_construction=ef_construction))
 
     def _new_faiss(self):
         index = faiss.IndexHNSWFlat(self.dim, self.options["M"])
@@ -243,6 +235,65 @@ class FaissHNSWIndex(FaissIndex):
 
     def _configure(self) -> None:
         self._faiss.hnsw.efSearch = self.options["ef_search"]
+
+    # -- persistence: the graph as plain integer arrays, checked before FAISS sees them ------
+    def _state(self) -> dict[str, np.ndarray]:
+        """The HNSW graph (rebuilding it costs seconds per 100,000 codewords) as the arrays
+        FAISS keeps it in; the vectors are the saved codewords. Never a FAISS blob."""
+        if len(self.table) != self._faiss.ntotal:
+            return {}  # masked rows are not saved: the loaded table is compacted, so rebuild
+        hnsw = self._faiss.hnsw
+        return {"levels": faiss.vector_to_array(hnsw.levels), "offsets": faiss.vector_to_array(hnsw.offsets),
+                "neighbors": faiss.vector_to_array(hnsw.neighbors),
+                "entry": np.array([hnsw.entry_point, hnsw.max_level], dtype=np.int64),
+                "geometry": np.r_[self._centre, self._spread, self._fitted]}
+
+    def _restore(self, state: dict[str, np.ndarray]) -> bool:
+        """Take back a graph saved by :meth:`_state` if every array is consistent (node levels
+        within FAISS's level table, offsets matching them, neighbours among the codewords, a
+        top-level entry point), so FAISS only ever walks a valid graph; else rebuild."""
+        try:
+            levels, offsets, neighbors, entry, geometry = (
+                state[k] for k in ("levels", "offsets", "neighbors", "entry", "geometry"))
+        except KeyError:
+            return False
+        n = len(self.table)
+        fresh = self._new_faiss()
+        cum = faiss.vector_to_array(fresh.hnsw.cum_nneighbor_per_level).astype(np.int64)
+        if (levels.dtype != np.int32 or offsets.dtype != np.uint64 or neighbors.dtype != np.int32
+                or entry.dtype != np.int64 or geometry.dtype != np.float64 or levels.shape != (n,)
+                or offsets.shape != (n + 1,) or neighbors.ndim != 1 or entry.shape != (2,)
+                or geometry.shape != (self.dim + 2,) or not np.isfinite(geometry).all()
+                or not 0 <= geometry[-1] <= MAX_CODEWORDS):
+            return False
+        levels64 = levels.astype(np.int64)
+        if n == 0 or levels64.min() < 1 or levels64.max() >= len(cum):
+            return False
+        if offsets[0] != 0 or int(offsets[-1]) != len(neighbors):
+            return False
+        if not np.array_equal(np.diff(offsets.astype(np.int64)), cum[levels64]):
+            return False
+        if len(neighbors) and (neighbors.min() < -1 or neighbors.max() >= n):
+            return False
+        entry_point, max_level = int(entry[0]), int(entry[1])
+        if not (0 <= entry_point < n and max_level == int(levels64.max()) - 1 == int(levels64[entry_point]) - 1):
+            return False
+        self._centre, self._fitted = geometry[: self.dim], int(geometry[-1])
+        self._spread = 0.0
+        self._faiss = fresh.storage  # _append adds the centred vectors to the flat storage...
+        try:
+            self._append(self.table.arrays()[0][: n])
+        finally:
+            self._faiss = fresh
+        fresh.ntotal = n
+        hnsw = fresh.hnsw
+        faiss.copy_array_to_vector(levels, hnsw.levels)
+        faiss.copy_array_to_vector(offsets, hnsw.offsets)
+        faiss.copy_array_to_vector(neighbors, hnsw.neighbors)
+        hnsw.entry_point, hnsw.max_level = entry_point, max_level
+        self._configure()
+        self._reset_derived()
+        return True
 
     def _search_params(self, selector):
         if selector is None:
