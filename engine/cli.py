@@ -134,6 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
         " stale index that the next open rebuilds, do not count), 2 when DB is not a motion database.")
     check.add_argument("db", metavar="DB")
     check.add_argument("--repair", action="store_true", help="fix what can be fixed, saying what was done")
+    check.add_argument("--dry-run", action="store_true",
+                       help="with --repair: print what the repair would do, and change nothing")
     check.add_argument("--json", action="store_true", help="print the report as JSON")
     _common(check)
     return parser
@@ -364,7 +366,9 @@ def _query_sheet(db: MotionDatabase, args: argparse.Namespace, motion, result):
     rows = [SheetRow(rank, hit.id, hit.distance, StickMotion.from_stored(db.get(hit.id)))
             for rank, hit in enumerate(shown, start=1)]
     how = f"within {_shown_radius(db, args.radius, result.radius)}" if result.radius is not None else f"top {len(result.hits)}"
-    caption = f"query {query.name or 'motion'}: {how} by {db.distance.name} distance ({result.backend})"
+    from engine.store import shown_text
+
+    caption = f"query {shown_text(query.name or 'motion')}: {how} by {db.distance.name} distance ({result.backend})"
     return save_query_sheet(query, rows, args.show, caption=caption, total_hits=len(result.hits),
                             query_id=args.id)
 
@@ -407,18 +411,23 @@ def _render(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(picture.to_dict()))
     else:
-        print(f"wrote {picture.path} ({picture.format}, {picture.width_px}x{picture.height_px} px,"
-              f" {picture.frames} {'frames' if picture.format == 'gif' else 'keyframes'} of {stick.name or 'motion'})")
+        from engine.store import shown_text
+
+        print(f"wrote {shown_text(str(picture.path))} ({picture.format}, {picture.width_px}x{picture.height_px} px,"
+              f" {picture.frames} {'frames' if picture.format == 'gif' else 'keyframes'}"
+              f" of {shown_text(stick.name or 'motion')})")
     return 0
 
 
 def _list(db: MotionDatabase, args: argparse.Namespace) -> int:
+    from engine.store import shown_text
+
     rows = db.list()
-    if args.json:
-        print(json.dumps([r.__dict__ for r in rows]))
+    if args.json:  # a file name that is not UTF-8 is shown with \xNN escapes, as in the table
+        print(json.dumps([{**r.__dict__, "file": shown_text(r.file)} for r in rows]))
         return 0
     _table(["id", "name", "label", "keyframes", "codewords", "file"],
-           [[str(r.id), r.name, r.label, str(r.n_keyframes), str(r.n_codewords), r.file] for r in rows])
+           [[str(r.id), r.name, r.label, str(r.n_keyframes), str(r.n_codewords), shown_text(r.file)] for r in rows])
     return 0
 
 
@@ -441,8 +450,10 @@ def _remove(db: MotionDatabase, args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace, settings) -> int:
     from engine.check import check_database
 
+    if args.dry_run and not args.repair:
+        raise _usage("--dry-run goes with --repair: biped check DB --repair --dry-run")
     report = check_database(args.db, repair=args.repair, settings=settings,
-                            backends=(args.backend,) if args.backend else ())
+                            backends=(args.backend,) if args.backend else (), dry_run=args.dry_run)
     if args.json:
         print(json.dumps(report.to_dict()))
         return 0 if report.healthy else 1
@@ -452,8 +463,10 @@ def _check(args: argparse.Namespace, settings) -> int:
     for finding in report.findings:
         print(f"{finding.severity}: {finding.message}")
     for action in report.actions:
-        print(f"repair: {action}")
-    if args.repair:
+        print(f"{'repair (dry run)' if report.dry_run else 'repair'}: {action}")
+    if report.dry_run:
+        print("dry run: nothing was changed")
+    elif args.repair:
         for finding in report.problems:
             print(f"still a problem: {finding.message}")
     problems = len(report.problems)

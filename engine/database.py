@@ -28,7 +28,7 @@ import numpy as np
 from engine import progress
 from engine.config import Settings
 from engine.distances import get_distance
-from engine.errors import (ConfigError, DatabaseBusyError, IndexFileError, InvalidMotionError, MotionError,
+from engine.errors import (ConfigError, CorruptDatabaseError, DatabaseBusyError, IndexFileError, InvalidMotionError, MotionError,
                            SkeletonMismatchError, UnknownMotionError)
 from engine.features import FeatureSpec, resolve_feature, state_vectors
 from engine.motion import Motion
@@ -92,6 +92,8 @@ class MotionDatabase:
         self.index_status = ""
         self._index_dirty = False
         self._generation = -1
+        self._content = ""
+        """The codebook digest of the state the index holds (``MotionStore.state``)."""
         self._calibration: tuple[tuple, np.ndarray] | None = None
         self.index: CodewordIndex | None = None
         self._sync_index()
@@ -105,7 +107,7 @@ class MotionDatabase:
         try:
             if settings is None:
                 settings = Settings(preset=store.meta("preset") or "paper").with_preset()
-            if create and store.meta("preset") is None and store.count() == 0:
+            if create and not store.read_only and store.meta("preset") is None and store.count() == 0:
                 store.set_meta("preset", settings.preset)
             return cls(store, settings)
         except BaseException:
@@ -122,7 +124,10 @@ class MotionDatabase:
     def __enter__(self) -> MotionDatabase:
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: type | None, *exc: object) -> None:
+        if exc_type is not None and issubclass(exc_type, CorruptDatabaseError):
+            self.store.close()  # write nothing beside a damaged database, not even its index
+            return
         self.close()
 
     # -- layout -------------------------------------------------------------------------
@@ -221,9 +226,12 @@ class MotionDatabase:
         self._check_fresh()
         previous = self._generation
         ids = self.store.add_many(records, layout=layout)
-        for motion_id, record in zip(ids, records):
-            self._index_add(motion_id, record.codewords)
-        self._after_write(previous)
+        try:
+            for motion_id, record in zip(ids, records):
+                self._index_add(motion_id, record.codewords)
+            self._after_write(previous)
+        except Exception as exc:  # committed: the motions are in; only the index is behind
+            self._index_failed(exc, f"motion(s) {', '.join(map(str, ids))} stored")
         return ids
 
     def remove(self, motion_id: int) -> None:
@@ -231,9 +239,21 @@ class MotionDatabase:
         self._check_fresh()
         previous = self._generation
         self.store.remove(int(motion_id))
-        if self.index is not None and int(motion_id) in self.index.table:
-            self.index.remove(int(motion_id))
-        self._after_write(previous)
+        try:
+            if self.index is not None and int(motion_id) in self.index.table:
+                self.index.remove(int(motion_id))
+            self._after_write(previous)
+        except Exception as exc:  # committed: the motion is gone; only the index is behind
+            self._index_failed(exc, f"motion {int(motion_id)} removed")
+
+    def _index_failed(self, exc: Exception, done: str) -> None:
+        """A change is committed but the index could not follow it: say so in one note and
+        rebuild the index from the database before it answers anything again."""
+        log.warning("%s, but the %s index could not be updated (%s: %s); it is rebuilt from the database"
+                    " before the next query", done, self.settings.backend, type(exc).__name__, exc)
+        self.index, self._generation, self._content = None, -1, ""
+        self._index_dirty = False
+        self._rows.clear()
 
     def _index_add(self, motion_id: int, codewords: np.ndarray) -> None:
         if self.index is None:
@@ -258,6 +278,7 @@ class MotionDatabase:
         self._rows.clear()
         if self.store.written_generation == previous_generation + 1:
             self._generation = self.store.written_generation
+            self._content = self.store.written_digest or ""
         else:
             self._sync_index()
 
@@ -276,12 +297,12 @@ class MotionDatabase:
     def save_index(self) -> Path | None:
         """Write the index file now if it is newer than the saved one; returns its path."""
         path = self.index_path
-        if path is None or self.index is None or not self._index_dirty:
-            return None
+        if path is None or self.index is None or not self._index_dirty or self.store.read_only:
+            return None  # (a read-only database: the index lives in memory only)
         if self.store.generation != self._generation:
             return None  # someone else wrote since: the next open rebuilds anyway
         try:
-            self.index.save(path, token=self._token(self._generation))
+            self.index.save(path, token=self._token(self._generation), content=self._content)
         except OSError as exc:
             log.warning("could not save the index to %s (%s); it will be rebuilt next time", path, exc)
             return None
@@ -291,9 +312,10 @@ class MotionDatabase:
     def _sync_index(self) -> None:
         """Make the in-memory index match the database: load the saved index file if it is
         current and sound, otherwise rebuild it from the database (saying why)."""
-        generation = self.store.generation
+        generation, content = self.store.state()
         dimension = self.dimension
         self._rows.clear()
+        self._content = content
         if dimension is None:
             # validate the back-end name and options now, not at the first add
             self._new_index(1)
@@ -303,7 +325,7 @@ class MotionDatabase:
         path = self.index_path
         if path is not None and path.exists():
             try:
-                index = cls.load(path, token=self._token(generation))
+                index = cls.load(path, token=self._token(generation), content=content)
                 if index.dim != dimension or index.n_motions != self.store.count():
                     raise IndexFileError(f"index file {path} does not match the database")
                 self.index, self._generation, self.index_status = index, generation, "loaded"

@@ -86,3 +86,15 @@ class SchemaVersionError(DatabaseError):
 
 class DatabaseBusyError(DatabaseError):
     """Another process holds the write lock longer than the configured wait."""
+
+
+class CorruptDatabaseError(DatabaseError):
+    """SQLite reports the database file as damaged (a malformed page): nothing is read from or
+    written to it; ``biped check`` says what is damaged."""
+
+    exit_code = 2
+
+
+class DatabaseReadOnlyError(DatabaseError):
+    """A write to a database that this process may only read (the file, or the folder that
+    must hold its write-ahead log, is not writable): nothing was changed."""

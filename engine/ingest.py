@@ -25,7 +25,7 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from engine.errors import FormatError, MotionError
+from engine.errors import CorruptDatabaseError, DatabaseReadOnlyError, FormatError, MotionError
 from engine.features import FeatureSpec, state_vectors
 from engine.formats.bvh import read_bvh
 from engine.formats.clip import DEFAULT_MAX_BYTES, Clip, load_source
@@ -263,11 +263,16 @@ class IngestReport:
 def failure_line(path: str | os.PathLike, error: BaseException) -> str:
     """``"PATH line N: reason"`` for a reader's message (which names the file by its base
     name), else ``"PATH: reason"``."""
-    text = str(error)
-    name = Path(path).name
+    from engine.store import shown_text
+
+    text = shown_text(str(error))
+    name = shown_text(Path(path).name)
+    shown = shown_text(str(path))
+    if not isinstance(error, MotionError):  # a failure of ours, not of the file: say what it was
+        text = f"internal error ({type(error).__name__}: {text or 'no message'})"
     if text.startswith(name + " line ") or text.startswith(name + ":"):
-        return f"{path}{text[len(name):]}"
-    return f"{path}: {text}"
+        return f"{shown}{text[len(name):]}"
+    return f"{shown}: {text}"
 
 
 def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = None,
@@ -277,10 +282,12 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
     """Add motion files to ``db`` (a :class:`~engine.database.MotionDatabase`).
 
     Each file is its own transaction: read the bytes, skip it if a motion with the same
-    SHA-256 is stored, detect the format, parse, pick keyframes, quantize, store. Any
-    :class:`~engine.errors.MotionError` (bad file, label pattern that does not match,
-    skeleton or feature that differs from the database's) fails that file only; nothing of
-    it is stored. ``on_failure`` gets each failure line as it happens.
+    SHA-256 is stored, detect the format, parse, pick keyframes, quantize, store. Any error
+    (bad file, label pattern that does not match, skeleton or feature that differs from the
+    database's, even an internal error, named by its type) fails that file only; nothing of it
+    is stored. ``on_failure`` gets each failure line as it happens. A database that cannot
+    take any file (read-only, damaged) stops the run with its error instead. A file is shown
+    (report, lines) with :func:`~engine.store.shown_text`; its source path is stored as given.
 
     Parameters
     ----------
@@ -295,8 +302,10 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
     pattern = compile_pattern(label_pattern) if isinstance(label_pattern, str) else label_pattern
     keyframes = keyframes or db.settings.keyframes
     report = IngestReport()
+    from engine.store import shown_text
+
     for path in paths:
-        shown = str(path)
+        shown = shown_text(str(path))
         try:
             data, digest = file_digest(path)
             existing = db.find(content_hash=digest)
@@ -309,9 +318,11 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
                 motion = motion_from_clip(loaded.clip, keyframes=keyframes, feature=db.feature(),
                                           key_times_s=loaded.key_times_s,
                                           key_rotations_deg=loaded.key_rotations_deg,
-                                          label=motion_label, source=shown)
+                                          label=motion_label, source=str(path))
                 report.added.append((shown, db.add(motion, content_hash=digest)))
-        except MotionError as exc:
+        except (DatabaseReadOnlyError, CorruptDatabaseError):
+            raise  # no file can be stored: one line for the run, not one per file
+        except Exception as exc:  # noqa: BLE001 - one file's failure must cost no other file
             line = failure_line(path, exc)
             report.failed.append((shown, line))
             if on_failure:

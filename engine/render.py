@@ -455,8 +455,10 @@ def save_gif(stick: StickMotion, path: str | Path, *, fps: float = 15.0, names: 
 
 
 def _title(stick: StickMotion) -> str:
-    name = stick.name or "motion"
-    return f"{name} ({stick.label})" if stick.label else name
+    from engine.store import shown_text  # a name from a file name that is not UTF-8: \xNN escapes
+
+    name = shown_text(stick.name or "motion")
+    return f"{name} ({shown_text(stick.label)})" if stick.label else name
 
 
 # -- the query sheet ------------------------------------------------------------------------
@@ -499,7 +501,9 @@ def save_query_sheet(query: StickMotion, hits: Sequence[SheetRow], path: str | P
     def fy(px_from_top: float) -> float:
         return 1 - px_from_top / height_px
 
-    fig.text(fx(pad_px), fy(8), caption or f"query {query.name}", fontsize=10, va="top", ha="left", weight="bold")
+    from engine.store import shown_text
+
+    fig.text(fx(pad_px), fy(8), shown_text(caption or f"query {query.name}"), fontsize=10, va="top", ha="left", weight="bold")
     columns = [("rank", 0, "left"), ("id", 54, "left"), ("name", 100, "left"), ("label", 315, "left"),
                ("distance", table_px - 16, "right")]
     for title, x, align in columns:
@@ -510,7 +514,7 @@ def save_query_sheet(query: StickMotion, hits: Sequence[SheetRow], path: str | P
         if number:
             fig.add_artist(_hline(fig, fy(top), fx(pad_px), fx(width_px - pad_px)))
         cells = ["query" if rank is None else f"#{rank}", "" if motion_id is None else str(motion_id),
-                 _shorten(stick.name or "-", 31), stick.label or "-",
+                 _shorten(shown_text(stick.name or "-"), 31), shown_text(stick.label or "-"),
                  "" if distance is None else f"{distance:.2f}"]
         for (title, x, align), cell in zip(columns, cells):
             weight = "bold" if rank is None or title == "distance" else "normal"

@@ -11,7 +11,16 @@ Tables (docs/architecture.md draws them):
   quantizer parameters the codebook was made with;
 * ``skeleton`` — skeleton definitions (JSON), shared by the motions that use them;
 * ``meta`` — the database's id, its write generation (bumped by every write transaction, so an index file
-  can tell it is stale) and the layout every motion must share.
+  can tell it is stale), the layout every motion must share, and ``codebook_digest``: a digest of
+  every stored codebook (:func:`motion_digest`, summed mod 2**256 over the motions), updated in
+  the transaction of every add and remove, so an index file saved for a *copy* of the database
+  (same id, generation and count, other content) is told apart.
+
+Text: a source path that is not valid UTF-8 (a file name of other bytes, which Python holds
+with ``surrogateescape``) is stored losslessly as a BLOB of its bytes in ``file_animation`` and
+read back as the same ``str``; names and labels are stored as shown (:func:`shown_text`,
+``caf\\xe9``). A database that cannot be written (the file, or the folder its write-ahead log
+needs) is opened read-only; writes to it raise :class:`DatabaseReadOnlyError`.
 
 Arrays are BLOBs with their dtype and shape in a small header, never pickles. Every write is
 one ``BEGIN IMMEDIATE`` transaction: an error halfway leaves the file as it was. SQL is kept
@@ -20,7 +29,9 @@ behind this class so a server database could replace it.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import sqlite3
 import struct
 import uuid
@@ -31,13 +42,16 @@ from typing import Iterator
 
 import numpy as np
 
-from engine.errors import (DatabaseBusyError, DatabaseError, DatabaseNotFoundError, NotADatabaseError,
-                           SchemaVersionError, UnknownMotionError)
+from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseError, DatabaseNotFoundError,
+                           DatabaseReadOnlyError, NotADatabaseError, SchemaVersionError, UnknownMotionError)
 from engine.skeleton import Skeleton
 
 SCHEMA_VERSION = 1
 APPLICATION_ID = 0x42495044  # "BIPD": marks the file as a motion database
 BUSY_TIMEOUT_MS = 5000
+DIGEST_KEY = "codebook_digest"
+"""The ``meta`` key of the running digest of the stored codebooks (64 hex digits)."""
+_DIGEST_MODULUS = 1 << 256
 
 _SCHEMA = """
 CREATE TABLE skeleton (
@@ -121,6 +135,93 @@ def unpack_array(blob: bytes) -> np.ndarray:
     return array
 
 
+# -- text -------------------------------------------------------------------------------------
+def shown_text(text: str) -> str:
+    """``text`` as it can be printed, stored as TEXT and drawn: bytes that were not UTF-8 (held
+    by Python as surrogate escapes, e.g. a file name from ``os.listdir``) become ``\\xNN``
+    escapes, so ``caf\\udce9.bvh`` is shown as ``caf\\xe9.bvh``. Valid text is unchanged."""
+    text = str(text)
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        pass
+    try:
+        return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    except UnicodeEncodeError:  # a lone surrogate that is no escaped byte
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def _path_value(text: str) -> str | bytes:
+    """A source path as stored: TEXT when it is valid UTF-8, else a BLOB of its bytes."""
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        try:
+            return text.encode("utf-8", "surrogateescape")
+        except UnicodeEncodeError:
+            return shown_text(text)
+
+
+def _path_text(value: object) -> str:
+    """Inverse of :func:`_path_value`: the stored source path as the ``str`` it was."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8", "surrogateescape")
+    return str(value)
+
+
+# -- the codebook digest -------------------------------------------------------------------------
+def motion_digest(motion_id: int, blobs: list[bytes]) -> int:
+    """One motion's share of the ``codebook_digest``: SHA-256 over its id and its codeword
+    BLOBs in order (as an integer); a motion without codewords adds nothing."""
+    if not blobs:
+        return 0
+    digest = hashlib.sha256(struct.pack("<q", int(motion_id)))
+    for blob in blobs:
+        data = blob if isinstance(blob, bytes) else repr(blob).encode()
+        digest.update(struct.pack("<q", len(data)))
+        digest.update(data)
+    return int.from_bytes(digest.digest(), "big")
+
+
+def _digest_text(value: int) -> str:
+    return f"{value % _DIGEST_MODULUS:064x}"
+
+
+def _digest_value(text: object) -> int | None:
+    if isinstance(text, str) and len(text) == 64:
+        try:
+            return int(text, 16)
+        except ValueError:
+            return None
+    return None
+
+
+def reader_uri(path: str | os.PathLike) -> str:
+    """The SQLite URI of a read-only connection to the database file at ``path`` (what
+    ``biped check`` reads through): ``mode=ro``, and ``immutable=1`` when the folder cannot
+    take the ``-shm`` file WAL reading needs and no write-ahead log is left to read."""
+    from urllib.parse import quote
+
+    file = Path(path).absolute()
+    base = "file:" + quote(os.fsencode(file), safe="/")
+    wal, shm = Path(f"{file}-wal"), Path(f"{file}-shm")
+    if not os.access(file.parent, os.W_OK | os.X_OK) and not shm.exists() \
+            and (not wal.exists() or wal.stat().st_size == 0):
+        return base + "?mode=ro&immutable=1"
+    return base + "?mode=ro"
+
+
+class _NeedsReadOnly(Exception):
+    """Opening for writing failed because the file or its folder is write-protected."""
+
+
+def _read_only_failure(exc: sqlite3.Error) -> bool:
+    text = str(exc)
+    return isinstance(exc, sqlite3.OperationalError) and ("readonly" in text or "unable to open" in text)
+
+
 # -- records -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class MotionRecord:
@@ -169,6 +270,10 @@ class MotionStore:
         self.path = path
         self.written_generation: int | None = None
         """The generation this connection's last write committed (None before any write)."""
+        self.written_digest: str | None = None
+        """The codebook digest this connection's last write committed (None before any write)."""
+        self.read_only = False
+        """True when this process may only read the database (writes raise DatabaseReadOnlyError)."""
 
     # -- opening ----------------------------------------------------------------------------
     @classmethod
@@ -186,11 +291,47 @@ class MotionStore:
                 raise NotADatabaseError(f"{path} is a directory, not a motion database")
             if not file.exists() and not create:
                 raise DatabaseNotFoundError(f"database {path} does not exist (create it with: biped init {path})")
-        uri = "file::memory:" if memory else f"file:{Path(path).absolute().as_posix()}?mode={'rwc' if create else 'rw'}"
+        if memory:
+            return cls._connect(path, "file::memory:", create=create, memory=True)
+        # the URI takes the path percent-encoded (any bytes, '?' and '#' included)
+        from urllib.parse import quote
+
+        base = "file:" + quote(os.fsencode(Path(path).absolute()), safe="/")
+        try:
+            store = cls._connect(path, f"{base}?mode={'rwc' if create else 'rw'}", create=create, memory=False)
+        except _NeedsReadOnly:
+            store = None
+        if store is not None:
+            if not os.access(path, os.W_OK):
+                store.read_only = True  # SQLite opened the write-protected file for reading only
+            return store
+        if create and not Path(path).exists():
+            raise DatabaseReadOnlyError(f"cannot create database {path}: its folder is read-only")
+        # The folder is read-only, so SQLite cannot make the -shm file that WAL reading needs:
+        # read the file as it is (immutable), which is exact when no write-ahead log is left
+        # (a cleanly closed database has none); with a log left, read through it.
+        wal = Path(f"{path}-wal")
+        immutable = not wal.exists() or wal.stat().st_size == 0
+        uri = f"{base}?mode=ro" + ("&immutable=1" if immutable else "")
+        try:
+            store = cls._connect(path, uri, create=False, memory=False)
+        except _NeedsReadOnly:
+            raise DatabaseReadOnlyError(
+                f"database {path} is read-only and its write-ahead log ({wal.name}) cannot be read without"
+                " write access to its folder; open it once where it can be written") from None
+        store.read_only = True
+        return store
+
+    @classmethod
+    def _connect(cls, path: str, uri: str, *, create: bool, memory: bool) -> MotionStore:
         try:
             connection = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=BUSY_TIMEOUT_MS / 1000,
                                          check_same_thread=False)
         except sqlite3.Error as exc:
+            if not memory and not create and _read_only_failure(exc):
+                raise _NeedsReadOnly() from None
+            if not memory and create and _read_only_failure(exc) and not Path(path).exists():
+                raise DatabaseReadOnlyError(f"cannot create database {path}: its folder is read-only") from None
             raise DatabaseError(f"cannot open database {path}: {exc}") from None
         store = cls(connection, path)
         try:
@@ -208,6 +349,10 @@ class MotionStore:
             app = self._db.execute("PRAGMA application_id").fetchone()[0]
             tables = self._db.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]
         except sqlite3.DatabaseError as exc:
+            if not memory and not create and _read_only_failure(exc):
+                raise _NeedsReadOnly() from None
+            if "malformed" in str(exc):
+                raise self._translate(exc) from None
             raise NotADatabaseError(f"{self.path} is not a motion database ({exc})") from None
         if version == 0 and tables == 0 and app == 0:
             if not (create or memory):
@@ -229,8 +374,8 @@ class MotionStore:
             for statement in _SCHEMA.split(";"):
                 if statement.strip():
                     db.execute(statement)
-            db.execute("INSERT INTO meta(key, value) VALUES ('database_id', ?), ('generation', '0')",
-                       (uuid.uuid4().hex,))
+            db.execute("INSERT INTO meta(key, value) VALUES ('database_id', ?), ('generation', '0'), (?, ?)",
+                       (uuid.uuid4().hex, DIGEST_KEY, _digest_text(0)))
             db.execute(f"PRAGMA application_id = {APPLICATION_ID}")
             db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
@@ -240,13 +385,19 @@ class MotionStore:
     # -- transactions -------------------------------------------------------------------
     @contextmanager
     def transaction(self) -> Iterator[sqlite3.Connection]:
-        """``BEGIN IMMEDIATE`` ... ``COMMIT``; any exception rolls everything back."""
+        """``BEGIN IMMEDIATE`` ... ``COMMIT``; any exception rolls everything back (an SQLite
+        error comes out as the project's :class:`DatabaseError` saying what it means)."""
+        if self.read_only:
+            raise self._read_only_error()
         try:
             self._db.execute("BEGIN IMMEDIATE")
         except sqlite3.Error as exc:
             raise self._translate(exc) from None
         try:
             yield self._db
+        except sqlite3.Error as exc:
+            self._rollback()
+            raise self._translate(exc) from None
         except BaseException:
             self._rollback()
             raise
@@ -260,13 +411,25 @@ class MotionStore:
         # SQLite has already rolled back after some errors (corruption, I/O, full disk); a
         # second ROLLBACK would then raise and hide the error that matters
         if self._db.in_transaction:
-            self._db.execute("ROLLBACK")
+            try:
+                self._db.execute("ROLLBACK")
+            except sqlite3.Error:
+                pass  # the error being raised is the one that matters
+
+    def _read_only_error(self) -> DatabaseReadOnlyError:
+        return DatabaseReadOnlyError(f"database {self.path} is read-only (the file or its folder cannot be"
+                                     " written); nothing was changed")
 
     def _translate(self, exc: sqlite3.Error) -> DatabaseError:
         text = str(exc)
         if "locked" in text or "busy" in text:
             return DatabaseBusyError(f"database {self.path} is busy (another process is writing); tried for {BUSY_TIMEOUT_MS} ms")
-        if isinstance(exc, sqlite3.DatabaseError) and ("not a database" in text or "malformed" in text):
+        if "readonly" in text or "read-only" in text:
+            return self._read_only_error()
+        if isinstance(exc, sqlite3.DatabaseError) and "malformed" in text:
+            return CorruptDatabaseError(f"database {self.path} is damaged (SQLite: {text}); nothing was changed;"
+                                        f" see what is damaged with: biped check {self.path}")
+        if isinstance(exc, sqlite3.DatabaseError) and "not a database" in text:
             return NotADatabaseError(f"{self.path} is corrupt or not a motion database ({text})")
         return DatabaseError(f"database {self.path}: {text}")
 
@@ -276,9 +439,20 @@ class MotionStore:
         except sqlite3.Error as exc:
             raise self._translate(exc) from None
 
+    def _fetch(self, sql: str, params: tuple = ()) -> list[tuple]:
+        """Every row of one statement, SQLite errors (also those met while stepping) translated."""
+        try:
+            return self._db.execute(sql, params).fetchall()
+        except sqlite3.Error as exc:
+            raise self._translate(exc) from None
+
+    def _fetch_one(self, sql: str, params: tuple = ()) -> tuple | None:
+        rows = self._fetch(sql, params)
+        return rows[0] if rows else None
+
     # -- meta ---------------------------------------------------------------------------
     def meta(self, key: str) -> str | None:
-        row = self._execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        row = self._fetch_one("SELECT value FROM meta WHERE key = ?", (key,))
         return None if row is None else row[0]
 
     def set_meta(self, key: str, value: str) -> None:
@@ -294,16 +468,87 @@ class MotionStore:
 
     @property
     def generation(self) -> int:
-        value = self.meta("generation") or 0
+        return self._generation_of(self.meta("generation"))
+
+    def _bump(self, db: sqlite3.Connection, digest: int | None = None) -> None:
+        db.execute("UPDATE meta SET value = CAST(value AS INTEGER) + 1 WHERE key = 'generation'")
+        row = db.execute("SELECT value FROM meta WHERE key = 'generation'").fetchone()
+        if row is None:
+            raise NotADatabaseError(f"{self.path}: meta has no generation counter"
+                                    f" (repair it with: biped check {self.path} --repair); nothing was changed")
+        self.written_generation = int(row[0])
+        if digest is None:  # a writer that does not keep the running digest (repair): recompute it
+            digest = self._computed_digest(db)
+        self.written_digest = self._store_digest(db, digest)
+
+    # -- the codebook digest ------------------------------------------------------------
+    @staticmethod
+    def _computed_digest(db: sqlite3.Connection) -> int:
+        """The digest of the codebooks as stored now: every whole motion's :func:`motion_digest`."""
+        total, current, blobs = 0, None, []
+        for motion_id, blob in db.execute(
+                "SELECT number_animation, codeword FROM representation WHERE number_animation IN"
+                " (SELECT number_animation FROM codebook JOIN animation USING (number_animation))"
+                " ORDER BY number_animation, number_representation"):
+            if motion_id != current:
+                total += motion_digest(current, blobs) if current is not None else 0
+                current, blobs = motion_id, []
+            blobs.append(blob)
+        if current is not None:
+            total += motion_digest(current, blobs)
+        return total % _DIGEST_MODULUS
+
+    def _digest_in(self, db: sqlite3.Connection) -> int:
+        """The recorded digest (inside a transaction); computed from the codebooks when the
+        database has none yet (made before the digest existed) or it is not valid."""
+        row = db.execute("SELECT value FROM meta WHERE key = ?", (DIGEST_KEY,)).fetchone()
+        value = None if row is None else _digest_value(row[0])
+        return self._computed_digest(db) if value is None else value
+
+    @staticmethod
+    def _store_digest(db: sqlite3.Connection, digest: int) -> str:
+        text = _digest_text(digest)
+        db.execute("INSERT INTO meta(key, value) VALUES (?, ?) ON CONFLICT(key) DO UPDATE SET value = excluded.value",
+                   (DIGEST_KEY, text))
+        return text
+
+    def recompute_digest(self, db: sqlite3.Connection) -> str:
+        """Set the digest from the codebooks as stored now, inside the caller's transaction
+        (for writers outside this class, such as ``biped check --repair``); returns it."""
+        return self._store_digest(db, self._computed_digest(db))
+
+    def state(self) -> tuple[int, str]:
+        """``(generation, codebook digest)`` of one committed state. A database without a
+        digest gets it computed from its codebooks (and recorded, when it can be written)."""
+        rows = dict(self._fetch("SELECT key, value FROM meta WHERE key IN ('generation', ?)", (DIGEST_KEY,)))
+        if _digest_value(rows.get(DIGEST_KEY)) is not None:
+            return self._generation_of(rows.get("generation")), rows[DIGEST_KEY]
+        if not self.read_only:
+            try:
+                with self.transaction() as db:
+                    generation = db.execute("SELECT value FROM meta WHERE key = 'generation'").fetchone()
+                    return (self._generation_of(generation[0] if generation else None),
+                            self._store_digest(db, self._digest_in(db)))
+            except (DatabaseReadOnlyError, DatabaseBusyError):
+                pass  # compute it without recording it
+        try:
+            self._db.execute("BEGIN")
+            try:
+                generation = self._db.execute("SELECT value FROM meta WHERE key = 'generation'").fetchone()
+                digest = self._digest_in(self._db)
+            finally:
+                self._rollback()
+        except sqlite3.Error as exc:
+            raise self._translate(exc) from None
+        return self._generation_of(generation[0] if generation else None), _digest_text(digest)
+
+    def _generation_of(self, value: object) -> int:
+        value = value or 0
         try:
             return int(value)
-        except ValueError:
+        except (TypeError, ValueError):
             raise NotADatabaseError(f"{self.path}: meta generation is {value!r}, not a number"
                                     f" (repair it with: biped check {self.path} --repair)") from None
-
-    def _bump(self, db: sqlite3.Connection) -> None:
-        db.execute("UPDATE meta SET value = CAST(value AS INTEGER) + 1 WHERE key = 'generation'")
-        self.written_generation = int(db.execute("SELECT value FROM meta WHERE key = 'generation'").fetchone()[0])
 
     # -- writes -------------------------------------------------------------------------
     def add(self, record: MotionRecord, *, layout: dict | None = None) -> int:
@@ -314,11 +559,16 @@ class MotionStore:
     def add_many(self, records: list[MotionRecord], *, layout: dict | None = None) -> list[int]:
         """Store several motions in one transaction: all or none."""
         with self.transaction() as db:
-            ids = [self._insert(db, record, layout) for record in records]
-            self._bump(db)
+            digest = self._digest_in(db)
+            ids = []
+            for record in records:
+                motion_id, blobs = self._insert(db, record, layout)
+                ids.append(motion_id)
+                digest += motion_digest(motion_id, blobs)
+            self._bump(db, digest)
             return ids
 
-    def _insert(self, db: sqlite3.Connection, record: MotionRecord, layout: dict | None) -> int:
+    def _insert(self, db: sqlite3.Connection, record: MotionRecord, layout: dict | None) -> tuple[int, list[bytes]]:
         if layout is not None and self._layout(db) is None:
             db.execute("INSERT INTO meta(key, value) VALUES ('layout', ?)", (json.dumps(layout, sort_keys=True),))
         definition = json.dumps(record.skeleton.to_dict(), sort_keys=True)
@@ -328,7 +578,8 @@ class MotionStore:
         cursor = db.execute(
             "INSERT INTO animation(file_animation, name, label, skeleton_id, feature, n_keyframes,"
             " keyframe_times, state_vectors, content_hash) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            (record.file, record.name, record.label, skeleton_id, json.dumps(record.feature, sort_keys=True),
+            (_path_value(record.file), shown_text(record.name), shown_text(record.label), skeleton_id,
+             json.dumps(record.feature, sort_keys=True),
              int(record.state_vectors.shape[0]), pack_array(np.asarray(record.times_s, dtype=np.float64)),
              pack_array(np.asarray(record.state_vectors, dtype=np.float64)), record.content_hash))
         motion_id = int(cursor.lastrowid)
@@ -337,17 +588,25 @@ class MotionStore:
                    (motion_id, json.dumps(record.quantizer, sort_keys=True), len(record.codewords),
                     float(record.distortion), pack_array(np.asarray(record.index_sequence, dtype=np.int32))))
         codewords = np.asarray(record.codewords, dtype=np.float32)
+        blobs = [pack_array(vector) for vector in codewords]
         db.executemany("INSERT INTO representation(number_animation, number_representation, codeword) VALUES (?, ?, ?)",
-                       [(motion_id, number, pack_array(vector)) for number, vector in enumerate(codewords)])
-        return motion_id
+                       [(motion_id, number, blob) for number, blob in enumerate(blobs)])
+        return motion_id, blobs
 
     def remove(self, motion_id: int) -> None:
         """Delete a motion and (by cascade) its codebook and codewords."""
         with self.transaction() as db:
+            digest = self._digest_in(db)
+            whole = db.execute("SELECT 1 FROM codebook JOIN animation USING (number_animation)"
+                               " WHERE number_animation = ?", (int(motion_id),)).fetchone()
+            if whole is not None:
+                blobs = [b for (b,) in db.execute("SELECT codeword FROM representation WHERE number_animation = ?"
+                                                  " ORDER BY number_representation", (int(motion_id),))]
+                digest -= motion_digest(int(motion_id), blobs)
             deleted = db.execute("DELETE FROM animation WHERE number_animation = ?", (int(motion_id),)).rowcount
             if not deleted:
                 raise UnknownMotionError(f"no motion with id {motion_id} in {self.path}")
-            self._bump(db)
+            self._bump(db, digest)
 
     # -- reads --------------------------------------------------------------------------
     @staticmethod
@@ -372,37 +631,39 @@ class MotionStore:
             raise self._translate(exc) from None
 
     def count(self) -> int:
-        return int(self._execute("SELECT count(*) FROM animation").fetchone()[0])
+        return int(self._fetch_one("SELECT count(*) FROM animation")[0])
 
     def find_by_hash(self, content_hash: str) -> int | None:
-        row = self._execute("SELECT number_animation FROM animation WHERE content_hash = ? LIMIT 1",
-                            (content_hash,)).fetchone()
+        row = self._fetch_one("SELECT number_animation FROM animation WHERE content_hash = ? LIMIT 1",
+                              (content_hash,))
         return None if row is None else int(row[0])
 
     def rows(self) -> list[MotionRow]:
-        cursor = self._execute(
+        """Every whole motion's summary; ``file`` is the source path as it was given (see
+        :func:`shown_text` to print it)."""
+        rows = self._fetch(
             "SELECT a.number_animation, a.name, a.label, a.file_animation, a.n_keyframes, c.n_codewords, a.added_at"
             " FROM animation a JOIN codebook c USING (number_animation) ORDER BY a.number_animation")
-        return [MotionRow(*row) for row in cursor.fetchall()]
+        return [MotionRow(i, name, label, _path_text(file), *rest) for i, name, label, file, *rest in rows]
 
     def get(self, motion_id: int) -> StoredMotion:
-        row = self._execute(
+        row = self._fetch_one(
             "SELECT a.name, a.label, a.file_animation, s.definition, a.feature, a.keyframe_times, a.state_vectors,"
             " a.content_hash, c.index_sequence, c.distortion, c.quantizer"
             " FROM animation a JOIN skeleton s USING (skeleton_id) JOIN codebook c USING (number_animation)"
-            " WHERE a.number_animation = ?", (int(motion_id),)).fetchone()
+            " WHERE a.number_animation = ?", (int(motion_id),))
         if row is None:
             raise UnknownMotionError(f"no motion with id {motion_id} in {self.path}")
         name, label, file, definition, feature, times, vectors, content_hash, sequence, distortion, quantizer = row
         codewords = self._codewords_of(int(motion_id))
-        record = MotionRecord(name, label, file, Skeleton.from_dict(json.loads(definition)), json.loads(feature),
+        record = MotionRecord(name, label, _path_text(file), Skeleton.from_dict(json.loads(definition)), json.loads(feature),
                               unpack_array(times), unpack_array(vectors), content_hash, codewords,
                               unpack_array(sequence), float(distortion), json.loads(quantizer))
         return StoredMotion(int(motion_id), record)
 
     def _codewords_of(self, motion_id: int) -> np.ndarray:
-        blobs = self._execute("SELECT codeword FROM representation WHERE number_animation = ?"
-                              " ORDER BY number_representation", (motion_id,)).fetchall()
+        blobs = self._fetch("SELECT codeword FROM representation WHERE number_animation = ?"
+                            " ORDER BY number_representation", (motion_id,))
         return np.stack([unpack_array(b) for (b,) in blobs]) if blobs else np.empty((0, 0), dtype=np.float32)
 
     def codebooks(self) -> Iterator[tuple[int, np.ndarray]]:
@@ -413,7 +674,14 @@ class MotionStore:
                                " (SELECT number_animation FROM codebook JOIN animation USING (number_animation))"
                                " ORDER BY number_animation, number_representation")
         current, vectors = None, []
-        for motion_id, blob in cursor:
+        while True:
+            try:  # stepping the cursor reads pages: a damaged one fails here
+                row = next(cursor, None)
+            except sqlite3.Error as exc:
+                raise self._translate(exc) from None
+            if row is None:
+                break
+            motion_id, blob = row
             if motion_id != current:
                 if current is not None:
                     yield current, np.stack(vectors)
@@ -421,3 +689,71 @@ class MotionStore:
             vectors.append(unpack_array(blob))
         if current is not None:
             yield current, np.stack(vectors)
+
+    # -- repair (used by engine/check.py) --
+    # Each write below must be called inside ``with store.transaction():`` (the one repair
+    # transaction); none commits on its own, so an error anywhere rolls the whole repair back.
+    def repair_backup(self, target: str | Path) -> None:
+        """Copy the database to ``target`` (a new, empty file) with SQLite's online backup API.
+
+        Called inside the repair's write transaction before its first write: the copy is read
+        through a second, read-only connection, which sees exactly the committed state the
+        repair acts on (this connection holds the write lock, so nobody can change it)."""
+        source = sqlite3.connect(f"file:{Path(self.path).absolute().as_posix()}?mode=ro", uri=True,
+                                 timeout=BUSY_TIMEOUT_MS / 1000)
+        try:
+            destination = sqlite3.connect(str(target))
+            try:
+                source.backup(destination)
+            finally:
+                destination.close()
+        except sqlite3.Error as exc:
+            raise self._translate(exc) from None
+        finally:
+            source.close()
+
+    def repair_set_meta(self, key: str, value: str) -> None:
+        self._db.execute("INSERT INTO meta(key, value) VALUES (?, ?)"
+                         " ON CONFLICT(key) DO UPDATE SET value = excluded.value", (key, value))
+
+    def repair_delete_meta(self, key: str) -> None:
+        self._db.execute("DELETE FROM meta WHERE key = ?", (key,))
+
+    def repair_skeleton_hash(self, skeleton_id: int, layout_hash: str) -> None:
+        """Store the layout hash a skeleton row's definition gives (it is derived from it)."""
+        self._db.execute("UPDATE skeleton SET layout_hash = ? WHERE skeleton_id = ?", (layout_hash, int(skeleton_id)))
+
+    def repair_state_vectors(self, motion_id: int) -> np.ndarray:
+        (blob,) = self._db.execute("SELECT state_vectors FROM animation WHERE number_animation = ?",
+                                   (int(motion_id),)).fetchone()
+        return unpack_array(blob)
+
+    def repair_replace_codebook(self, motion_id: int, *, quantizer: dict, codewords: np.ndarray,
+                                index_sequence: np.ndarray, distortion: float) -> None:
+        """Replace a motion's codebook row and codewords, written as :meth:`_insert` writes them."""
+        db, motion_id = self._db, int(motion_id)
+        db.execute("DELETE FROM representation WHERE number_animation = ?", (motion_id,))
+        db.execute("DELETE FROM codebook WHERE number_animation = ?", (motion_id,))
+        db.execute("INSERT INTO codebook(number_animation, quantizer, n_codewords, distortion, index_sequence)"
+                   " VALUES (?, ?, ?, ?, ?)",
+                   (motion_id, json.dumps(quantizer, sort_keys=True), len(codewords), float(distortion),
+                    pack_array(np.asarray(index_sequence, dtype=np.int32))))
+        db.executemany("INSERT INTO representation(number_animation, number_representation, codeword) VALUES (?, ?, ?)",
+                       [(motion_id, number, pack_array(vector))
+                        for number, vector in enumerate(np.asarray(codewords, dtype=np.float32))])
+
+    def repair_remove_motion(self, motion_id: int) -> None:
+        """Delete a motion and every row of it (explicitly: the rows may predate foreign keys)."""
+        for statement in ("DELETE FROM representation WHERE number_animation = ?",
+                          "DELETE FROM codebook WHERE number_animation = ?",
+                          "DELETE FROM animation WHERE number_animation = ?"):
+            self._db.execute(statement, (int(motion_id),))
+
+    def repair_remove_orphans(self, motion_id: int) -> None:
+        """Delete the codebook and codeword rows of a motion that does not exist."""
+        self._db.execute("DELETE FROM codebook WHERE number_animation = ?", (int(motion_id),))
+        self._db.execute("DELETE FROM representation WHERE number_animation = ?", (int(motion_id),))
+
+    def repair_bump_generation(self) -> None:
+        """The repair is a write like any other: saved indexes become stale."""
+        self._bump(self._db)

@@ -36,6 +36,7 @@ from typing import ClassVar, Literal
 import numpy as np
 
 from engine.errors import ConfigError, IndexFileError, InvalidMotionError, UnknownMotionError
+from engine.limits import check_options
 
 CODEWORD_BITS = 20
 """Low bits of a codeword id that hold the codeword's number within its motion."""
@@ -65,11 +66,9 @@ def split_codeword_ids(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_positive_ints(backend: str, **options) -> dict[str, int]:
-    """Back-end options that must be positive integers, as ints; ConfigError naming the first bad one."""
-    for option, value in options.items():
-        if not isinstance(value, (int, np.integer)) or value < 1:
-            raise ConfigError(f"{backend} option {option} must be a positive integer, got {value!r}")
-    return {option: int(value) for option, value in options.items()}
+    """Integer back-end options within their bounds (:data:`engine.limits.BACKEND_OPTIONS`), as
+    ints; ConfigError naming the first bad one, its value and its range."""
+    return check_options(backend, **options)
 
 
 def deflate(bounds: np.ndarray) -> np.ndarray:
@@ -349,14 +348,16 @@ class CodewordIndex(ABC):
         return (cls.__doc__ or cls.__name__).strip().splitlines()[0].rstrip(".")
 
     # -- persistence --------------------------------------------------------------------
-    def save(self, path: str | os.PathLike, *, token: str = "") -> None:
+    def save(self, path: str | os.PathLike, *, token: str = "", content: str = "") -> None:
         """Write the index to ``path`` atomically, tagged with ``token`` (the database it
-        belongs to and its generation), so a later :meth:`load` can refuse a stale file."""
+        belongs to and its generation) and ``content`` (the digest of the codebooks it was
+        built from), so a later :meth:`load` can refuse a stale file, or one saved for a copy
+        of the database that has the same id and generation but other motions."""
         vectors, ids = self.table.live()
         arrays = {"vectors": np.ascontiguousarray(vectors), "ids": np.ascontiguousarray(ids)}
         for key, value in self._state().items():
             arrays[f"state.{key}"] = np.ascontiguousarray(value)
-        header = {"backend": self.name, "dim": self.dim, "token": token,
+        header = {"backend": self.name, "dim": self.dim, "token": token, "content": content,
                   "options": self.options, "arrays": []}
         offset = 0
         for key, value in arrays.items():
@@ -373,7 +374,7 @@ class CodewordIndex(ABC):
             digest = hashlib.sha256()
             with open(handle, "wb") as out:
                 for chunk in (_MAGIC, struct.pack("<II", _FORMAT_VERSION, len(blob)), blob,
-                              *(memoryview(a).cast("B") for a in arrays.values())):
+                              *(_raw_bytes(a) for a in arrays.values())):
                     digest.update(chunk)
                     out.write(chunk)
                 out.write(digest.digest())
@@ -385,9 +386,9 @@ class CodewordIndex(ABC):
             raise
 
     @classmethod
-    def load(cls, path: str | os.PathLike, *, token: str | None = None) -> CodewordIndex:
+    def load(cls, path: str | os.PathLike, *, token: str | None = None, content: str | None = None) -> CodewordIndex:
         """Read an index written by :meth:`save`, checking magic, version, checksum, back-end
-        and (when given) ``token``; any mismatch raises :class:`IndexFileError`."""
+        and (when given) ``token`` and ``content``; any mismatch raises :class:`IndexFileError`."""
         path = Path(path)
         try:
             data = path.read_bytes()
@@ -398,6 +399,9 @@ class CodewordIndex(ABC):
             raise IndexFileError(f"index file {path} belongs to back-end {header.get('backend')!r}, not {cls.name!r}")
         if token is not None and header.get("token") != token:
             raise IndexFileError(f"index file {path} is stale or from another database")
+        if content is not None and header.get("content", "") != content:
+            raise IndexFileError(f"index file {path} is stale or from another database (it was saved for"
+                                 " other codebooks: a copy of this database?)")
         try:
             index = cls(int(header["dim"]), **header.get("options", {}))
             vectors, ids = arrays.pop("vectors"), arrays.pop("ids")
@@ -522,6 +526,12 @@ class CodewordIndex(ABC):
 
 _MAGIC = b"BIPEDIDX"
 _FORMAT_VERSION = 1
+
+
+def _raw_bytes(array: np.ndarray) -> memoryview | bytes:
+    """The bytes of a contiguous array without a copy; an empty array (an empty database's
+    index: shape (0, dim)) is no bytes (memoryview cannot cast a view with a zero in its shape)."""
+    return memoryview(array).cast("B") if array.nbytes else b""
 
 
 def _umask() -> int:
