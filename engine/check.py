@@ -51,11 +51,12 @@ from pathlib import Path
 import numpy as np
 
 from engine.config import Settings
+from engine.database import MAX_ABS_STATE
 from engine.errors import ConfigError, DatabaseError, IndexFileError, MotionError, NotADatabaseError
 from engine.features import FeatureSpec
 from engine.quantize import QuantizerParams, quantize
 from engine.skeleton import Skeleton
-from engine.store import BUSY_TIMEOUT_MS, MotionStore, pack_array, unpack_array
+from engine.store import BUSY_TIMEOUT_MS, MotionStore, pack_array, reader_uri, unpack_array
 
 PROBLEM = "problem"
 NOTE = "note"
@@ -97,6 +98,9 @@ class CheckReport:
     actions: list[str] = field(default_factory=list)
     remaining: list[Finding] = field(default_factory=list)
     repaired: bool = False
+    dry_run: bool = False
+    backup: str | None = None           # the copy a repair wrote before deleting anything
+    database_changed: bool = False      # the repair wrote (or, in a dry run, would write) to the database
 
     @property
     def problems(self) -> list[Finding]:
@@ -108,7 +112,8 @@ class CheckReport:
         return not self.problems
 
     def to_dict(self) -> dict:
-        return {"path": self.path, "healthy": self.healthy, "repaired": self.repaired, "motions": self.motions,
+        return {"path": self.path, "healthy": self.healthy, "repaired": self.repaired, "dry_run": self.dry_run,
+                "backup": self.backup, "motions": self.motions,
                 "codewords": self.codewords, "generation": self.generation, "integrity": self.integrity,
                 "findings": [f.to_dict() for f in self.findings], "actions": list(self.actions),
                 "remaining": [f.to_dict() for f in self.remaining]}
@@ -124,7 +129,13 @@ class _Scan:
     database_id: str | None = None
     generation: int | None = None
     layout: dict | None = None
-    layout_fix: dict | None = None            # a layout to store (it was missing or broken)
+    layout_fix: dict | None = None            # a layout to store (it was missing or damaged)
+    layout_error: str | None = None           # why the stored layout is unreadable (None: fine or missing)
+    meta_delete: list[str] = field(default_factory=list)   # meta keys to remove
+    skeleton_fix: dict[int, str] = field(default_factory=dict)  # skeleton row -> the layout hash its definition gives
+    kept: list[int] = field(default_factory=list)           # motions with a problem the repair cannot mend
+    refuse: str | None = None                 # why the repair must change nothing (the layout is undecidable)
+    states: dict[int, np.ndarray] = field(default_factory=dict)  # state vectors of the motions to quantize again
     remove: dict[int, str] = field(default_factory=dict)        # motion id -> name
     requantize: dict[int, tuple[str, QuantizerParams | None]] = field(default_factory=dict)
     orphan_codebooks: list[int] = field(default_factory=list)
@@ -230,29 +241,52 @@ def _scan_meta(db: sqlite3.Connection, scan: _Scan) -> None:
                 raise ValueError(f"dimension {layout['dimension']!r}")
             scan.layout = layout
         except (ValueError, TypeError, AttributeError, ConfigError) as exc:
-            scan.problem("meta", f"meta layout is not valid ({exc})")
+            scan.layout_error = f"meta layout is not valid ({exc})"
 
 
 def _scan_motions(db: sqlite3.Connection, scan: _Scan) -> None:
     rows = db.execute(
         "SELECT a.number_animation, a.name, a.feature, a.n_keyframes, a.keyframe_times, a.state_vectors,"
-        " s.definition, s.layout_hash FROM animation a LEFT JOIN skeleton s USING (skeleton_id)"
+        " s.definition, s.layout_hash, s.skeleton_id FROM animation a LEFT JOIN skeleton s USING (skeleton_id)"
         " ORDER BY a.number_animation").fetchall()
     scan.motions = len(rows)
+    meta_hash = scan.layout.get("layout_hash") if scan.layout else None
     parsed = []
     skeletons: dict[object, Skeleton | _Broken] = {}  # motions share a few definitions: parse each once
     features: dict[object, dict | _Broken] = {}
-    for motion_id, name, feature, n_keyframes, times, vectors, definition, layout_hash in rows:
+    for motion_id, name, feature, n_keyframes, times, vectors, definition, layout_hash, skeleton_id in rows:
+        what = f"motion {motion_id} ({name!r})"
         try:
             if definition is None:
                 raise _Broken("its skeleton row is missing")
             if definition not in skeletons:
                 skeletons[definition] = _parse(lambda: Skeleton.from_dict(json.loads(definition)), "skeleton definition")
+                skeleton = skeletons[definition]
+                if not isinstance(skeleton, _Broken) and skeleton.layout_hash != layout_hash:
+                    if layout_hash is not None and layout_hash == meta_hash:
+                        # the stored hash and the meta layout agree: the definition is what changed
+                        skeletons[definition] = _Broken("its skeleton definition is not valid (it no longer gives"
+                                                        f" the layout hash {layout_hash!r} stored with it and in meta)")
+                    else:  # the hash is derived from the definition: a damaged copy is recomputed
+                        scan.skeleton_fix[int(skeleton_id)] = skeleton.layout_hash
+                        scan.problem("skeleton", f"skeleton row {skeleton_id} ({skeleton.name!r}) stores the layout hash"
+                                                 f" {layout_hash!r}, but its definition gives {skeleton.layout_hash!r};"
+                                                 " --repair recomputes it from the definition")
             skeleton = skeletons[definition]
             if isinstance(skeleton, _Broken):
-                raise skeleton
-            if skeleton.layout_hash != layout_hash:
-                raise _Broken("its skeleton's stored layout hash does not match the definition")
+                # a skeleton row is shared: a motion is never removed for it (the repair cannot
+                # rebuild a definition, but the motion's own rows may be intact)
+                scan.problem("motion", f"{what} cannot be made whole: {skeleton}; --repair keeps it (a skeleton"
+                                       " definition cannot be rebuilt: restore the skeleton row from a backup)",
+                             motion_id)
+                scan.kept.append(motion_id)
+                continue
+        except _Broken as broken:
+            scan.problem("motion", f"{what} cannot be made whole: {broken}; --repair keeps it (restore the skeleton"
+                                   " row from a backup)", motion_id)
+            scan.kept.append(motion_id)
+            continue
+        try:
             if feature not in features:
                 features[feature] = _parse(lambda: FeatureSpec.from_dict(json.loads(feature)).to_dict(), "feature")
             feature_dict = features[feature]
@@ -264,37 +298,99 @@ def _scan_motions(db: sqlite3.Connection, scan: _Scan) -> None:
             if np.any(np.diff(times_s) <= 0):
                 raise _Broken("keyframe times do not increase")
             state = _array(vectors, "state vectors", "<f8", (n_keyframes, None))
+            huge = np.abs(state) > MAX_ABS_STATE
+            if huge.any():
+                row, col = map(int, np.argwhere(huge)[0])
+                raise _Broken(f"its state vectors hold {state[row, col]:g} at keyframe {row}, column {col}: beyond"
+                              f" ±{MAX_ABS_STATE:g}, the range a stored state vector must stay in")
+            width = _parse(lambda: FeatureSpec.from_dict(feature_dict).dimension(skeleton), "feature")
+            if isinstance(width, _Broken):
+                raise width
+            if state.shape[1] != width:
+                raise _Broken(f"its state vectors have {state.shape[1]} numbers, but its skeleton and feature give"
+                              f" {width}")
         except _Broken as broken:
-            scan.problem("motion", f"motion {motion_id} ({name!r}) cannot be made whole: {broken}; --repair removes it",
-                         motion_id)
+            scan.problem("motion", f"{what} cannot be made whole: {broken}; --repair removes it", motion_id)
             scan.remove[motion_id] = name
             continue
         parsed.append((motion_id, name, skeleton, feature_dict, state))
 
-    layout = scan.layout
-    if layout is None and parsed:
-        # the layout is missing or broken: the one most motions share is taken as the database's
-        signature = Counter((s.layout_hash, json.dumps(f, sort_keys=True), v.shape[1]) for _, _, s, f, v in parsed)
-        (common_hash, common_feature, common_dim), _ = signature.most_common(1)[0]
-        skeleton = next(s for _, _, s, _, _ in parsed if s.layout_hash == common_hash)
-        layout = {"skeleton": skeleton.name, "layout_hash": common_hash, "dof": skeleton.dof,
-                  "feature": json.loads(common_feature), "dimension": int(common_dim)}
-        scan.layout_fix = layout
-        scan.problem("meta", "meta layout is missing although the database holds motions; --repair restores it"
-                             " from the motions")
-    if layout is None:
-        return
-    expected_feature = FeatureSpec.from_dict(layout["feature"]).to_dict()
+    chosen = _decide_layout(scan, parsed)
     for motion_id, name, skeleton, feature_dict, state in parsed:
         what = f"motion {motion_id} ({name!r})"
-        if skeleton.layout_hash != layout["layout_hash"] or feature_dict != expected_feature \
-                or state.shape[1] != layout["dimension"]:
-            scan.problem("motion", f"{what} cannot be made whole: its skeleton, feature or state-vector length"
-                                   f" ({state.shape[1]}) differs from the database layout ({layout['dimension']});"
-                                   " --repair removes it", motion_id)
+        if chosen is not None and _signature(skeleton, feature_dict) != chosen:
+            scan.problem("motion", f"{what} cannot be made whole: its skeleton or feature differs from the database"
+                                   " layout, which the other motions share; --repair removes it", motion_id)
             scan.remove[motion_id] = name
             continue
         _scan_codebook(db, scan, motion_id, what, state)
+
+
+def _signature(skeleton: Skeleton, feature: dict) -> tuple[str, str]:
+    return skeleton.layout_hash, json.dumps(feature, sort_keys=True)
+
+
+def _decide_layout(scan: _Scan, parsed: list) -> tuple[str, str] | None:
+    """The layout signature the database's motions are held to (None when it cannot be
+    decided: ``scan.refuse`` says why). The meta layout counts as one witness: when all or a
+    clear majority (two thirds) of the sound motions agree with each other and not with it, it
+    is the meta that is damaged, and ``scan.layout_fix`` holds the layout made from them."""
+    meta = scan.layout
+    if not parsed:
+        if scan.layout_error is not None and not scan.kept:
+            # no motion is left to say what the layout is: the next add records a new one
+            scan.meta_delete.append("layout")
+            scan.problem("meta", f"{scan.layout_error}, and no sound motion says what it should be;"
+                                 " --repair removes it (the next add records the layout again)")
+        elif scan.layout_error is not None:
+            scan.problem("meta", f"{scan.layout_error}; --repair cannot restore it while the motions' skeleton"
+                                 " definitions are broken")
+        return None
+    groups = Counter(_signature(s, f) for _, _, s, f, _ in parsed)
+    (top, top_n), total = groups.most_common(1)[0], len(parsed)
+    meta_sig = None
+    if meta is not None:
+        meta_feature = _parse(lambda: json.dumps(FeatureSpec.from_dict(meta["feature"]).to_dict(), sort_keys=True),
+                              "feature")
+        meta_sig = (meta["layout_hash"], meta_feature)
+    if meta_sig in groups and groups[meta_sig] >= top_n:
+        chosen = meta_sig
+    elif meta_sig in groups:
+        scan.refuse = (f"the meta layout agrees with {groups[meta_sig]} motion(s), but {top_n} of the {total} sound"
+                       " motions share another layout")
+    elif 2 * (total - top_n) <= top_n:
+        chosen = top
+    else:
+        scan.refuse = (f"the {total} sound motions do not agree on a layout (the largest group holds {top_n}), and"
+                       + (" the meta layout matches none of them" if meta is not None else " the meta layout is "
+                          + ("missing" if scan.layout_error is None else "unreadable")))
+    if scan.refuse:
+        scan.problem("meta", f"cannot decide the database layout: {scan.refuse}; --repair changes nothing"
+                             " (restore a backup, or remove the motions that do not belong with biped remove)")
+        return None
+    members = [(m, s, f, v) for m, _, s, f, v in parsed if _signature(s, f) == chosen]
+    names = [s.name for _, s, _, _ in members]
+    name = meta["skeleton"] if meta is not None and meta.get("skeleton") in names else names[0]
+    skeleton = next(s for _, s, _, _ in members if s.name == name)
+    expected = {"skeleton": name, "layout_hash": chosen[0], "dof": skeleton.dof, "feature": members[0][2],
+                "dimension": int(members[0][3].shape[1])}
+    if meta is not None and all(meta.get(key) == expected[key] for key in ("skeleton", "layout_hash", "dof", "dimension")) \
+            and meta_sig == chosen:
+        return chosen
+    agree = "all" if len(members) == total else f"{len(members)} of the {total}"
+    if meta is None:
+        said = ("is missing" if scan.layout_error is None else f"is unreadable ({scan.layout_error})")
+        scan.problem("meta", f"meta layout {said} although the database holds motions; {agree} sound motions"
+                             " share one layout, so --repair restores it from the motions")
+    else:
+        differs = [f"{key} {meta.get(key)!r} (the motions: {expected[key]!r})" for key in ("skeleton", "layout_hash",
+                   "dof", "dimension") if meta.get(key) != expected[key]]
+        if meta_sig[1] != chosen[1]:
+            differs.append(f"feature {json.dumps(meta.get('feature'), sort_keys=True)}")
+        scan.problem("meta", f"meta layout says {', '.join(differs)}; {agree} sound motions agree with each other,"
+                             " so the meta is what is damaged: --repair restores it from the motions")
+    scan.layout_fix = {**{k: v for k, v in (meta or {}).items() if k not in expected}, **expected}
+    return chosen
 
 
 def _scan_codebook(db: sqlite3.Connection, scan: _Scan, motion_id: int, what: str, state: np.ndarray) -> None:
@@ -331,6 +427,7 @@ def _scan_codebook(db: sqlite3.Connection, scan: _Scan, motion_id: int, what: st
             scan.problem("incomplete", f"{what} is incomplete: {broken} and no codewords; --repair quantizes"
                                        " its state vectors again", motion_id)
         scan.requantize[motion_id] = (what, params)
+        scan.states[motion_id] = state
         return
     scan.codewords += len(codewords)
     scan.codebooks[motion_id] = codewords
@@ -375,9 +472,14 @@ def index_files(path: str | os.PathLike) -> dict[str, Path]:
     found = {}
     for file in sorted(path.parent.glob(f"{_glob_escape(path.name)}.*.index")):
         backend = file.name[len(prefix): -len(suffix)]
-        if backend and file.is_file():
+        if _BACKEND_NAME.fullmatch(backend) and file.is_file():
             found[backend] = file
     return found
+
+
+#: What a back-end name looks like (no dot): ``DB.backup-...`` files and their own indexes are not ours.
+_BACKEND_NAME = re.compile(r"[A-Za-z0-9_-]+")
+_LEFTOVER_NAME = re.compile(r"[A-Za-z0-9_-]+\.index(\.[^.]+)?\.tmp")  # what an index save's temporary file is named
 
 
 def _glob_escape(name: str) -> str:
@@ -387,7 +489,9 @@ def _glob_escape(name: str) -> str:
 def leftover_files(path: str | os.PathLike) -> list[Path]:
     """Temporary files an interrupted index save left beside the database."""
     path = Path(path)
-    return sorted(f for f in path.parent.glob(f"{_glob_escape(path.name)}.*.index*.tmp") if f.is_file())
+    prefix = path.name + "."
+    return sorted(f for f in path.parent.glob(f"{_glob_escape(path.name)}.*.index*.tmp")
+                  if _LEFTOVER_NAME.fullmatch(f.name[len(prefix):]) and f.is_file())
 
 
 @dataclass(frozen=True)
@@ -474,7 +578,7 @@ def _compare_index(vectors: np.ndarray | None, ids: np.ndarray | None, codebooks
 
 # -- the entry point --------------------------------------------------------------------------
 def check_database(path: str | os.PathLike, *, repair: bool = False, settings: Settings | None = None,
-                   backends: tuple[str, ...] = ()) -> CheckReport:
+                   backends: tuple[str, ...] = (), dry_run: bool = False) -> CheckReport:
     """Check the database at ``path`` (and its index files); with ``repair``, fix what can be
     fixed and check again.
 
@@ -491,6 +595,9 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
         indexes (default: :class:`Settings`).
     backends
         Back-ends whose index file should exist; a repair builds any that is missing.
+    dry_run
+        With ``repair``: say in :attr:`CheckReport.actions` what the repair would do, and
+        change nothing (no file is written, removed or created).
 
     Returns
     -------
@@ -505,11 +612,16 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
     report = CheckReport(str(path))
     try:
         first = _snapshot_scan(path)
-        if repair and first.integrity_ok:
+        if repair and dry_run:
+            report.dry_run = True
+            _fill(report, first, path)
+            _repair_database(None, first, settings, report, path)
+            _predict_files(path, first, backends, report)
+        elif repair and first.integrity_ok:
             with store.transaction() as db:
                 scan = _scan(db)  # again, under the write lock: the state the repair acts on
                 _fill(report, scan, path)
-                _repair_database(db, scan, settings, report)
+                _repair_database(store, scan, settings, report, path)
             report.repaired = True
         else:
             _fill(report, first, path)
@@ -530,7 +642,7 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
 def _snapshot_scan(path: Path) -> _Scan:
     """The scan in one read transaction on a read-only connection: a consistent snapshot
     that never blocks writers (WAL) and cannot change the file."""
-    uri = f"file:{path.absolute().as_posix()}?mode=ro"
+    uri = reader_uri(path)
     try:
         db = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=BUSY_TIMEOUT_MS / 1000)
     except sqlite3.Error as exc:
@@ -565,55 +677,150 @@ def _fill(report: CheckReport, scan: _Scan, path: Path) -> None:
                                        path=str(file)))
 
 
-def _repair_database(db: sqlite3.Connection, scan: _Scan, settings: Settings, report: CheckReport) -> None:
-    """Apply the fixes of one scan inside its write transaction."""
+def _saved_tokens(path: Path) -> list[tuple[str, int]]:
+    """(database id, generation) of every readable index file beside the database."""
+    from indexes.base import read_index_file
+
+    tokens = []
+    for file in index_files(path).values():
+        try:
+            header, _ = read_index_file(file)
+        except IndexFileError:
+            continue
+        database_id, _, rest = str(header.get("token", "")).partition(":")
+        generation = rest.partition(":")[0]
+        if re.fullmatch(r"[0-9a-f]{32}", database_id) and generation.isdigit():
+            tokens.append((database_id, int(generation)))
+    return tokens
+
+
+def _backup_path(path: Path) -> Path:
+    """A name for a backup beside the database that no file has: ``DB.backup-YYYYmmddTHHMMSS``
+    (``-2``, ``-3``... when taken in the same second)."""
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    candidate, n = Path(f"{path}.backup-{stamp}"), 1
+    while candidate.exists():
+        n += 1
+        candidate = Path(f"{path}.backup-{stamp}-{n}")
+    return candidate
+
+
+def _write_backup(store: MotionStore, path: Path) -> Path:
+    while True:
+        target = _backup_path(path)
+        try:  # claim the name: two repairs in the same second never share a file
+            os.close(os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            break
+        except FileExistsError:
+            continue
+    try:
+        store.repair_backup(target)
+    except BaseException:
+        target.unlink(missing_ok=True)
+        raise
+    return target
+
+
+def _repair_database(store: MotionStore | None, scan: _Scan, settings: Settings, report: CheckReport,
+                     path: Path) -> None:
+    """Apply the fixes of one scan inside its write transaction (``store`` None: a dry run,
+    which says the same and writes nothing)."""
     if not scan.integrity_ok:
         report.actions.append(_CANNOT_MEND)
         return
+    if scan.refuse:
+        report.actions.append(f"nothing was removed or changed: cannot decide the database layout ({scan.refuse})")
+        return
+    write = store is not None
     changed = False
+    if scan.remove or scan.orphan_codebooks or scan.orphan_codewords:
+        # before anything is deleted: a copy of the state the repair acts on
+        target = _write_backup(store, path) if write else _backup_path(path)
+        report.backup = str(target)
+        report.actions.append(f"wrote a backup of the database to {target} before deleting anything")
     if scan.layout_fix is not None:
-        db.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('layout', ?)",
-                   (json.dumps(scan.layout_fix, sort_keys=True),))
-        report.actions.append(f"restored the layout from the motions ({scan.layout_fix['skeleton']!r},"
+        if write:
+            store.repair_set_meta("layout", json.dumps(scan.layout_fix, sort_keys=True))
+        report.actions.append(f"restored the meta layout from the motions ({scan.layout_fix['skeleton']!r},"
                               f" {scan.layout_fix['dimension']} numbers per state vector)")
         changed = True
+    for key in scan.meta_delete:
+        if write:
+            store.repair_delete_meta(key)
+        report.actions.append(f"removed the unreadable meta {key} (no motion is left to restore it from)")
+        changed = True
+    for skeleton_id, layout_hash in sorted(scan.skeleton_fix.items()):
+        if write:
+            store.repair_skeleton_hash(skeleton_id, layout_hash)
+        report.actions.append(f"recomputed the layout hash of skeleton row {skeleton_id} from its definition")
+        changed = True
+    tokens = _saved_tokens(path)
     if scan.database_id is None:
-        db.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('database_id', ?)", (uuid.uuid4().hex,))
-        report.actions.append("gave the database a new id")
+        ids = {database_id for database_id, _ in tokens}
+        if len(ids) == 1:  # the saved indexes remember it
+            (new_id,) = ids
+            report.actions.append("restored the database id from the saved index file(s)")
+        else:
+            new_id = uuid.uuid4().hex
+            report.actions.append("gave the database a new id")
+        if write:
+            store.repair_set_meta("database_id", new_id)
         changed = True
     for motion_id, name in scan.remove.items():
-        db.execute("DELETE FROM representation WHERE number_animation = ?", (motion_id,))
-        db.execute("DELETE FROM codebook WHERE number_animation = ?", (motion_id,))
-        db.execute("DELETE FROM animation WHERE number_animation = ?", (motion_id,))
+        if write:
+            store.repair_remove_motion(motion_id)
         report.actions.append(f"removed motion {motion_id} ({name!r}), which could not be made whole")
         changed = True
     for motion_id, (what, params) in scan.requantize.items():
         used = params or settings.quantizer
-        (blob,) = db.execute("SELECT state_vectors FROM animation WHERE number_animation = ?", (motion_id,)).fetchone()
-        book = quantize(unpack_array(blob), used)
-        # the codebook part of a motion, as MotionStore._insert writes it
-        db.execute("DELETE FROM representation WHERE number_animation = ?", (motion_id,))
-        db.execute("DELETE FROM codebook WHERE number_animation = ?", (motion_id,))
-        db.execute("INSERT INTO codebook(number_animation, quantizer, n_codewords, distortion, index_sequence)"
-                   " VALUES (?, ?, ?, ?, ?)",
-                   (motion_id, json.dumps(book.params.to_dict(), sort_keys=True), len(book.codewords),
-                    float(book.distortion), pack_array(np.asarray(book.assignment, dtype=np.int32))))
-        db.executemany("INSERT INTO representation(number_animation, number_representation, codeword) VALUES (?, ?, ?)",
-                       [(motion_id, n, pack_array(np.asarray(v, dtype=np.float32))) for n, v in enumerate(book.codewords)])
+        book = quantize(scan.states[motion_id], used)
+        if write:
+            store.repair_replace_codebook(motion_id, quantizer=book.params.to_dict(), codewords=book.codewords,
+                                          index_sequence=book.assignment, distortion=float(book.distortion))
         report.actions.append(f"quantized {what} again ({len(book.codewords)} codewords, "
                               + ("its stored parameters)" if params else "the configured parameters: its own were lost)"))
         changed = True
     for motion_id in sorted(set(scan.orphan_codebooks) | set(scan.orphan_codewords)):
-        db.execute("DELETE FROM codebook WHERE number_animation = ?", (motion_id,))
-        db.execute("DELETE FROM representation WHERE number_animation = ?", (motion_id,))
+        if write:
+            store.repair_remove_orphans(motion_id)
         report.actions.append(f"deleted the orphan rows of missing motion {motion_id}")
         changed = True
     if scan.generation is None:
-        db.execute("INSERT OR REPLACE INTO meta(key, value) VALUES ('generation', '1')")
-        report.actions.append("reset the generation counter (every saved index is now stale)")
-    elif changed:
-        # a change like any other write: saved indexes become stale (as MotionStore._bump does)
-        db.execute("UPDATE meta SET value = CAST(value AS INTEGER) + 1 WHERE key = 'generation'")
+        # past every generation a saved index of this database was written at: each is stale
+        generation = 1 + max([g for database_id, g in tokens] + [0])
+        if write:
+            store.repair_set_meta("generation", str(generation))
+        report.actions.append(f"reset the generation counter to {generation} (every saved index is now stale)")
+    elif changed and write:
+        store.repair_bump_generation()
+    report.database_changed = changed or scan.generation is None
+
+
+def _predict_files(path: Path, scan: _Scan, backends: tuple[str, ...], report: CheckReport) -> None:
+    """What :func:`_repair_files` would do after the database repair of ``scan`` (a dry run)."""
+    from indexes.registry import available_backends
+
+    now = time.time()
+    for file in leftover_files(path):
+        if now - file.stat().st_mtime >= LEFTOVER_AGE_S:
+            report.actions.append(f"removed {file.name}, left from an interrupted index save")
+    if not scan.integrity_ok or scan.refuse or scan.kept:
+        report.actions.append("no index rebuilt: the database still has problems")
+        return
+    empty = scan.motions - len(scan.remove) - len(scan.kept) <= 0
+    states = {b: _check_index(b, f, scan) for b, f in index_files(path).items()}
+    for backend in dict.fromkeys(list(states) + list(backends)):
+        state = states.get(backend)
+        if state is not None and state.current and not report.database_changed:
+            continue
+        file = state.path if state else Path(f"{path}.{backend}.index")
+        if backend not in available_backends():
+            report.actions.append(f"left {file.name}: no back-end is named {backend!r}")
+        elif empty:
+            report.actions.append((f"removed {file.name}: " if state else f"did not build {file.name}: ")
+                                  + "the database is empty, so there is no index to keep")
+        else:
+            report.actions.append(f"{'rebuilt' if state else 'built'} {file.name} from the database")
 
 
 def _repair_files(path: Path, settings: Settings, backends: tuple[str, ...], report: CheckReport) -> None:
