@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from indexes.base import Aggregate, deflate, split_codeword_ids
+from typing import Callable
+
+from indexes.base import Aggregate, Neighbours, deflate
+from indexes.table import split_codeword_ids
 
 GEMM_ERROR = 1e-12
 """Bound on the relative error of a squared distance computed as |a|^2 + |b|^2 - 2 a.b, as a
@@ -192,7 +195,7 @@ def project_rows(vectors: np.ndarray, centre: np.ndarray, basis: np.ndarray, blo
 
 
 def contiguous_codebooks(table) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(vectors, motion_ids, offsets)`` of a :class:`~indexes.base.CodewordTable`, codebook i
+    """``(vectors, motion_ids, offsets)`` of a :class:`~indexes.table.CodewordTable`, codebook i
     at rows ``offsets[i]:offsets[i+1]``. A table with dead rows is compacted first, so call
     this only when rebuilding every structure that records row positions."""
     if len(table) != len(table.arrays()[1]):
@@ -204,7 +207,7 @@ def contiguous_codebooks(table) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 class CodebookRows:
-    """Which codebook each row of a :class:`~indexes.base.CodewordTable` belongs to (dead rows
+    """Which codebook each row of a :class:`~indexes.table.CodewordTable` belongs to (dead rows
     included), kept beside a back-end's structure: codebooks are numbered in row order."""
 
     def __init__(self, ids: np.ndarray | None = None) -> None:
@@ -243,6 +246,20 @@ def rank_rows(query: np.ndarray, vectors: np.ndarray, ids: np.ndarray, rows: np.
     found = ids[rows]
     order = np.lexsort((found, distances))[:k]
     return distances[order], found[order]
+
+
+def rows_within(queries: np.ndarray, table, radius: float,
+                hits: Callable[[], tuple[np.ndarray, np.ndarray]]) -> list[Neighbours]:
+    """Codeword radius answers, measured exactly: every live row of the
+    :class:`~indexes.table.CodewordTable` for an infinite radius or an empty table, else the
+    rows ``hits()`` proposes as ``(query index, row)`` pairs, grouped by query in order."""
+    vectors, ids, alive = table.arrays()
+    if not np.isfinite(radius) or len(table) == 0:
+        found = [np.flatnonzero(alive)] * len(queries)
+    else:
+        which, rows = hits()
+        found = np.split(rows, np.searchsorted(which, np.arange(1, len(queries))))
+    return [Neighbours(*rank_rows(query, vectors, ids, rows, radius=radius)) for query, rows in zip(queries, found)]
 
 
 def seed_motions(query: np.ndarray, rows: np.ndarray, vectors: np.ndarray, ids: np.ndarray,

@@ -24,25 +24,22 @@ from __future__ import annotations
 import faiss
 import numpy as np
 
-from engine.errors import ConfigError
-from engine.limits import check_options
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
+from indexes.base import Aggregate, Capabilities, CodewordIndex, CodewordQueries, Neighbours, refit_due
 from indexes.bounds import (CodebookRows, candidate_probes, codebook_bounds, live_codebooks, motions_hit,
-                            rank_rows, seed_motions)
+                            rank_rows, rows_within, seed_motions)
+from indexes.errors import IndexOptionError
+from indexes.options import check_options
 
 _UNIT = 2.0 ** -24  # float32 unit roundoff
 MAX_CODEWORDS = 2 ** 62  # a saved fit count beyond this is corrupt
 _SEED_PROBES = 4     # query codewords whose nearest rows propose seed motions (each is a full scan)
 
 
-class FaissIndex(CodewordIndex):
+class FaissIndex(CodewordQueries, CodewordIndex):
     """Exact FAISS flat (float32 brute force) search, re-measured in float64."""
 
     name = "faiss"
-    capabilities = Capabilities(
-        exact=True, incremental_add=True, incremental_remove=True,
-        good_at="raw float32 throughput; cheap add; any dimension; rebuilt from the codewords on load",
-        bad_at="no pruning: every query codeword is compared with every stored codeword")
+    capabilities = Capabilities(exact=True)
     mode = "flat"
 
     def __new__(cls, dim: int, mode: str = "flat", **options):
@@ -55,9 +52,9 @@ class FaissIndex(CodewordIndex):
 
     def _setup(self, dim: int, mode: str, threads: int, query_probes: int, **extra) -> None:
         if mode not in ("flat", "hnsw"):
-            raise ConfigError(f"faiss option mode must be 'flat' or 'hnsw', got {mode!r}")
+            raise IndexOptionError(f"faiss option mode must be 'flat' or 'hnsw', got {mode!r}")
         if mode != self.mode:
-            raise ConfigError(f"back-end {self.name!r} has mode {self.mode!r}, not {mode!r}")
+            raise IndexOptionError(f"back-end {self.name!r} has mode {self.mode!r}, not {mode!r}")
         super().__init__(dim, mode=mode, **check_options("faiss", threads=threads, query_probes=query_probes),
                          **extra)
         faiss.omp_set_num_threads(self.options["threads"])
@@ -88,7 +85,7 @@ class FaissIndex(CodewordIndex):
             self._faiss.add(np.ascontiguousarray(centred, dtype=np.float32))
 
     def _added(self, motion_id: int, rows: slice) -> None:
-        if len(self.table) > 2 * self._fitted or self._faiss.ntotal != rows.start:
+        if refit_due(len(self.table), self._fitted, floor=0) or self._faiss.ntotal != rows.start:
             self._rebuild()  # re-centre once the data has doubled
             return
         self._append(self.table.arrays()[0][rows])
@@ -153,11 +150,11 @@ class FaissIndex(CodewordIndex):
     # -- codeword queries ---------------------------------------------------------------
     def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
         vectors, ids, alive = self.table.arrays()
-        distances = np.full((len(queries), k), np.inf)
-        found = np.full((len(queries), k), -1, dtype=np.int64)
+        result = Neighbours.missing(len(queries), k)
+        distances, found = result.distances, result.ids
         total = self._faiss.ntotal
         if len(self.table) == 0:
-            return Neighbours(distances, found)
+            return result
         e1, e2 = self._margins(queries)
         want = min(k + 8, total)
         batch_squared, batch_rows = self._search(queries, want)
@@ -175,17 +172,10 @@ class FaissIndex(CodewordIndex):
                 size = min(2 * size, total)
                 squared, rows = (a[0] for a in self._search(query[None], size))
             distances[q, : len(d)], found[q, : len(d)] = d, i
-        return Neighbours(distances, found)
+        return result
 
     def _within(self, queries: np.ndarray, radius: float) -> list[Neighbours]:
-        vectors, ids, alive = self.table.arrays()
-        if not np.isfinite(radius) or len(self.table) == 0:
-            hits = [np.flatnonzero(alive)] * len(queries)
-        else:
-            which, rows, _ = self._range(queries, radius)  # grouped by query, in order
-            hits = np.split(rows, np.searchsorted(which, np.arange(1, len(queries))))
-        return [Neighbours(*rank_rows(query, vectors, ids, rows, radius=radius))
-                for query, rows in zip(queries, hits)]
+        return rows_within(queries, self.table, radius, lambda: self._range(queries, radius)[:2])
 
     # -- motion queries -----------------------------------------------------------------
     def _seeds(self, query: np.ndarray, count: int) -> np.ndarray:
@@ -215,11 +205,7 @@ class FaissHNSWIndex(FaissIndex):
     """
 
     name = "faiss-hnsw"
-    capabilities = Capabilities(
-        exact=False, incremental_add=True, incremental_remove=True,
-        good_at="fast approximate k-NN on large collections; cheap add",
-        bad_at="approximate: misses neighbours, more as the collection grows; radius and motion"
-               " queries miss more")
+    capabilities = Capabilities(exact=False)
     mode = "hnsw"
 
     def __init__(self, dim: int, mode: str = "hnsw", threads: int = 1, query_probes: int = 2, M: int = 32,
@@ -302,12 +288,12 @@ class FaissHNSWIndex(FaissIndex):
 
     def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
         vectors, ids, _ = self.table.arrays()
-        distances = np.full((len(queries), k), np.inf)
-        found = np.full((len(queries), k), -1, dtype=np.int64)
+        result = Neighbours.missing(len(queries), k)
+        distances, found = result.distances, result.ids
         if len(self.table) == 0:
-            return Neighbours(distances, found)
+            return result
         _, batch_rows = self._search(queries, min(k, self._faiss.ntotal))
         for q, query in enumerate(queries):
             d, i = rank_rows(query, vectors, ids, batch_rows[q][batch_rows[q] >= 0], k)
             distances[q, : len(d)], found[q, : len(d)] = d, i
-        return Neighbours(distances, found)
+        return result

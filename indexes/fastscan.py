@@ -7,7 +7,7 @@ about 64 similar motions first (one box of extents per group, and boxes over run
 bound all their members), then of the extents of the motions in groups that can still hold an
 answer, then of their probe codewords; the few dozen motions left are measured by one float32
 matrix product per batch, which gives bounds within rounding of the true distances, so the
-exact refinement in :mod:`engine.search` measures little more than the answers (at 100,000
+exact refinement in :mod:`indexes.search` measures little more than the answers (at 100,000
 motions of ``bench scale``: 15 of them, 7 ms, about 100 times faster than a numpy brute force;
 at a million: 42, 17 ms). Bad at: small collections (a few ms of fixed cost per query, more
 than a brute force below about 1,000 motions); codeword-level k-nearest
@@ -21,20 +21,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from engine.limits import check_options
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
+from indexes.base import Aggregate, Capabilities, CodewordIndex, CodewordQueries, Neighbours, refit_due
 from indexes.bounds import contiguous_codebooks, exact_knn, exact_within
+from indexes.options import check_options
 from indexes.summaries import GROUP_SIZE, MotionSummaries
 
 
-class FastScanIndex(CodewordIndex):
+class FastScanIndex(CodewordQueries, CodewordIndex):
     """Exact linear scan over all codewords, with grouped per-motion lower bounds for motion search."""
 
     name = "fastscan"
-    capabilities = Capabilities(
-        exact=True, incremental_add=True, incremental_remove=True,
-        good_at="any dimension; instant add and remove; memory near the raw codewords; Hausdorff motion search",
-        bad_at="codeword queries scan every codeword; modified Hausdorff scans every motion's summary")
+    capabilities = Capabilities(exact=True)
 
     def __init__(self, dim: int, probes: int = 8, group_size: int = GROUP_SIZE) -> None:
         super().__init__(dim, **check_options("fastscan", probes=probes, group_size=group_size))
@@ -46,12 +43,10 @@ class FastScanIndex(CodewordIndex):
         self.summaries.rebuild(motions, vectors, offsets)
 
     def _added(self, motion_id: int, rows: slice) -> None:
-        if self.n_motions > 2 * self.summaries.fitted + 64:
+        if refit_due(self.n_motions, self.summaries.fitted):
             self._rebuild()  # refit the extent directions once the data has doubled
             return
-        codewords = self.table.codewords(motion_id)
-        self.summaries.extend(np.array([motion_id]), codewords, np.array([0, len(codewords)]),
-                              row_starts=np.array([rows.start]))
+        self.summaries.add_motion(motion_id, self.table.codewords(motion_id), rows.start)
 
     def _removed(self, motion_id: int, rows: slice) -> None:
         self.summaries.discard(motion_id)

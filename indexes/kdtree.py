@@ -23,37 +23,27 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from engine.limits import PENDING, bounded, check_options
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
-from indexes.bounds import (PROJECTION_SLACK, CodebookRows, candidate_probes, codebook_bounds, contiguous_codebooks,
-                            exact_knn, exact_within, motions_hit, pca_basis, project_rows,
-                            rank_rows)
-from indexes.summaries import MotionSummaries, extent_tree_columns
+from indexes.base import Capabilities, CodewordQueries, Neighbours
+from indexes.bounds import PROJECTION_SLACK, exact_knn, exact_within, pca_basis, project_rows, rank_rows
+from indexes.extent_tree import ExtentTreeIndex
+from indexes.options import PENDING, check_options, check_share
+from indexes.summaries import extent_tree_columns
 
 _TIE_SLACK = 1e-9  # relative: tree distances and exact distances differ by far less
 
 
-class KDTreeIndex(CodewordIndex):
+class KDTreeIndex(CodewordQueries, ExtentTreeIndex):
     """Exact KD-tree search: a tree of motion extents for Hausdorff search, trees of codewords."""
 
     name = "kdtree"
-    capabilities = Capabilities(
-        exact=True, incremental_add=True, incremental_remove=True,
-        good_at="low or low-intrinsic dimension; tight radii; fast static rebuilds",
-        bad_at="high dimension without structure; wide radii; modified Hausdorff; updates wait in a scanned buffer")
+    capabilities = Capabilities(exact=True)
 
     def __init__(self, dim: int, dims: int = 8, query_probes: int = 4, pending: float = 0.05, probes: int = 8) -> None:
         counts = check_options("kdtree", dims=dims, query_probes=query_probes, probes=probes)
-        pending = bounded("kdtree option pending", pending, low=PENDING[0], low_open=True, high=PENDING[1])
-        super().__init__(dim, **counts, pending=pending)
-        self._motions = MotionSummaries(dim, probes=counts["probes"], group_size=None)
-        self._rebuild()
+        super().__init__(dim, **counts, pending=check_share("kdtree", "pending", pending, PENDING))
 
     # -- maintenance --------------------------------------------------------------------
-    def _rebuild(self) -> None:
-        vectors, motions, offsets = contiguous_codebooks(self.table)  # summaries record table rows
-        self._motions.rebuild(motions, vectors, offsets)
-        self._codebooks = CodebookRows(self.table.arrays()[1])
+    def _build_trees(self) -> None:
         self._drop_codeword_trees()
         self._build_motion_tree()
 
@@ -80,26 +70,15 @@ class KDTreeIndex(CodewordIndex):
             self._full = self._projected if self._identity else None
         return self._projected
 
-    def _added(self, motion_id: int, rows: slice) -> None:
-        self._codebooks.append(rows)
-        if self.n_motions > 2 * self._motions.fitted + 64:
-            self._rebuild()  # refit the extent directions once the data has doubled
-            return
-        m = self._motions
-        m.extend(np.array([motion_id]), self.table.codewords(motion_id), np.array([0, rows.stop - rows.start]),
-                 row_starts=np.array([rows.start]))
-        limit = max(64, self.options["pending"] * self._tree_slots)
-        if m.used - self._tree_slots > limit:
+    def _motion_added(self, rows: slice) -> None:
+        if self._motions.used - self._tree_slots > max(64, self.options["pending"] * self._tree_slots):
             self._build_motion_tree()
         if self._projected is not None and rows.stop - self._tree_rows > max(64, self.options["pending"] * self._tree_rows):
             self._drop_codeword_trees()  # rebuilt on next use
 
-    def _removed(self, motion_id: int, rows: slice) -> None:
-        self._motions.discard(motion_id)  # the table's alive mask hides the rows until it compacts
-
     def _structure_bytes(self) -> int:
         tree = 0 if self._motion_tree is None else self._motion_tree.data.nbytes + self._motion_tree.indices.nbytes
-        return self._motions.nbytes() + tree
+        return super()._structure_bytes() + tree
 
     def _project(self, vectors: np.ndarray) -> np.ndarray:
         vectors = np.asarray(vectors, dtype=np.float64)
@@ -124,8 +103,8 @@ class KDTreeIndex(CodewordIndex):
         vectors, ids, alive = self.table.arrays()
         _, pending_vectors, pending_ids = self._pending()
         pending_d, pending_i = exact_knn(queries, pending_vectors, pending_ids, k)
-        distances = np.full((len(queries), k), np.inf)
-        found = np.full((len(queries), k), -1, dtype=np.int64)
+        result = Neighbours.missing(len(queries), k)
+        distances, found = result.distances, result.ids
         want = min(k + 8, self._tree_rows)
         if want:
             batch_d, batch_rows = (a.reshape(len(queries), want) for a in tree.query(queries, k=want))
@@ -143,7 +122,7 @@ class KDTreeIndex(CodewordIndex):
                 size = min(2 * size, self._tree_rows)
                 tree_d, tree_rows = (np.atleast_1d(a) for a in tree.query(query, k=size))
             distances[q], found[q] = d, i
-        return Neighbours(distances, found)
+        return result
 
     def _within(self, queries: np.ndarray, radius: float) -> list[Neighbours]:
         tree = self._full_tree()
@@ -164,56 +143,34 @@ class KDTreeIndex(CodewordIndex):
         return results
 
     # -- motion queries -----------------------------------------------------------------
-    def _motion_slots(self, q_ext: np.ndarray, reach: float | None = None, count: int = 0) -> np.ndarray:
-        """Slots of the motion tree within ``reach`` (L-infinity, on the tree's extents
-        coordinates) of the query's extents, or its ``count`` nearest; plus the pending slots."""
-        pending = np.arange(self._tree_slots, self._motions.used)
+    def _pending_slots(self) -> np.ndarray:
+        """Slots of the motions added since the motion tree was built (scanned linearly)."""
+        return np.arange(self._tree_slots, self._motions.used)
+
+    def _slots_within(self, point: np.ndarray, reach: float) -> np.ndarray:
         if self._motion_tree is None:
-            return pending
-        point = q_ext[self._columns].astype(np.float64)
-        if reach is not None:
-            found = np.sort(np.asarray(self._motion_tree.query_ball_point(point, reach, p=np.inf,
-                                                                          return_sorted=False), dtype=np.int64))
-        else:
-            _, found = self._motion_tree.query(point, k=min(count, self._tree_slots), p=np.inf)
-            found = np.atleast_1d(found)
-        return np.r_[found, pending]
+            return self._pending_slots()
+        found = self._motion_tree.query_ball_point(point, reach, p=np.inf, return_sorted=False)
+        return np.r_[np.sort(np.asarray(found, dtype=np.int64)), self._pending_slots()]
 
-    def _seeds(self, query: np.ndarray, count: int) -> np.ndarray:
-        m = self._motions
-        if m.small():
-            return m.seed_motions(query, count, self.table.arrays()[0])
-        q_ext, _ = m.query_extents(np.asarray(query, dtype=np.float32))
-        slots = self._motion_slots(q_ext, count=2 * m.SEED_POOL * count)
-        return m.seed_motions(query, count, self.table.arrays()[0], slots=slots)
+    def _nearest_slots(self, point: np.ndarray, count: int) -> np.ndarray:
+        if self._motion_tree is None:
+            return self._pending_slots()
+        _, found = self._motion_tree.query(point, k=min(count, self._tree_slots), p=np.inf)
+        return np.r_[np.atleast_1d(found), self._pending_slots()]
 
-    def _candidates(self, query: np.ndarray, radius: float, aggregate: Aggregate
-                    ) -> tuple[np.ndarray, np.ndarray]:
-        vectors, ids, alive = self.table.arrays()
-        if self._motions.small():
-            return self._motions.candidate_motions(query, radius, aggregate, vectors)
-        if aggregate == "max" or not np.isfinite(radius):
-            m = self._motions
-            slots = None
-            if np.isfinite(radius):
-                q_ext, slack = m.query_extents(np.asarray(query, dtype=np.float32))
-                slots = self._motion_slots(q_ext, reach=m.extent_reach(radius, slack))
-            return m.candidate_motions(query, radius, aggregate, vectors, slots=slots)
-        # mean aggregate: a motion within r has some codeword within r of some query codeword
+    def _probe_hits(self, probes: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         self._codeword_trees()
-        reach = radius
-        probes = query[candidate_probes(query, aggregate, self.options["query_probes"])]
         rows, which = [np.empty(0, np.int64)], [np.empty(0, np.int64)]
         if self._tree_rows:  # projected balls: a superset of the true balls
             slack = PROJECTION_SLACK * (np.sqrt(((probes - self._centre) ** 2).sum(axis=1)) + self._spread)
-            hits = self._projected.query_ball_point(self._project(probes), reach + slack, return_sorted=False)
+            hits = self._projected.query_ball_point(self._project(probes), radius + slack, return_sorted=False)
             rows += [np.asarray(h, dtype=np.int64) for h in hits]
             which += [np.full(len(h), p) for p, h in enumerate(hits)]
         pending_rows, pending_vectors, _ = self._pending()
-        for p, (_, position) in enumerate(exact_within(probes, pending_vectors, np.arange(len(pending_rows)), reach)):
+        for p, (_, position) in enumerate(exact_within(probes, pending_vectors, np.arange(len(pending_rows)), radius)):
             rows.append(pending_rows[position])
             which.append(np.full(len(position), p))
         rows, which = np.concatenate(rows), np.concatenate(which)
-        live = alive[rows]
-        numbers = motions_hit(self._codebooks, rows[live], which[live], len(probes), aggregate)
-        return codebook_bounds(query, radius, aggregate, numbers, vectors, ids, self._codebooks)
+        live = self.table.arrays()[2][rows]
+        return rows[live], which[live]

@@ -1,15 +1,15 @@
 """Back-end names mapped to their classes, imported on first use.
 
 A back-end whose library is not installed fails only when it is asked for, with
-:class:`~engine.errors.BackendUnavailableError` naming the package to install.
+:class:`~indexes.errors.BackendUnavailableError` naming the package to install.
 """
 
 from __future__ import annotations
 
 import importlib
 
-from engine.errors import BackendUnavailableError, UnknownBackendError
 from indexes.base import CodewordIndex
+from indexes.errors import BackendUnavailableError, UnknownBackendError
 
 # name -> (module, class, PyPI package whose absence makes the back-end unavailable)
 _BACKENDS: dict[str, tuple[str, str, str | None]] = {
@@ -19,11 +19,6 @@ _BACKENDS: dict[str, tuple[str, str, str | None]] = {
     "faiss-hnsw": ("indexes.faiss_index", "FaissHNSWIndex", "faiss-cpu"),
     "rtree": ("indexes.rtree_index", "RTreeIndex", "rtree"),
 }
-
-
-def register(name: str, module: str, class_name: str, package: str | None = None) -> None:
-    """Make a back-end available under ``name`` (used by the built-in back-ends and plug-ins)."""
-    _BACKENDS[name] = (module, class_name, package)
 
 
 def available_backends() -> list[str]:

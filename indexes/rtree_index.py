@@ -25,27 +25,22 @@ from __future__ import annotations
 import numpy as np
 from rtree import index as rtree_index
 
-from engine.limits import check_options
-from indexes.base import Aggregate, Capabilities, CodewordIndex, Neighbours
-from indexes.bounds import (PROJECTION_SLACK, CodebookRows, candidate_probes, codebook_bounds, contiguous_codebooks,
-                            motions_hit, pca_basis, project_rows, rank_rows)
-from indexes.summaries import MotionSummaries, extent_tree_columns
+from indexes.base import Capabilities, CodewordQueries, Neighbours
+from indexes.bounds import PROJECTION_SLACK, pca_basis, project_rows, rank_rows, rows_within
+from indexes.extent_tree import ExtentTreeIndex
+from indexes.options import check_options
+from indexes.summaries import extent_tree_columns
 
 
-class RTreeIndex(CodewordIndex):
+class RTreeIndex(CodewordQueries, ExtentTreeIndex):
     """Exact R-tree search: a tree of motion extents for Hausdorff search, a tree of projected codewords."""
 
     name = "rtree"
-    capabilities = Capabilities(
-        exact=True, incremental_add=True, incremental_remove=True,
-        good_at="few dimensions; native incremental insert; box and radius queries",
-        bad_at="many dimensions (only projections are indexed); wide radii; slow bulk builds")
+    capabilities = Capabilities(exact=True)
 
     def __init__(self, dim: int, dims: int = 8, query_probes: int = 4, leaf_capacity: int = 64, probes: int = 8) -> None:
         super().__init__(dim, **check_options("rtree", dims=dims, query_probes=query_probes,
                                                leaf_capacity=leaf_capacity, probes=probes))
-        self._motions = MotionSummaries(dim, probes=self.options["probes"], group_size=None)
-        self._rebuild()
 
     # -- maintenance --------------------------------------------------------------------
     def _properties(self, dimension: int):
@@ -54,11 +49,8 @@ class RTreeIndex(CodewordIndex):
         properties.leaf_capacity = self.options["leaf_capacity"]
         return properties
 
-    def _rebuild(self) -> None:
-        vectors, motions, offsets = contiguous_codebooks(self.table)  # summaries record table rows
+    def _build_trees(self) -> None:
         m = self._motions
-        m.rebuild(motions, vectors, offsets)
-        self._codebooks = CodebookRows(self.table.arrays()[1])
         self._tree = None  # the codeword tree: built on first use
         self._columns = extent_tree_columns(len(m.directions))
         if len(self._columns) == 1:  # libspatialindex needs 2 axes: repeat the one
@@ -88,14 +80,8 @@ class RTreeIndex(CodewordIndex):
                 self._tree = rtree_index.Index(properties=properties)
         return self._tree
 
-    def _added(self, motion_id: int, rows: slice) -> None:
-        if self.n_motions > 2 * self._motions.fitted + 64:  # refit the axes once the data has doubled
-            self._rebuild()
-            return
-        self._codebooks.append(rows)
+    def _motion_added(self, rows: slice) -> None:
         m = self._motions
-        m.extend(np.array([motion_id]), self.table.codewords(motion_id), np.array([0, rows.stop - rows.start]),
-                 row_starts=np.array([rows.start]))
         point = m.extents[m.used - 1, self._columns].astype(np.float64)
         self._motion_tree.insert(m.used - 1, np.r_[point, point])
         if self._tree is not None:
@@ -104,12 +90,6 @@ class RTreeIndex(CodewordIndex):
             self._new_points.append(points)
             for row, point in zip(range(rows.start, rows.stop), points):
                 self._tree.insert(row, np.r_[point, point])
-
-    def _removed(self, motion_id: int, rows: slice) -> None:
-        self._motions.discard(motion_id)  # the table's alive mask hides the rows until it compacts
-
-    def _structure_bytes(self) -> int:
-        return self._motions.nbytes()
 
     def _merge(self) -> None:
         """Fold rows added since the last query into the projected points."""
@@ -140,10 +120,10 @@ class RTreeIndex(CodewordIndex):
     # -- codeword queries ---------------------------------------------------------------
     def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
         vectors, ids, alive = self.table.arrays()
-        distances = np.full((len(queries), k), np.inf)
-        found = np.full((len(queries), k), -1, dtype=np.int64)
+        result = Neighbours.missing(len(queries), k)
+        distances, found = result.distances, result.ids
         if len(self.table) == 0:
-            return Neighbours(distances, found)
+            return result
         projected, _ = self._query_points(queries)
         for q, query in enumerate(queries):
             want = k + 8
@@ -164,50 +144,21 @@ class RTreeIndex(CodewordIndex):
                 rows = np.flatnonzero(alive)
             d, i = rank_rows(query, vectors, ids, rows, k)
             distances[q, : len(d)], found[q, : len(d)] = d, i
-        return Neighbours(distances, found)
+        return result
 
     def _within(self, queries: np.ndarray, radius: float) -> list[Neighbours]:
-        vectors, ids, alive = self.table.arrays()
-        if not np.isfinite(radius) or len(self.table) == 0:
-            hits = [np.flatnonzero(alive)] * len(queries)
-        else:
-            which, rows, _ = self._box_pairs(queries, np.full(len(queries), radius))
-            hits = np.split(rows, np.searchsorted(which, np.arange(1, len(queries))))
-        return [Neighbours(*rank_rows(query, vectors, ids, rows, radius=radius))
-                for query, rows in zip(queries, hits)]
+        return rows_within(queries, self.table, radius, lambda: self._box_pairs(queries, np.full(len(queries), radius))[:2])
 
     # -- motion queries -----------------------------------------------------------------
-    def _motion_point(self, query: np.ndarray) -> tuple[np.ndarray, float]:
-        q_ext, slack = self._motions.query_extents(np.asarray(query, dtype=np.float32))
-        return q_ext, slack
+    def _slots_within(self, point: np.ndarray, reach: float) -> np.ndarray:
+        slots, _ = self._motion_tree.intersection_v(point - reach, point + reach)
+        return np.sort(slots)
 
-    def _seeds(self, query: np.ndarray, count: int) -> np.ndarray:
-        m = self._motions
-        if m.small():
-            return m.seed_motions(query, count, self.table.arrays()[0])
-        q_ext, _ = self._motion_point(query)
-        point = q_ext[self._columns].astype(np.float64)
-        slots, _ = self._motion_tree.nearest_v(point, point, num_results=2 * m.SEED_POOL * count)
-        return m.seed_motions(query, count, self.table.arrays()[0], slots=np.sort(slots))
+    def _nearest_slots(self, point: np.ndarray, count: int) -> np.ndarray:
+        slots, _ = self._motion_tree.nearest_v(point, point, num_results=count)
+        return np.sort(slots)
 
-    def _candidates(self, query: np.ndarray, radius: float, aggregate: Aggregate
-                    ) -> tuple[np.ndarray, np.ndarray]:
-        vectors, ids, alive = self.table.arrays()
-        if self._motions.small():
-            return self._motions.candidate_motions(query, radius, aggregate, vectors)
-        if aggregate == "max" or not np.isfinite(radius):
-            m = self._motions
-            slots = None
-            if np.isfinite(radius):
-                q_ext, slack = self._motion_point(query)
-                point = q_ext[self._columns].astype(np.float64)
-                reach = m.extent_reach(radius, slack)
-                slots, _ = self._motion_tree.intersection_v(point - reach, point + reach)
-                slots = np.sort(slots)
-            return m.candidate_motions(query, radius, aggregate, vectors, slots=slots)
-        # mean aggregate: a motion within r has some codeword within r of some query codeword
+    def _probe_hits(self, probes: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         self._codeword_tree()
-        probes = query[candidate_probes(query, aggregate, self.options["query_probes"])]
         which, rows, _ = self._box_pairs(probes, np.full(len(probes), radius))
-        numbers = motions_hit(self._codebooks, rows, which, len(probes), aggregate)
-        return codebook_bounds(query, radius, aggregate, numbers, vectors, ids, self._codebooks)
+        return rows, which

@@ -395,6 +395,11 @@ class MotionSummaries:
             self.slot_of[motion_id] = self.used + offset
         self.used += n
 
+    def add_motion(self, motion_id: int, codewords: np.ndarray, row_start: int) -> None:
+        """Add the summary of one new motion whose codewords lie at ``row_start...`` of the
+        caller's table."""
+        self.extend(np.array([motion_id]), codewords, np.array([0, len(codewords)]), row_starts=np.array([row_start]))
+
     def discard(self, motion_id: int) -> None:
         self.alive[self.slot_of.pop(int(motion_id))] = False
         self._last_stage0 = None
