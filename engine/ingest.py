@@ -1,13 +1,12 @@
 """From motion files to stored motions: format detection, keyframes, labels, duplicates.
 
-* :func:`detect_format` tells BVH from Milkshape 3D ASCII by content (a BVH file starts with
-  ``HIERARCHY``; a Milkshape file has ``Frames:`` and ``Bones:`` lines, usually after a
-  ``// MilkShape 3D ASCII`` comment), whatever the file is called.
-* :func:`read_motion_file` reads one file into a :class:`LoadedFile`: the clip, the SHA-256 of
-  the file's bytes, and the key times when the file gives sparse keys (Milkshape).
+* :func:`read_motion_file` reads one file, once, into a :class:`LoadedFile`: the clip, the
+  SHA-256 of the file's bytes (the bytes parsed), and the key times when the file gives sparse
+  keys (Milkshape). The format is told by the content
+  (:func:`engine.formats.detect.detect_format`), whatever the file is called.
 * :func:`motion_from_clip` turns a clip into a :class:`~engine.motion.Motion`: the file's
   joints with their rotation channels as DOF (position channels are not DOF), at the
-  keyframes chosen by :mod:`engine.keyframes` (sparse clips keep their keys).
+  keyframes chosen by :mod:`engine.features.keyframes` (sparse clips keep their keys).
 * :func:`ingest_files` adds many files to a database, one transaction per file: a file that
   fails is reported with its reason and the others go on; a file whose bytes are already
   stored (same SHA-256) is skipped as a duplicate before it is even parsed.
@@ -25,57 +24,22 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
+from engine.body.rotations import matrices_to_euler_deg
+from engine.body.skeleton import Skeleton
 from engine.errors import CorruptDatabaseError, DatabaseReadOnlyError, FormatError, MotionError
 from engine.features import FeatureSpec, state_vectors
-from engine.formats.bvh import read_bvh
-from engine.formats.clip import DEFAULT_MAX_BYTES, Clip, load_source
-from engine.formats.milkshape import keyframe_times, matrices_to_euler_deg, milkshape_to_clip, read_milkshape, sample_pose
-from engine.keyframes import KeyframeSpec, select_keyframes
+from engine.features.keyframes import KeyframeSpec, select_keyframes
+from engine.formats.bvh import parse_bvh
+from engine.formats.clip import Clip
+from engine.formats.detect import MOTION_SUFFIXES, detect_format
+from engine.formats.files import DEFAULT_MAX_BYTES, read_limited
+from engine.formats.milkshape import keyframe_times, milkshape_to_clip, parse_milkshape, sample_pose
 from engine.motion import Motion
-from engine.skeleton import Skeleton
 
 log = logging.getLogger(__name__)
 
-FORMATS = ("bvh", "milkshape")
-#: Suffixes taken from a folder given to :func:`expand_paths` (files named one by one are
-#: read whatever their suffix: the content decides).
-MOTION_SUFFIXES = (".bvh", ".txt")
-_SNIFF_BYTES = 1 << 16
 
-
-# -- formats -------------------------------------------------------------------------------------
-
-def detect_format(data: bytes, label: str = "<text>") -> str:
-    """``"bvh"`` or ``"milkshape"`` from a file's content; anything else is a
-    :class:`~engine.errors.FormatError` naming the file and the first line."""
-    head = data[:_SNIFF_BYTES]
-    first_line, first_text = 0, ""
-    lines = head.split(b"\n")
-    for number, raw in enumerate(lines, start=1):
-        text = raw.decode("latin-1").strip().lstrip("\ufeff").lstrip("\xef\xbb\xbf").strip()
-        if text:
-            first_line, first_text = number, text
-            break
-    if first_text.upper() == "HIERARCHY":
-        return "bvh"
-    keys = set()
-    for raw in lines:
-        text = raw.decode("latin-1").strip()
-        if text.lower().startswith("// milkshape 3d ascii"):
-            keys.add("comment")
-        key = text.partition(":")[0].strip().lower() if ":" in text else ""
-        if key in ("frames", "bones", "meshes", "materials"):
-            keys.add(key)
-    if "bones" in keys or ("comment" in keys and "frames" in keys) or {"frames", "meshes"} <= keys:
-        return "milkshape"
-    if b"\x00" in head:
-        what = "binary data"
-    elif not first_text:
-        what = "an empty file"
-    else:
-        what = f"it starts with {first_text[:40]!r}"
-    raise FormatError(f"{label} line {max(first_line, 1)}: not a motion file (BVH or Milkshape 3D ASCII): {what}")
-
+# -- files -------------------------------------------------------------------------------------
 
 @dataclass(frozen=True, eq=False)
 class LoadedFile:
@@ -89,16 +53,11 @@ class LoadedFile:
     key_rotations_deg: np.ndarray | None = None
 
 
-def file_digest(path: str | os.PathLike, max_bytes: int = DEFAULT_MAX_BYTES) -> tuple[bytes, str]:
-    """The file's bytes and their SHA-256 (hex); a missing, unreadable or oversized file
-    is a :class:`~engine.errors.FormatError`."""
-    data, _, _, _ = load_source(Path(path), max_bytes)
-    return data, hashlib.sha256(data).hexdigest()
-
-
 def read_motion_file(path: str | os.PathLike, *, max_bytes: int = DEFAULT_MAX_BYTES,
-                     data: bytes | None = None, digest: str | None = None) -> LoadedFile:
-    """Read a BVH or Milkshape 3D ASCII file, the format told by its content.
+                     data: bytes | None = None) -> LoadedFile:
+    """Read a BVH or Milkshape 3D ASCII file, the format told by its content. The file is
+    read once: the bytes hashed (``sha256``) are the bytes parsed. ``data``: the file's bytes
+    when already read.
 
     Milkshape files give keys: when some frame between the first and the last key has no
     key, the file is *sparse* and its keys (the union of all bones' key times) are kept as
@@ -106,12 +65,12 @@ def read_motion_file(path: str | os.PathLike, *, max_bytes: int = DEFAULT_MAX_BY
     """
     path = Path(path)
     if data is None:
-        data, digest = file_digest(path, max_bytes)
-    digest = digest or hashlib.sha256(data).hexdigest()
+        data = read_limited(path, max_bytes)
+    digest = hashlib.sha256(data).hexdigest()
     kind = detect_format(data, path.name)
     if kind == "bvh":
-        return LoadedFile(read_bvh(path, max_bytes=max_bytes), kind, digest)
-    model = read_milkshape(path, max_bytes=max_bytes)
+        return LoadedFile(parse_bvh(data, path.name, source=str(path)), kind, digest)
+    model = parse_milkshape(data, path.name, source=str(path))
     clip = milkshape_to_clip(model)
     keys = keyframe_times(model)
     if len(keys) >= 1 and not (len(keys) >= 2 and np.allclose(np.diff(keys), 1.0)):
@@ -146,7 +105,7 @@ def motion_from_clip(clip: Clip, *, keyframes: KeyframeSpec | None = None, featu
         removes them).
     keyframes
         How to pick keyframes from the dense frames (default: fixed step,
-        :data:`engine.keyframes.DEFAULT_STEP_S`). ``adaptive`` measures pose change in the
+        :data:`engine.features.keyframes.DEFAULT_STEP_S`). ``adaptive`` measures pose change in the
         space of ``feature``.
     feature
         The feature kind the motion will be compared in (used by the adaptive rule only).
@@ -307,13 +266,14 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
     for path in paths:
         shown = shown_text(str(path))
         try:
-            data, digest = file_digest(path)
+            data = read_limited(path)
+            digest = hashlib.sha256(data).hexdigest()
             existing = db.find(content_hash=digest)
             if existing is not None:
                 report.duplicates.append((shown, existing))
             else:
                 motion_label = label_from_name(path, pattern) if pattern is not None else (label or "")
-                loaded = read_motion_file(path, data=data, digest=digest)
+                loaded = read_motion_file(path, data=data)
                 del data
                 motion = motion_from_clip(loaded.clip, keyframes=keyframes, feature=db.feature(),
                                           key_times_s=loaded.key_times_s,

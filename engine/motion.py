@@ -15,7 +15,7 @@ import numpy as np
 
 from engine.errors import InvalidMotionError
 from engine.limits import MAX_ABS_VALUE
-from engine.skeleton import Skeleton
+from engine.body.skeleton import Skeleton
 
 
 MAX_ABS_ANGLE = MAX_ABS_VALUE

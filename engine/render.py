@@ -42,9 +42,9 @@ from typing import Sequence
 import numpy as np
 
 from engine.errors import InvalidMotionError, MissingDependencyError, MotionError
-from engine.features import FeatureSpec, body_of, rotation_exp, state_vectors
+from engine.body import Skeleton, axis_rotation, body_of, forward_kinematics, rotation_exp
+from engine.features import FeatureSpec, state_vectors
 from engine.motion import Motion
-from engine.skeleton import Skeleton, axis_rotation
 
 log = logging.getLogger(__name__)
 
@@ -155,10 +155,10 @@ class StickMotion:
         skeleton, spec = self.skeleton, self.feature
         body = body_of(skeleton)
         frames, joints = vectors.shape[0], len(skeleton.joints)
-        positions = np.full((frames, joints, 3), np.nan)
-        positions[:, body.pelvis] = 0.0
         below = list(body.below)
         if spec.kind == "positions":
+            positions = np.full((frames, joints, 3), np.nan)
+            positions[:, body.pelvis] = 0.0
             positions[:, below] = vectors.reshape(frames, len(below), 3) / spec.params["scale"]
             return positions, None
         if spec.kind == "angles":
@@ -173,13 +173,8 @@ class StickMotion:
                 if isinstance(reference, dict):
                     rotations[:, k] = rotation_exp(np.radians(reference[skeleton.joints[j].name])) @ rotations[:, k]
                 local[:, j] = rotations[:, k]
-        world = {body.pelvis: local[:, body.pelvis]}
-        parents = skeleton.parent_indices
-        for j in below:  # skeleton order: parents first
-            parent = int(parents[j])
-            offset = np.array(skeleton.joints[j].offset, dtype=np.float64)
-            positions[:, j] = positions[:, parent] + world[parent] @ offset
-            world[j] = world[parent] @ local[:, j]
+        _, positions = forward_kinematics(local, skeleton.parent_indices, skeleton.offsets,
+                                          start=body.pelvis, joints=below)
         return positions, local[:, body.pelvis]
 
     @cached_property

@@ -8,7 +8,7 @@ degree or two of Gaussian noise to every degree of freedom.
 
 Trajectories are written in the biomechanical convention first (hip, knee and elbow
 *flexion* positive, ankle *dorsiflexion* positive, abduction positive on both sides) and then
-mapped onto the columns of :func:`engine.skeleton.default_biped`, whose signs were read off
+mapped onto the columns of :func:`engine.body.default_biped`, whose signs were read off
 its forward kinematics:
 
 ==========================  =========================================================
@@ -84,7 +84,7 @@ import numpy as np
 
 from engine.errors import ConfigError, SkeletonMismatchError
 from engine.motion import Motion
-from engine.skeleton import Skeleton, default_biped
+from engine.body.skeleton import Skeleton, default_biped
 
 __all__ = ["KINDS", "KEYFRAME_RANGE", "NAMED_SETS", "THIRTY_MOTIONS_SEED", "THIRTY_MOTIONS_SIZES",
            "JOINT_LIMITS", "HYPEREXTENSION_DEG", "generate", "generate_many", "named_set"]

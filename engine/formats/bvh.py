@@ -23,7 +23,6 @@ digits, as files written by exporters do).
 from __future__ import annotations
 
 import io
-import math
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -31,21 +30,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from engine.errors import FormatError, MotionError
+from engine.body.skeleton import Joint, Skeleton
 from engine.formats.clip import (
     CHANNELS,
-    DEFAULT_MAX_BYTES,
     MAX_ABS_VALUE,
     MAX_JOINTS,
     FRAME_TIME_S,
     POSITION_CHANNELS,
     ROTATION_CHANNELS,
     Clip,
-    decode_line,
     format_exact,
-    load_source,
-    replace_file,
 )
-from engine.skeleton import Joint, Skeleton
+from engine.formats.files import DEFAULT_MAX_BYTES, label_and_stem, load_source, replace_file
+from engine.formats.text import LineReader, NumberError, parse_number, shown
 
 _CHANNEL_BY_LOWER = {c.lower(): c for c in CHANNELS}
 _WRITE_CHUNK_ROWS = 4096
@@ -62,66 +59,13 @@ class _JointEntry:
     children: list[int] = field(default_factory=list)
 
 
-class _Lines:
-    """Non-blank lines of the header, stripped, with their 1-based line numbers; keeps the
-    byte position so the MOTION data can be handed to numpy without splitting it."""
-
-    def __init__(self, data: bytes, label: str) -> None:
-        self.data, self.label = data, label
-        self.pos = 0
-        self.line = 0
-
-    def error(self, line: int, message: str) -> FormatError:
-        return FormatError(f"{self.label} line {line}: {message}")
-
-    def next(self, expecting: str) -> tuple[int, str]:
-        data = self.data
-        while self.pos < len(data):
-            end = data.find(b"\n", self.pos)
-            if end < 0:
-                end = len(data)
-            raw = data[self.pos:end]
-            self.pos = end + 1
-            self.line += 1
-            if b"\x00" in raw:
-                raise self.error(self.line, "binary data (NUL bytes); this is not a BVH text file")
-            text = decode_line(raw)
-            if self.line == 1:
-                text = text.lstrip("\ufeff")
-            text = text.strip()
-            if text:
-                return self.line, text
-        raise self.error(max(self.line, 1), f"the file ends where {expecting} was expected")
-
-
-def _shown(text: str, limit: int = 40) -> str:
-    return repr(text if len(text) <= limit else text[:limit] + "...")
-
-
-def _floats(lines: _Lines, line: int, fields: list[str], count: int, what: str) -> tuple[float, ...]:
-    if len(fields) != count:
-        raise lines.error(line, f"{what} needs {count} numbers, found {len(fields)}")
-    values = []
-    for text in fields:
-        try:
-            value = float(text)
-        except ValueError:
-            raise lines.error(line, f"{what}: {_shown(text)} is not a number") from None
-        if not math.isfinite(value):
-            raise lines.error(line, f"{what}: {text} is not a finite number")
-        if abs(value) > MAX_ABS_VALUE:
-            raise lines.error(line, f"{what}: {text} is out of range (beyond ±{MAX_ABS_VALUE:g})")
-        values.append(value)
-    return tuple(values)
-
-
-def _parse_channels(lines: _Lines, line: int, fields: list[str], joint: _JointEntry) -> tuple[str, ...]:
+def _parse_channels(lines: LineReader, line: int, fields: list[str], joint: _JointEntry) -> tuple[str, ...]:
     if not fields:
         raise lines.error(line, f"CHANNELS of joint {joint.name!r} needs a count")
     try:
         count = int(fields[0])
     except ValueError:
-        raise lines.error(line, f"CHANNELS count {_shown(fields[0])} is not a whole number") from None
+        raise lines.error(line, f"CHANNELS count {shown(fields[0])} is not a whole number") from None
     names = fields[1:]
     if count < 0 or count != len(names):
         raise lines.error(line, f"CHANNELS declares {count} channels but lists {len(names)}")
@@ -129,7 +73,7 @@ def _parse_channels(lines: _Lines, line: int, fields: list[str], joint: _JointEn
     for name in names:
         canonical = _CHANNEL_BY_LOWER.get(name.lower())
         if canonical is None:
-            raise lines.error(line, f"unknown channel {_shown(name)} in joint {joint.name!r};"
+            raise lines.error(line, f"unknown channel {shown(name)} in joint {joint.name!r};"
                                     f" valid: {', '.join(CHANNELS)}")
         if canonical in channels:
             raise lines.error(line, f"channel {canonical} is listed twice in joint {joint.name!r}")
@@ -137,14 +81,14 @@ def _parse_channels(lines: _Lines, line: int, fields: list[str], joint: _JointEn
     return tuple(channels)
 
 
-def _parse_hierarchy(lines: _Lines) -> list[_JointEntry]:
+def _parse_hierarchy(lines: LineReader) -> list[_JointEntry]:
     line, text = lines.next("HIERARCHY")
     if text.upper() != "HIERARCHY":
-        raise lines.error(line, f"expected HIERARCHY, found {_shown(text)}; this is not a BVH file")
+        raise lines.error(line, f"expected HIERARCHY, found {shown(text)}; this is not a BVH file")
     line, text = lines.next("ROOT")
     fields = text.split(None, 1)
     if fields[0].upper() != "ROOT":
-        raise lines.error(line, f"expected ROOT, found {_shown(text)}")
+        raise lines.error(line, f"expected ROOT, found {shown(text)}")
 
     joints: list[_JointEntry] = []
     first_line: dict[str, int] = {}
@@ -166,7 +110,7 @@ def _parse_hierarchy(lines: _Lines) -> list[_JointEntry]:
     def expect_open(what: str) -> None:
         line, text = lines.next(f"'{{' opening {what!r}")
         if text != "{":
-            raise lines.error(line, f"expected '{{' to open {what!r}, found {_shown(text)}")
+            raise lines.error(line, f"expected '{{' to open {what!r}, found {shown(text)}")
 
     open_joint(fields[1].strip() if len(fields) > 1 else "", -1, line)
     # The stack holds the open blocks: a joint index, or ("end", joint index, line) for an End Site.
@@ -190,7 +134,7 @@ def _parse_hierarchy(lines: _Lines) -> list[_JointEntry]:
                 if owner.channels is None:
                     raise lines.error(line, f"{what} (line {owner.line}) has no CHANNELS line")
         elif keyword == "OFFSET":
-            offset = _floats(lines, line, fields[1:], 3, f"OFFSET of {what}")
+            offset = tuple(lines.numbers_in(line, fields[1:], f"OFFSET of {what}", 3))
             if (owner.end_site if in_end_site else owner.offset) is not None:
                 raise lines.error(line, f"a second OFFSET in {what}")
             if in_end_site:
@@ -216,17 +160,17 @@ def _parse_hierarchy(lines: _Lines) -> list[_JointEntry]:
         elif keyword == "ROOT":
             raise lines.error(line, f"ROOT inside {what}: a '}}' is missing")
         else:
-            raise lines.error(line, f"unexpected {_shown(text)} in {what}")
+            raise lines.error(line, f"unexpected {shown(text)} in {what}")
     return joints
 
 
-def _parse_motion_header(lines: _Lines) -> tuple[int, float, int]:
+def _parse_motion_header(lines: LineReader) -> tuple[int, float, int]:
     line, text = lines.next("MOTION")
     keyword = text.split()[0].upper()
     if keyword == "ROOT":
         raise lines.error(line, "a second ROOT; only one skeleton per file is supported")
     if text.upper() != "MOTION":
-        raise lines.error(line, f"expected MOTION after the hierarchy, found {_shown(text)}")
+        raise lines.error(line, f"expected MOTION after the hierarchy, found {shown(text)}")
     frames = frame_time = None
     frames_line = 0
     while frames is None or frame_time is None:
@@ -238,7 +182,7 @@ def _parse_motion_header(lines: _Lines) -> tuple[int, float, int]:
             try:
                 frames = int(value)
             except ValueError:
-                raise lines.error(line, f"Frames: {_shown(value)} is not a whole number") from None
+                raise lines.error(line, f"Frames: {shown(value)} is not a whole number") from None
             if frames <= 0:
                 raise lines.error(line, f"Frames: {frames}; a clip needs at least one frame")
             frames_line = line
@@ -246,18 +190,18 @@ def _parse_motion_header(lines: _Lines) -> tuple[int, float, int]:
             try:
                 frame_time = float(value)
             except ValueError:
-                raise lines.error(line, f"Frame Time: {_shown(value)} is not a number") from None
+                raise lines.error(line, f"Frame Time: {shown(value)} is not a number") from None
             low, high = FRAME_TIME_S
             if not low <= frame_time <= high:  # NaN fails too
                 raise lines.error(line, f"Frame Time: {value}; expected a positive number of seconds"
                                         f" from {low:g} to {high:g} (a physical frame time)")
         else:
             missing = "Frames:" if frames is None else "Frame Time:"
-            raise lines.error(line, f"expected {missing!r}, found {_shown(text)}")
+            raise lines.error(line, f"expected {missing!r}, found {shown(text)}")
     return frames, frame_time, frames_line
 
 
-def _parse_motion_data(lines: _Lines, frames: int, frames_line: int, n_channels: int) -> np.ndarray:
+def _parse_motion_data(lines: LineReader, frames: int, frames_line: int, n_channels: int) -> np.ndarray:
     """All frame values as (frames, n_channels): numpy's C reader first, then, only if it
     fails or the shape is wrong, :func:`_diagnose_motion_data` names the line."""
     block = memoryview(lines.data)[lines.pos:]
@@ -287,7 +231,7 @@ def _in_range(values: np.ndarray) -> bool:
 _DIAGNOSE_CHUNK = 1 << 20
 
 
-def _diagnose_motion_data(lines: _Lines, block, frames: int, frames_line: int, n_channels: int) -> None:
+def _diagnose_motion_data(lines: LineReader, block, frames: int, frames_line: int, n_channels: int) -> None:
     """Raise the FormatError naming the first bad line of the MOTION data ``block``.
 
     The block is cut at line breaks into chunks of about :data:`_DIAGNOSE_CHUNK` bytes; each
@@ -321,7 +265,7 @@ def _diagnose_motion_data(lines: _Lines, block, frames: int, frames_line: int, n
                                 f" expected {frames * n_channels} values, found {found * n_channels}")
 
 
-def _diagnose_lines(lines: _Lines, chunk: bytes, line: int, found: int, frames: int, frames_line: int,
+def _diagnose_lines(lines: LineReader, chunk: bytes, line: int, found: int, frames: int, frames_line: int,
                     n_channels: int, last: bool) -> tuple[int, int]:
     """Check ``chunk`` line by line (its first line is number ``line + 1``, ``found`` frames
     before it); raise the error of its first bad line, else return the updated counts."""
@@ -341,14 +285,14 @@ def _diagnose_lines(lines: _Lines, chunk: bytes, line: int, found: int, frames: 
         for k, token in enumerate(tokens):
             text = token.decode("latin-1")
             try:
-                value = float(text) if "_" not in text else float("x")
-            except ValueError:
-                raise lines.error(line, f"value {k + 1} of frame {found}, {_shown(text)}, is not a number") from None
-            if not math.isfinite(value):
-                raise lines.error(line, f"value {k + 1} of frame {found} is {text}; values must be finite")
-            if abs(value) > MAX_ABS_VALUE:
+                parse_number(text, underscores=False)
+            except NumberError as exc:
+                if exc.problem == "syntax":
+                    raise lines.error(line, f"value {k + 1} of frame {found}, {shown(text)}, is not a number") from None
+                if exc.problem == "not finite":
+                    raise lines.error(line, f"value {k + 1} of frame {found} is {text}; values must be finite") from None
                 raise lines.error(line, f"value {k + 1} of frame {found} is {text}; values must be within"
-                                        f" ±{MAX_ABS_VALUE:g}")
+                                        f" ±{MAX_ABS_VALUE:g}") from None
     return line, found
 
 
@@ -376,8 +320,16 @@ def read_bvh(path_or_text: str | os.PathLike | bytes, *, max_bytes: int = DEFAUL
         For anything that is not a well-formed BVH file; the message names the file and line
         (``"walk.bvh line 212: expected 132 values per frame, found 131"``).
     """
-    data, label, name, source = load_source(path_or_text, max_bytes)
-    lines = _Lines(data, label)
+    data, name, source = load_source(path_or_text, max_bytes)
+    return parse_bvh(data, name, source=source)
+
+
+def parse_bvh(data: bytes, name: str = "", *, source: str = "") -> Clip:
+    """A BVH file's bytes as a :class:`~engine.formats.clip.Clip` (see :func:`read_bvh`).
+    ``name`` is the file's name, used in messages (``"<text>"`` when empty) and, without its
+    suffix, as the clip's name; ``source`` is kept as the clip's source."""
+    label, name = label_and_stem(name)
+    lines = LineReader(data, label, "BVH")
     entries = _parse_hierarchy(lines)
     frames, frame_time, frames_line = _parse_motion_header(lines)
     n_channels = sum(len(e.channels) for e in entries)

@@ -10,33 +10,24 @@ or converted: angles are in degrees exactly as read.
 Translations, where a file gives them, are the joint's full translation from its parent (BVH
 exporters write position channels that replace the OFFSET), so ``root_positions`` is where the
 root is, not a displacement from its offset.
-
-This module also holds the small input helper the readers share: it refuses files above a
-size limit before reading them and turns every I/O failure into a
-:class:`~engine.errors.FormatError` naming the file.
 """
 
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from engine.errors import FormatError, InvalidMotionError
+from engine.errors import InvalidMotionError
 from engine.limits import FRAME_TIME_S, MAX_ABS_VALUE, MAX_JOINTS, bounded  # noqa: F401  (MAX_*: re-exported)
-from engine.skeleton import Skeleton
+from engine.body.skeleton import Skeleton
 
 #: Channel names in their canonical spelling; readers map any capitalisation onto these.
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
 CHANNELS = POSITION_CHANNELS + ROTATION_CHANNELS
-
-#: Files larger than this are refused before reading (readers take ``max_bytes=``).
-DEFAULT_MAX_BYTES = 512 * 2**20
 
 # The bounds on what a file holds live in engine/limits.py, with their reasons:
 # MAX_ABS_VALUE (any number in a file), MAX_JOINTS (joints or bones), FRAME_TIME_S.
@@ -110,7 +101,7 @@ class Clip:
     def __post_init__(self) -> None:
         skeleton = self.skeleton
         if not isinstance(skeleton, Skeleton):
-            raise InvalidMotionError(f"clip skeleton must be an engine.skeleton.Skeleton, not {type(skeleton).__name__}")
+            raise InvalidMotionError(f"clip skeleton must be an engine.body.Skeleton, not {type(skeleton).__name__}")
         _check_depth_first(skeleton)
         object.__setattr__(self, "frame_time_s", bounded(
             "clip frame time", self.frame_time_s, low=FRAME_TIME_S[0], high=FRAME_TIME_S[1], unit="seconds",
@@ -222,78 +213,9 @@ def _check_depth_first(skeleton: Skeleton) -> None:
         chain.append(j)
 
 
-# -- input helper shared by the readers ------------------------------------------------------
-
-def _format_size(n_bytes: int) -> str:
-    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
-        if n_bytes >= size:
-            return f"{n_bytes / size:.3g} {unit}"
-    return f"{n_bytes} bytes"
-
-
-def load_source(path_or_text: str | os.PathLike | bytes, max_bytes: int) -> tuple[bytes, str, str, str]:
-    """Bytes of a file (or of text given directly) with the label used in messages.
-
-    A ``str`` that contains a line break is taken as the file's text, any other ``str`` or
-    path-like as a path; ``bytes`` are the content. Returns ``(data, label, name, source)``:
-    the label is the file's base name (``"<text>"`` for text), the name its stem, the source
-    its path. A file larger than ``max_bytes`` is refused from its size alone, before reading.
-    """
-    if isinstance(path_or_text, (bytes, bytearray, memoryview)):
-        data = bytes(path_or_text)
-        label, name, source = "<text>", "", ""
-    elif isinstance(path_or_text, str) and ("\n" in path_or_text or "\r" in path_or_text):
-        data = path_or_text.encode("utf-8")
-        label, name, source = "<text>", "", ""
-    elif isinstance(path_or_text, (str, os.PathLike)):
-        path = Path(path_or_text)
-        label, name, source = path.name or str(path), path.stem, str(path)
-        try:
-            size = os.stat(path).st_size
-            if not path.is_file():
-                raise FormatError(f"{label}: not a regular file")
-            if size > max_bytes:
-                raise FormatError(
-                    f"{label}: the file is {_format_size(size)}, larger than the limit of"
-                    f" {_format_size(max_bytes)} (max_bytes={max_bytes})")
-            with open(path, "rb") as handle:
-                data = handle.read(max_bytes + 1)
-        except OSError as exc:
-            raise FormatError(f"{label}: cannot read the file: {exc.strerror or exc}") from None
-        if len(data) > max_bytes:  # the file grew between stat and read
-            raise FormatError(f"{label}: the file is larger than the limit of {_format_size(max_bytes)} (max_bytes={max_bytes})")
-        return data, label, name, source
-    else:
-        raise FormatError(f"expected a path or the file's text, got {type(path_or_text).__name__}")
-    if len(data) > max_bytes:
-        raise FormatError(f"{label}: the text is {_format_size(len(data))}, larger than the limit of"
-                          f" {_format_size(max_bytes)} (max_bytes={max_bytes})")
-    return data, label, name, source
-
-
-def decode_line(raw: bytes) -> str:
-    """One line of a text file as str: UTF-8 if it is valid, else Latin-1 (never fails)."""
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError:
-        return raw.decode("latin-1")
-
+# -- writers' helper ------------------------------------------------------------------------
 
 def format_exact(value: float) -> str:
     """Shortest text that reads back as exactly ``value`` (offsets, frame time)."""
     text = repr(float(value))
     return text[:-2] if text.endswith(".0") else text
-
-
-def replace_file(path: str | os.PathLike, writer) -> None:
-    """Write through ``writer(handle)`` into a temporary file beside ``path``, then move it
-    into place, so a failed write never leaves half a file under the real name."""
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(temporary, "w", encoding="utf-8", newline="\n") as handle:
-            writer(handle)
-        os.replace(temporary, path)
-    finally:
-        if temporary.exists():
-            temporary.unlink()

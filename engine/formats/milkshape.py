@@ -39,19 +39,12 @@ from pathlib import Path
 
 import numpy as np
 
+from engine.body.rotations import interpolate_rotations, joint_rotations, matrices_to_euler_deg
+from engine.body.skeleton import Joint, Skeleton
 from engine.errors import FormatError, InvalidMotionError, SkeletonError
-from engine.formats.clip import (
-    DEFAULT_MAX_BYTES,
-    MAX_ABS_VALUE,
-    MAX_JOINTS,
-    POSITION_CHANNELS,
-    Clip,
-    decode_line,
-    format_exact,
-    load_source,
-    replace_file,
-)
-from engine.skeleton import Joint, Skeleton
+from engine.formats.clip import MAX_JOINTS, POSITION_CHANNELS, Clip, format_exact
+from engine.formats.files import DEFAULT_MAX_BYTES, label_and_stem, load_source, replace_file
+from engine.formats.text import LineReader, shown
 
 MILKSHAPE_FPS = 30.0
 #: Most bone poses (frames x bones) :func:`milkshape_to_clip` samples. Sampling takes about
@@ -188,64 +181,12 @@ _SECTIONS = {name.lower(): name for name in (
 _MESH_HEADER = re.compile(r'"(.*)"\s+(\S+)\s+(\S+)')
 
 
-class _Cursor:
-    """The file's meaningful lines (not blank, not ``//`` comments) with their numbers, read
-    one at a time from the bytes (a list of every line would take several times the file's
-    size in memory before the first count could be refused)."""
+class _Cursor(LineReader):
+    """The file's meaningful lines (not blank, not ``//`` comments) and the grammar of its
+    counts, numbers, quoted names and keys."""
 
     def __init__(self, data: bytes, label: str) -> None:
-        self.label = label
-        nul = data.find(b"\x00")
-        if nul >= 0:
-            raise self.error(data.count(b"\n", 0, nul) + 1,
-                             "binary data (NUL bytes); this is not a Milkshape 3D ASCII text file")
-        self.data = data
-        self.pos = 0      # byte offset of the first line not read yet
-        self.number = 0   # number of the last line read
-        self.peeked: tuple[int, str] | None = None
-        pieces = data.count(b"\n") + 1
-        self.last_line = max(pieces - 1 if data.endswith(b"\n") else pieces, 1)
-
-    def error(self, line: int, message: str) -> FormatError:
-        return FormatError(f"{self.label} line {line}: {message}")
-
-    def _read(self) -> tuple[int, str] | None:
-        data = self.data
-        while self.pos <= len(data):
-            end = data.find(b"\n", self.pos)
-            end = len(data) if end < 0 else end
-            raw, self.pos = data[self.pos:end], end + 1
-            self.number += 1
-            text = decode_line(raw).strip()
-            if self.number == 1:
-                text = text.lstrip("\ufeff").strip()
-            if text and not text.startswith("//"):
-                return self.number, text
-        return None
-
-    def more(self) -> bool:
-        if self.peeked is None:
-            self.peeked = self._read()
-        return self.peeked is not None
-
-    def next(self, expecting: str) -> tuple[int, str]:
-        item, self.peeked = (self.peeked, None) if self.peeked is not None else (self._read(), None)
-        if item is None:
-            raise self.error(self.last_line, f"the file ends where {expecting} was expected")
-        return item
-
-    def remaining(self, enough: int) -> int:
-        """Meaningful lines left, counted exactly only when fewer than ``enough`` may be left
-        (a line count bounds them cheaply); otherwise ``enough``."""
-        if self.data.count(b"\n", self.pos) + 2 < enough:
-            saved = (self.pos, self.number, self.peeked)
-            count = int(self.more())
-            self.peeked = None
-            while self._read() is not None:
-                count += 1
-            self.pos, self.number, self.peeked = saved
-            return count
-        return enough
+        super().__init__(data, label, "Milkshape 3D ASCII", comment="//", scan_binary=True)
 
     def count(self, what: str) -> tuple[int, int]:
         line, text = self.next(what)
@@ -255,34 +196,19 @@ class _Cursor:
         try:
             value = int(text)
         except ValueError:
-            raise self.error(line, f"{what}: expected a whole number, found {_shown(text)}") from None
+            raise self.error(line, f"{what}: expected a whole number, found {shown(text)}") from None
         if value < 0:
             raise self.error(line, f"{what} is {value}; it cannot be negative")
         return value
 
     def numbers(self, what: str, count: int, at_least: bool = False) -> tuple[int, list[float]]:
         line, text = self.next(what)
-        fields = text.split()
-        if (len(fields) < count) if at_least else (len(fields) != count):
-            need = f"at least {count}" if at_least else f"{count}"
-            raise self.error(line, f"{what} needs {need} numbers, found {len(fields)}")
-        values = []
-        for item in fields:
-            try:
-                value = float(item)
-            except ValueError:
-                raise self.error(line, f"{what}: {_shown(item)} is not a number") from None
-            if not math.isfinite(value):
-                raise self.error(line, f"{what}: {item} is not a finite number")
-            if abs(value) > MAX_ABS_VALUE:
-                raise self.error(line, f"{what}: {item} is out of range (beyond ±{MAX_ABS_VALUE:g})")
-            values.append(value)
-        return line, values
+        return line, self.numbers_in(line, text.split(), what, count, at_least)
 
     def quoted(self, what: str) -> tuple[int, str]:
         line, text = self.next(what)
         if len(text) < 2 or text[0] != '"' or text[-1] != '"':
-            raise self.error(line, f'expected {what} in double quotes, found {_shown(text)}')
+            raise self.error(line, f'expected {what} in double quotes, found {shown(text)}')
         return line, text[1:-1]
 
     def keys(self, what: str, bone: str) -> np.ndarray:
@@ -302,21 +228,17 @@ class _Cursor:
         return keys
 
 
-def _shown(text: str, limit: int = 40) -> str:
-    return repr(text if len(text) <= limit else text[:limit] + "...")
-
-
 def _skip_meshes(cursor: _Cursor, count: int) -> None:
     for m in range(count):
         line, text = cursor.next(f"mesh {m + 1} of {count}")
         match = _MESH_HEADER.fullmatch(text)
         if match is None:
-            raise cursor.error(line, f'expected a mesh header "<name>" <flags> <material index>, found {_shown(text)}')
+            raise cursor.error(line, f'expected a mesh header "<name>" <flags> <material index>, found {shown(text)}')
         for item in match.groups()[1:]:
             try:
                 int(item)
             except ValueError:
-                raise cursor.error(line, f"mesh {match.group(1)!r}: {_shown(item)} is not a whole number") from None
+                raise cursor.error(line, f"mesh {match.group(1)!r}: {shown(item)} is not a whole number") from None
         name = match.group(1)
         for what, fields, at_least in (("vertex", 7, True), ("normal", 3, False), ("triangle", 8, False)):
             _, n = cursor.count(f"number of {what}s of mesh {name!r}")
@@ -346,18 +268,7 @@ def _read_bones(cursor: _Cursor, count: int) -> list[MilkshapeBone]:
         if len(fields) != 7:
             raise cursor.error(line, f"bone {name!r}: expected '<flags> px py pz rx ry rz', found {len(fields)} fields")
         flags = cursor._int(line, fields[0], f"flags of bone {name!r}")
-        rest = []
-        for item in fields[1:]:
-            try:
-                value = float(item)
-            except ValueError:
-                raise cursor.error(line, f"rest pose of bone {name!r}: {_shown(item)} is not a number") from None
-            if not math.isfinite(value):
-                raise cursor.error(line, f"rest pose of bone {name!r}: {item} is not a finite number")
-            if abs(value) > MAX_ABS_VALUE:
-                raise cursor.error(line, f"rest pose of bone {name!r}: {item} is out of range"
-                                         f" (beyond ±{MAX_ABS_VALUE:g})")
-            rest.append(value)
+        rest = cursor.numbers_in(line, fields[1:], f"rest pose of bone {name!r}")
         position_keys = cursor.keys("position keys", name)
         rotation_keys = cursor.keys("rotation keys", name)
         bones.append(MilkshapeBone(name, parent or None, flags, tuple(rest[:3]), tuple(rest[3:]),
@@ -395,7 +306,15 @@ def read_milkshape(path_or_text: str | os.PathLike | bytes, *, max_bytes: int = 
         For anything that is not a well-formed file (bad counts, truncation, unknown
         parents, cycles, repeated names); the message names the file and line.
     """
-    data, label, name, source = load_source(path_or_text, max_bytes)
+    data, name, source = load_source(path_or_text, max_bytes)
+    return parse_milkshape(data, name, source=source)
+
+
+def parse_milkshape(data: bytes, name: str = "", *, source: str = "") -> MilkshapeModel:
+    """A Milkshape 3D ASCII file's bytes as a :class:`MilkshapeModel` (see
+    :func:`read_milkshape`). ``name`` is the file's name, used in messages (``"<text>"`` when
+    empty) and, without its suffix, as the model's name; ``source`` is kept as its source."""
+    label, name = label_and_stem(name)
     cursor = _Cursor(data, label)
     seen: dict[str, int] = {}
     values: dict[str, int] = {}
@@ -405,7 +324,7 @@ def read_milkshape(path_or_text: str | os.PathLike | bytes, *, max_bytes: int = 
         key, colon, value = text.partition(":")
         section = _SECTIONS.get(key.strip().lower()) if colon else None
         if section is None:
-            raise cursor.error(line, f"expected a section such as 'Bones: <count>', found {_shown(text)}"
+            raise cursor.error(line, f"expected a section such as 'Bones: <count>', found {shown(text)}"
                                      + ("; this is not a Milkshape 3D ASCII file" if not seen else ""))
         if section in seen:
             raise cursor.error(line, f"a second '{section}:' section (the first is on line {seen[section]})")
@@ -429,89 +348,12 @@ def read_milkshape(path_or_text: str | os.PathLike | bytes, *, max_bytes: int = 
                           n_materials=values.get("Materials", 0))
 
 
-# -- rotations --------------------------------------------------------------------------------
+# -- rotations and sampling -------------------------------------------------------------------
 
 def milkshape_rotation_matrices(angles_rad: np.ndarray) -> np.ndarray:
     """Rotation matrices of Milkshape Euler angles (..., 3) = (rx, ry, rz) radians:
     R = Rz(rz) @ Ry(ry) @ Rx(rx). Shape (..., 3, 3)."""
-    return _quaternion_matrices(_milkshape_quaternions(np.asarray(angles_rad, dtype=np.float64)))
-
-
-def _axis_quaternions(axis: int, angles_rad: np.ndarray) -> np.ndarray:
-    q = np.zeros(angles_rad.shape + (4,))
-    q[..., 0] = np.cos(angles_rad / 2)
-    q[..., 1 + axis] = np.sin(angles_rad / 2)
-    return q
-
-
-def _quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
-
-
-def _milkshape_quaternions(angles_rad: np.ndarray) -> np.ndarray:
-    qx, qy, qz = (_axis_quaternions(axis, angles_rad[..., axis]) for axis in range(3))
-    return _quaternion_product(_quaternion_product(qz, qy), qx)
-
-
-def _quaternion_matrices(q: np.ndarray) -> np.ndarray:
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    rows = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
-    return np.moveaxis(np.array(rows), (0, 1), (-2, -1))
-
-
-def matrices_to_euler_deg(matrices: np.ndarray, axes: str) -> np.ndarray:
-    """Euler angles in degrees, shape (..., 3), for rotation matrices (..., 3, 3), in the
-    convention of :meth:`engine.skeleton.Skeleton.local_rotations`: for ``axes="ZXY"``,
-    R = Rz(a0) @ Rx(a1) @ Ry(a2).
-
-    The middle angle is in [-90, 90], the others in (-180, 180]. At gimbal lock (middle angle
-    ±90) the last angle is set to 0.
-    """
-    if len(axes) != 3 or set(axes) != set("XYZ"):
-        raise SkeletonError(f"Euler axes {axes!r}: expected a permutation of 'XYZ' such as 'ZYX'")
-    a, b, c = ("XYZ".index(letter) for letter in axes)
-    sign = 1.0 if (a, b, c) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
-    r = np.asarray(matrices, dtype=np.float64)
-    cos_middle = np.hypot(r[..., a, a], r[..., a, b])
-    middle = np.arctan2(sign * r[..., a, c], cos_middle)
-    first = np.arctan2(-sign * r[..., b, c], r[..., c, c])
-    last = np.arctan2(-sign * r[..., a, b], r[..., a, a])
-    locked = cos_middle < 1e-12
-    if np.any(locked):
-        first = np.where(locked, np.arctan2(sign * r[..., c, b], r[..., b, b]), first)
-        last = np.where(locked, 0.0, last)
-    return np.degrees(np.stack([first, middle, last], axis=-1))
-
-
-# -- sampling ---------------------------------------------------------------------------------
-
-def _slerp_keys(key_times: np.ndarray, key_quaternions: np.ndarray, times: np.ndarray) -> np.ndarray:
-    n = len(key_times)
-    if n == 1:
-        return np.broadcast_to(key_quaternions[0], (len(times), 4)).copy()
-    index = np.clip(np.searchsorted(key_times, times, side="right") - 1, 0, n - 2)
-    t0, t1 = key_times[index], key_times[index + 1]
-    span = t1 - t0
-    u = np.clip(np.where(span > 0, (times - t0) / np.where(span > 0, span, 1.0), 1.0), 0.0, 1.0)[:, None]
-    q0, q1 = key_quaternions[index], key_quaternions[index + 1]
-    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0, -q1, q1)
-    theta = np.arccos(np.clip(np.abs(dot), 0.0, 1.0))
-    sin_theta = np.sin(theta)
-    small = sin_theta < 1e-9
-    safe = np.where(small, 1.0, sin_theta)
-    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
-    w1 = np.where(small, u, np.sin(u * theta) / safe)
-    q = w0 * q0 + w1 * q1
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return joint_rotations("ZYX", np.asarray(angles_rad, dtype=np.float64)[..., ::-1], degrees=False)
 
 
 def sample_pose(model: MilkshapeModel, times) -> SampledPose:
@@ -543,7 +385,7 @@ def sample_pose(model: MilkshapeModel, times) -> SampledPose:
         rest_position = np.array(bone.rest_position)
         if len(bone.rotation_keys):
             keys = bone.rotation_keys
-            key_rotations = _quaternion_matrices(_slerp_keys(keys[:, 0], _milkshape_quaternions(keys[:, 1:]), times))
+            key_rotations = interpolate_rotations(keys[:, 0], milkshape_rotation_matrices(keys[:, 1:]), times)
             rotations[:, b] = rest_rotation @ key_rotations
         else:
             rotations[:, b] = rest_rotation

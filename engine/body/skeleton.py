@@ -19,9 +19,9 @@ from functools import cached_property
 
 import numpy as np
 
+from engine.body.kinematics import forward_kinematics, local_rotations
+from engine.body.rotations import AXES
 from engine.errors import SkeletonError
-
-AXES = "XYZ"
 
 
 @dataclass(frozen=True)
@@ -175,74 +175,19 @@ class Skeleton:
     def local_rotations(self, angles_deg: np.ndarray) -> np.ndarray:
         """Rotation matrix of every joint relative to its parent, shape (frames, joints, 3, 3):
         the product of its axis rotations in channel order, for all joints at once."""
-        angles = np.asarray(angles_deg, dtype=np.float64)
-        frames, count = angles.shape[0], len(self.joints)
-        rotations = np.broadcast_to(np.eye(3), (frames, count, 3, 3)).copy()
-        axes = [joint.axes for joint in self.joints]
-        if not any(axes):
-            return rotations
-        per_column = axis_rotations("".join(axes), angles)          # (frames, columns, 3, 3)
-        starts = np.cumsum([0] + [len(a) for a in axes])
-        for k in range(max(len(a) for a in axes)):
-            joints = np.array([j for j, a in enumerate(axes) if len(a) > k])
-            factor = per_column[:, starts[joints] + k]
-            rotations[:, joints] = factor if k == 0 else rotations[:, joints] @ factor
-        return rotations
+        return local_rotations([joint.axes for joint in self.joints], angles_deg)
+
+    @cached_property
+    def offsets(self) -> np.ndarray:
+        """Every joint's offset from its parent, shape (joints, 3)."""
+        offsets = np.array([j.offset for j in self.joints], dtype=np.float64).reshape(-1, 3)
+        offsets.setflags(write=False)
+        return offsets
 
     def forward_kinematics(self, angles_deg: np.ndarray) -> np.ndarray:
         """World positions of every joint, root at the origin, shape (frames, joints, 3)."""
-        local = self.local_rotations(angles_deg)
-        frames, count = local.shape[:2]
-        world_rot = np.empty_like(local)
-        positions = np.zeros((frames, count, 3))
-        offsets = np.array([j.offset for j in self.joints], dtype=np.float64)
-        for j, parent in enumerate(self.parent_indices):
-            if parent < 0:
-                world_rot[:, j] = local[:, j]
-            else:
-                world_rot[:, j] = world_rot[:, parent] @ local[:, j]
-                positions[:, j] = positions[:, parent] + world_rot[:, parent] @ offsets[j]
+        _, positions = forward_kinematics(self.local_rotations(angles_deg), self.parent_indices, self.offsets)
         return positions
-
-
-def axis_rotation(axis: str, angles_deg: np.ndarray) -> np.ndarray:
-    """Rotation matrices about one principal axis, shape (n, 3, 3)."""
-    theta = np.radians(np.asarray(angles_deg, dtype=np.float64))
-    c, s = np.cos(theta), np.sin(theta)
-    one, zero = np.ones_like(theta), np.zeros_like(theta)
-    if axis == "X":
-        rows = [[one, zero, zero], [zero, c, -s], [zero, s, c]]
-    elif axis == "Y":
-        rows = [[c, zero, s], [zero, one, zero], [-s, zero, c]]
-    elif axis == "Z":
-        rows = [[c, -s, zero], [s, c, zero], [zero, zero, one]]
-    else:
-        raise SkeletonError(f"unknown rotation axis {axis!r}; expected X, Y or Z")
-    return np.moveaxis(np.array(rows), (0, 1), (-2, -1))
-
-
-def axis_rotations(axes: str, angles_deg: np.ndarray) -> np.ndarray:
-    """Rotation matrices of many channels at once: ``angles_deg`` (frames, len(axes)), one
-    principal axis per column; shape (frames, len(axes), 3, 3), equal to
-    :func:`axis_rotation` column by column."""
-    theta = np.radians(np.asarray(angles_deg, dtype=np.float64))
-    c, s = np.cos(theta), np.sin(theta)
-    matrices = np.zeros(theta.shape + (3, 3))
-    letters = np.array(list(axes))
-    bad = set(letters.tolist()) - {"X", "Y", "Z"}
-    if bad:
-        raise SkeletonError(f"unknown rotation axis {sorted(bad)[0]!r}; expected X, Y or Z")
-    for letter, (i, j) in (("X", (1, 2)), ("Y", (2, 0)), ("Z", (0, 1))):
-        cols = np.flatnonzero(letters == letter)
-        if not len(cols):
-            continue
-        fixed = 3 - i - j
-        matrices[:, cols, fixed, fixed] = 1.0
-        matrices[:, cols, i, i] = c[:, cols]
-        matrices[:, cols, j, j] = c[:, cols]
-        matrices[:, cols, i, j] = -s[:, cols]
-        matrices[:, cols, j, i] = s[:, cols]
-    return matrices
 
 
 def default_biped() -> Skeleton:
