@@ -30,7 +30,7 @@ def _common(parser: argparse.ArgumentParser) -> None:
 
 def _features(parser: argparse.ArgumentParser) -> None:
     from engine.features import FEATURE_KINDS
-    from engine.keyframes import KEYFRAME_RULES
+    from engine.features.keyframes import KEYFRAME_RULES
 
     parser.add_argument("--feature", choices=FEATURE_KINDS,
                         help="feature kind (default: the database's own, else from config: angles)")
@@ -101,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--frames", type=int, default=12, help="keyframes in the strip, evenly chosen (default 12)")
     render.add_argument("--fps", type=float, default=15.0, help="GIF frames per second (default 15)")
     render.add_argument("--names", action="store_true", help="write the joint names (off by default)")
-    from engine.keyframes import KEYFRAME_RULES
+    from engine.features.keyframes import KEYFRAME_RULES
 
     render.add_argument("--keyframes", choices=KEYFRAME_RULES, help="keyframe rule for a dense FILE (default fixed)")
     render.add_argument("--step", type=float, metavar="SECONDS", help="seconds between keyframes of a dense FILE")
@@ -211,20 +211,11 @@ def _stored_preset(args: argparse.Namespace) -> str | None:
     opening it later says what is wrong)."""
     from pathlib import Path
 
-    from engine.store import MotionStore
+    from engine.database import stored_preset
 
     if args.command == "init" or args.db == ":memory:" or not Path(args.db).is_file():
         return None
-    try:
-        store = MotionStore.open(args.db)
-    except MotionError:
-        return None
-    try:
-        return store.meta("preset")
-    except MotionError:
-        return None
-    finally:
-        store.close()
+    return stored_preset(args.db)
 
 
 def _shown_radius(db: MotionDatabase, asked: float | str, used: float) -> str:
@@ -271,10 +262,10 @@ def _adopt_database_feature(db: MotionDatabase, args: argparse.Namespace) -> Non
 
     from engine.features import FeatureSpec
 
-    layout = db.store.layout()
+    layout = db.layout
     if layout is None or getattr(args, "feature", None):
         return
-    stored = FeatureSpec.from_dict(layout["feature"])
+    stored = FeatureSpec.from_dict(layout.feature)
     if stored != db.settings.feature:
         db.settings = replace(db.settings, feature=stored)
 
@@ -389,13 +380,9 @@ def _render(args: argparse.Namespace) -> int:
 
         stick = StickMotion.from_motion(generate(args.synthetic, args.seed))
     elif args.id is not None:
-        from engine.store import MotionStore
+        from engine.database import read_stored
 
-        store = MotionStore.open(args.source)  # the stored vectors are enough: no index is built
-        try:
-            stick = StickMotion.from_stored(store.get(args.id))
-        finally:
-            store.close()
+        stick = StickMotion.from_stored(read_stored(args.source, args.id))  # the stored vectors: no index is built
     else:
         from engine.ingest import load_motion
 
@@ -448,7 +435,7 @@ def _remove(db: MotionDatabase, args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace, settings) -> int:
-    from engine.check import check_database
+    from engine.database import check_database
 
     if args.dry_run and not args.repair:
         raise _usage("--dry-run goes with --repair: biped check DB --repair --dry-run")

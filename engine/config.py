@@ -46,13 +46,13 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from engine.distances import DISTANCES
+from engine.codebook.distances import DISTANCES
 from engine.errors import ConfigError
 from engine.features import FeatureSpec
-from engine.keyframes import KeyframeSpec
+from engine.features.keyframes import KeyframeSpec
 from engine.limits import MAX_CONFIG_DEPTH, MAX_K, MAX_RADIUS, bounded, nesting_depth
 from engine.presets import PRESETS, layered, preset_document
-from engine.quantize import QuantizerParams
+from engine.codebook.quantize import QuantizerParams
 
 AUTO = "auto"
 """The radius that is calibrated to the database (:meth:`MotionDatabase.calibrated_radius`)."""

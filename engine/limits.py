@@ -1,10 +1,11 @@
 """Every bound on a number a user or a file controls, and the one helper that checks them.
 
 A value beyond its bound is refused up front, before any memory or time is spent on it, with
-the error of its origin (:class:`~engine.errors.ConfigError` for settings and back-end
-options, :class:`~engine.errors.FormatError` for files) naming the key, the value and the
+the error of its origin (:class:`~engine.errors.ConfigError` for settings,
+:class:`~engine.errors.FormatError` for files) naming the key, the value and the
 valid range. Each limit below states why it is where it is; docs/configuration.md and
-docs/robustness.md list them. This module imports nothing from the project but its errors,
+docs/robustness.md list them. The bounds on back-end options are the index layer's own
+(:mod:`indexes.options`). This module imports nothing from the project but its errors,
 so any module can use it.
 """
 
@@ -74,33 +75,6 @@ MAX_RADIUS = 1e12
 #: (``[features.keyframes]``, a list in it); the TOML reader recurses once a level.
 MAX_CONFIG_DEPTH = 16
 
-# -- back-end options ---------------------------------------------------------------------------
-#: Probe codewords kept per motion summary (every back-end but faiss): a codebook holds tens;
-#: each summary stores this many rows per motion.
-PROBES = (1, 256)
-#: Motions per fastscan group: a box over more than a few thousand bounds nothing.
-GROUP_SIZE = (1, 65_536)
-#: PCA axes of a codeword tree (kdtree, rtree): trees stop pruning well before 32 axes, and
-#: libspatialindex's cost grows as 2^dims per node.
-TREE_DIMS = (1, 32)
-#: Query codewords whose balls are intersected (kdtree, rtree, faiss): each one is a full
-#: range search.
-QUERY_PROBES = (1, 256)
-#: kdtree ``pending``: the share of new codewords that triggers a rebuild, above 0 (1 = once
-#: doubled) and at most 100: a scanned tail 100 times the tree is no tree at all.
-PENDING = (0.0, 100.0)
-#: rtree ``leaf_capacity``: libspatialindex needs at least 2 entries a node, and allocates
-#: every node at full capacity (huge values crash it).
-LEAF_CAPACITY = (2, 65_536)
-#: faiss threads: FAISS (OpenMP) threads per search; more than 1024 is no machine.
-THREADS = (1, 1024)
-#: faiss-hnsw ``M``: graph links per node (FAISS suggests 4 to 64); each node stores 2 M ids
-#: on its first level, so the graph is M x 8 bytes a codeword.
-HNSW_M = (2, 512)
-#: faiss-hnsw ``ef_search`` / ``ef_construction``: candidates kept while searching / building;
-#: each query or insertion visits about this many nodes.
-HNSW_EF = (1, 65_536)
-
 
 def bounded(name: str, value, *, low: float | None = None, high: float | None = None, integer: bool = False,
             error: type[Exception] = ConfigError, low_open: bool = False, unit: str = "",
@@ -108,7 +82,7 @@ def bounded(name: str, value, *, low: float | None = None, high: float | None = 
     """``value`` as an int (``integer``) or a float when it is a finite number within
     ``[low, high]`` (``(low, high]`` with ``low_open``; None: no bound on that side);
     otherwise ``error`` with a message naming ``name``, the value and the valid range
-    (``"rtree option leaf_capacity must be an integer from 2 to 65536, got 1"``).
+    (``"size must be a positive integer (at most 4096), got 0"``).
 
     A bool is never a number, and a float is not an integer (``8.0`` is refused). ``unit``
     names what the number counts (``"seconds"``); ``what``, if given, prefixes the message
@@ -152,20 +126,6 @@ def _valid_range(low, high, integer: bool, low_open: bool, unit: str) -> str:
     else:
         phrase = f"a{'n' if integer else ''} {kind}{of} {'>' if low_open else '>='} {fmt(low)}"
     return phrase + (f" (at most {fmt(high)})" if high is not None else "")
-
-
-#: Every integer back-end option and its range (``kdtree``'s ``pending`` is a number: :data:`PENDING`).
-BACKEND_OPTIONS = {"probes": PROBES, "group_size": GROUP_SIZE, "dims": TREE_DIMS, "query_probes": QUERY_PROBES,
-                   "leaf_capacity": LEAF_CAPACITY, "threads": THREADS, "M": HNSW_M, "ef_search": HNSW_EF,
-                   "ef_construction": HNSW_EF}
-
-
-def check_options(backend: str, **options) -> dict[str, int]:
-    """Integer back-end options checked against :data:`BACKEND_OPTIONS`, as ints;
-    ConfigError naming the back-end, the option, the value and its range for the first bad one."""
-    return {option: bounded(f"{backend} option {option}", value, low=BACKEND_OPTIONS[option][0],
-                            high=BACKEND_OPTIONS[option][1], integer=True)
-            for option, value in options.items()}
 
 
 def nesting_depth(value) -> int:

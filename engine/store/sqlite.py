@@ -1,4 +1,4 @@
-"""The motion database: one SQLite file, after the paper's E-R model.
+"""The motion store on one SQLite file (:class:`SQLiteStore`), after the paper's E-R model.
 
 Tables (docs/architecture.md draws them):
 
@@ -11,10 +11,8 @@ Tables (docs/architecture.md draws them):
   quantizer parameters the codebook was made with;
 * ``skeleton`` — skeleton definitions (JSON), shared by the motions that use them;
 * ``meta`` — the database's id, its write generation (bumped by every write transaction, so an index file
-  can tell it is stale), the layout every motion must share, and ``codebook_digest``: a digest of
-  every stored codebook (:func:`motion_digest`, summed mod 2**256 over the motions), updated in
-  the transaction of every add and remove, so an index file saved for a *copy* of the database
-  (same id, generation and count, other content) is told apart.
+  can tell it is stale), the layout every motion must share, and ``codebook_digest``
+  (:mod:`engine.store.digest`), updated in the transaction of every add and remove.
 
 Text: a source path that is not valid UTF-8 (a file name of other bytes, which Python holds
 with ``surrogateescape``) is stored losslessly as a BLOB of its bytes in ``file_animation`` and
@@ -22,21 +20,20 @@ read back as the same ``str``; names and labels are stored as shown (:func:`show
 ``caf\\xe9``). A database that cannot be written (the file, or the folder its write-ahead log
 needs) is opened read-only; writes to it raise :class:`DatabaseReadOnlyError`.
 
-Arrays are BLOBs with their dtype and shape in a small header, never pickles. Every write is
-one ``BEGIN IMMEDIATE`` transaction: an error halfway leaves the file as it was. SQL is kept
-behind this class so a server database could replace it.
+Arrays are BLOBs (:mod:`engine.store.arrays`), never pickles. Every write is one ``BEGIN
+IMMEDIATE`` transaction: an error halfway leaves the file as it was. Files kept beside the
+database (index files, backups) are named ``DB.<suffix>`` (:meth:`SQLiteStore.sidecar_path`).
+Everything SQLite-specific (SQL, PRAGMAs, URIs, file paths) stays in this module.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
+import re
 import sqlite3
-import struct
 import uuid
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -44,14 +41,16 @@ import numpy as np
 
 from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseError, DatabaseNotFoundError,
                            DatabaseReadOnlyError, NotADatabaseError, SchemaVersionError, UnknownMotionError)
-from engine.skeleton import Skeleton
+from engine.body.skeleton import Skeleton
+from engine.store.arrays import pack_array, unpack_array
+from engine.store.digest import DIGEST_KEY, DIGEST_MODULUS, digest_text, digest_value, motion_digest
+from engine.store.protocol import (Layout, MotionRecord, MotionRow, RawCodebook, RawMotion, SnapshotReadError,
+                                   StoredMotion)
+from engine.store.text import shown_text
 
 SCHEMA_VERSION = 1
 APPLICATION_ID = 0x42495044  # "BIPD": marks the file as a motion database
 BUSY_TIMEOUT_MS = 5000
-DIGEST_KEY = "codebook_digest"
-"""The ``meta`` key of the running digest of the stored codebooks (64 hex digits)."""
-_DIGEST_MODULUS = 1 << 256
 
 _SCHEMA = """
 CREATE TABLE skeleton (
@@ -94,63 +93,6 @@ CREATE TABLE meta (
 """
 
 
-# -- arrays as BLOBs ---------------------------------------------------------------------------
-_ARRAY_MAGIC = b"NPA1"
-
-
-def pack_array(array: np.ndarray) -> bytes:
-    """An array as bytes: magic, dtype string, shape, then the raw little-endian data."""
-    array = np.ascontiguousarray(array)
-    if array.dtype.byteorder == ">":
-        array = array.astype(array.dtype.newbyteorder("<"))
-    dtype = array.dtype.str.encode()
-    header = _ARRAY_MAGIC + struct.pack("<B", len(dtype)) + dtype + struct.pack("<B", array.ndim)
-    header += struct.pack(f"<{array.ndim}q", *array.shape)
-    return header + array.tobytes()
-
-
-def unpack_array(blob: bytes) -> np.ndarray:
-    """Inverse of :func:`pack_array`; a malformed blob raises :class:`NotADatabaseError`."""
-    try:
-        if not blob.startswith(_ARRAY_MAGIC):
-            raise ValueError("bad magic")
-        at = len(_ARRAY_MAGIC)
-        (dtype_len,) = struct.unpack_from("<B", blob, at)
-        at += 1
-        dtype = np.dtype(blob[at: at + dtype_len].decode())
-        if dtype.hasobject:
-            raise ValueError("object arrays are not allowed")
-        at += dtype_len
-        (ndim,) = struct.unpack_from("<B", blob, at)
-        at += 1
-        shape = struct.unpack_from(f"<{ndim}q", blob, at)
-        at += 8 * ndim
-        count = int(np.prod(shape, dtype=np.int64))
-        if count * dtype.itemsize != len(blob) - at:
-            raise ValueError("size does not match the shape")
-        array = np.frombuffer(blob, dtype=dtype, offset=at, count=count).reshape(shape)
-    except (ValueError, TypeError, struct.error) as exc:
-        raise NotADatabaseError(f"the database holds a malformed array ({exc})") from None
-    array.setflags(write=False)
-    return array
-
-
-# -- text -------------------------------------------------------------------------------------
-def shown_text(text: str) -> str:
-    """``text`` as it can be printed, stored as TEXT and drawn: bytes that were not UTF-8 (held
-    by Python as surrogate escapes, e.g. a file name from ``os.listdir``) become ``\\xNN``
-    escapes, so ``caf\\udce9.bvh`` is shown as ``caf\\xe9.bvh``. Valid text is unchanged."""
-    text = str(text)
-    try:
-        text.encode("utf-8")
-        return text
-    except UnicodeEncodeError:
-        pass
-    try:
-        return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
-    except UnicodeEncodeError:  # a lone surrogate that is no escaped byte
-        return text.encode("utf-8", "backslashreplace").decode("utf-8")
-
 
 def _path_value(text: str) -> str | bytes:
     """A source path as stored: TEXT when it is valid UTF-8, else a BLOB of its bytes."""
@@ -171,41 +113,12 @@ def _path_text(value: object) -> str:
     return str(value)
 
 
-# -- the codebook digest -------------------------------------------------------------------------
-def motion_digest(motion_id: int, blobs: list[bytes]) -> int:
-    """One motion's share of the ``codebook_digest``: SHA-256 over its id and its codeword
-    BLOBs in order (as an integer); a motion without codewords adds nothing."""
-    if not blobs:
-        return 0
-    digest = hashlib.sha256(struct.pack("<q", int(motion_id)))
-    for blob in blobs:
-        data = blob if isinstance(blob, bytes) else repr(blob).encode()
-        digest.update(struct.pack("<q", len(data)))
-        digest.update(data)
-    return int.from_bytes(digest.digest(), "big")
-
-
-def _digest_text(value: int) -> str:
-    return f"{value % _DIGEST_MODULUS:064x}"
-
-
-def _digest_value(text: object) -> int | None:
-    if isinstance(text, str) and len(text) == 64:
-        try:
-            return int(text, 16)
-        except ValueError:
-            return None
-    return None
-
-
 def reader_uri(path: str | os.PathLike) -> str:
     """The SQLite URI of a read-only connection to the database file at ``path`` (what
     ``biped check`` reads through): ``mode=ro``, and ``immutable=1`` when the folder cannot
     take the ``-shm`` file WAL reading needs and no write-ahead log is left to read."""
-    from urllib.parse import quote
-
     file = Path(path).absolute()
-    base = "file:" + quote(os.fsencode(file), safe="/")
+    base = _file_uri(file)
     wal, shm = Path(f"{file}-wal"), Path(f"{file}-shm")
     if not os.access(file.parent, os.W_OK | os.X_OK) and not shm.exists() \
             and (not wal.exists() or wal.stat().st_size == 0):
@@ -222,48 +135,31 @@ def _read_only_failure(exc: sqlite3.Error) -> bool:
     return isinstance(exc, sqlite3.OperationalError) and ("readonly" in text or "unable to open" in text)
 
 
-# -- records -----------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class MotionRecord:
-    """Everything stored for one motion (what :meth:`MotionStore.add` takes)."""
+def _file_uri(path: str | os.PathLike) -> str:
+    """The URI of the file at ``path``, percent-encoded (any bytes, '?' and '#' included)."""
+    from urllib.parse import quote
 
-    name: str
-    label: str
-    file: str
-    skeleton: Skeleton
-    feature: dict
-    times_s: np.ndarray
-    state_vectors: np.ndarray
-    content_hash: str
-    codewords: np.ndarray
-    index_sequence: np.ndarray
-    distortion: float
-    quantizer: dict
+    return "file:" + quote(os.fsencode(Path(path).absolute()), safe="/")
 
 
-@dataclass(frozen=True)
-class MotionRow:
-    """The summary line of a stored motion (what listings show)."""
-
-    id: int
-    name: str
-    label: str
-    file: str
-    n_keyframes: int
-    n_codewords: int
-    added_at: str
+def _glob_escape(name: str) -> str:
+    return re.sub(r"([*?\[])", r"[\1]", name)
 
 
-@dataclass(frozen=True)
-class StoredMotion:
-    """A stored motion with its state vectors and codebook."""
+def sidecar_files(path: str | os.PathLike, pattern: str) -> dict[str, Path]:
+    """The files ``PATH.<suffix>`` beside the database at ``path`` whose suffix matches the glob
+    ``pattern``, sorted: suffix -> file (none for ``":memory:"``)."""
+    if str(path) == ":memory:":
+        return {}
+    path = Path(path)
+    prefix = path.name + "."
+    return {file.name[len(prefix):]: file
+            for file in sorted(path.parent.glob(f"{_glob_escape(path.name)}.{pattern}"))}
 
-    id: int
-    record: MotionRecord
 
-
-class MotionStore:
-    """Narrow interface over the SQLite file; every method is one statement or transaction."""
+class SQLiteStore:
+    """The motion store on one SQLite file (:class:`~engine.store.protocol.MotionStore`); every
+    method is one statement or transaction."""
 
     def __init__(self, connection: sqlite3.Connection, path: str) -> None:
         self._db = connection
@@ -277,7 +173,7 @@ class MotionStore:
 
     # -- opening ----------------------------------------------------------------------------
     @classmethod
-    def open(cls, path: str | Path, *, create: bool = False) -> MotionStore:
+    def open(cls, path: str | Path, *, create: bool = False) -> SQLiteStore:
         """Open the database at ``path`` (``":memory:"`` for a private in-memory one).
 
         A missing file is created only when ``create`` is true; a file that is not a motion
@@ -293,10 +189,7 @@ class MotionStore:
                 raise DatabaseNotFoundError(f"database {path} does not exist (create it with: biped init {path})")
         if memory:
             return cls._connect(path, "file::memory:", create=create, memory=True)
-        # the URI takes the path percent-encoded (any bytes, '?' and '#' included)
-        from urllib.parse import quote
-
-        base = "file:" + quote(os.fsencode(Path(path).absolute()), safe="/")
+        base = _file_uri(path)
         try:
             store = cls._connect(path, f"{base}?mode={'rwc' if create else 'rw'}", create=create, memory=False)
         except _NeedsReadOnly:
@@ -323,7 +216,7 @@ class MotionStore:
         return store
 
     @classmethod
-    def _connect(cls, path: str, uri: str, *, create: bool, memory: bool) -> MotionStore:
+    def _connect(cls, path: str, uri: str, *, create: bool, memory: bool) -> SQLiteStore:
         try:
             connection = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=BUSY_TIMEOUT_MS / 1000,
                                          check_same_thread=False)
@@ -375,7 +268,7 @@ class MotionStore:
                 if statement.strip():
                     db.execute(statement)
             db.execute("INSERT INTO meta(key, value) VALUES ('database_id', ?), ('generation', '0'), (?, ?)",
-                       (uuid.uuid4().hex, DIGEST_KEY, _digest_text(0)))
+                       (uuid.uuid4().hex, DIGEST_KEY, digest_text(0)))
             db.execute(f"PRAGMA application_id = {APPLICATION_ID}")
             db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
@@ -496,32 +389,27 @@ class MotionStore:
             blobs.append(blob)
         if current is not None:
             total += motion_digest(current, blobs)
-        return total % _DIGEST_MODULUS
+        return total % DIGEST_MODULUS
 
     def _digest_in(self, db: sqlite3.Connection) -> int:
         """The recorded digest (inside a transaction); computed from the codebooks when the
         database has none yet (made before the digest existed) or it is not valid."""
         row = db.execute("SELECT value FROM meta WHERE key = ?", (DIGEST_KEY,)).fetchone()
-        value = None if row is None else _digest_value(row[0])
+        value = None if row is None else digest_value(row[0])
         return self._computed_digest(db) if value is None else value
 
     @staticmethod
     def _store_digest(db: sqlite3.Connection, digest: int) -> str:
-        text = _digest_text(digest)
+        text = digest_text(digest)
         db.execute("INSERT INTO meta(key, value) VALUES (?, ?) ON CONFLICT(key) DO UPDATE SET value = excluded.value",
                    (DIGEST_KEY, text))
         return text
-
-    def recompute_digest(self, db: sqlite3.Connection) -> str:
-        """Set the digest from the codebooks as stored now, inside the caller's transaction
-        (for writers outside this class, such as ``biped check --repair``); returns it."""
-        return self._store_digest(db, self._computed_digest(db))
 
     def state(self) -> tuple[int, str]:
         """``(generation, codebook digest)`` of one committed state. A database without a
         digest gets it computed from its codebooks (and recorded, when it can be written)."""
         rows = dict(self._fetch("SELECT key, value FROM meta WHERE key IN ('generation', ?)", (DIGEST_KEY,)))
-        if _digest_value(rows.get(DIGEST_KEY)) is not None:
+        if digest_value(rows.get(DIGEST_KEY)) is not None:
             return self._generation_of(rows.get("generation")), rows[DIGEST_KEY]
         if not self.read_only:
             try:
@@ -540,7 +428,7 @@ class MotionStore:
                 self._rollback()
         except sqlite3.Error as exc:
             raise self._translate(exc) from None
-        return self._generation_of(generation[0] if generation else None), _digest_text(digest)
+        return self._generation_of(generation[0] if generation else None), digest_text(digest)
 
     def _generation_of(self, value: object) -> int:
         value = value or 0
@@ -551,12 +439,12 @@ class MotionStore:
                                     f" (repair it with: biped check {self.path} --repair)") from None
 
     # -- writes -------------------------------------------------------------------------
-    def add(self, record: MotionRecord, *, layout: dict | None = None) -> int:
+    def add(self, record: MotionRecord, *, layout: Layout | None = None) -> int:
         """Store one motion with its codebook in one transaction; returns its id.
         ``layout`` (skeleton layout hash, DOF and feature) is recorded on the first add."""
         return self.add_many([record], layout=layout)[0]
 
-    def add_many(self, records: list[MotionRecord], *, layout: dict | None = None) -> list[int]:
+    def add_many(self, records: list[MotionRecord], *, layout: Layout | None = None) -> list[int]:
         """Store several motions in one transaction: all or none."""
         with self.transaction() as db:
             digest = self._digest_in(db)
@@ -568,9 +456,9 @@ class MotionStore:
             self._bump(db, digest)
             return ids
 
-    def _insert(self, db: sqlite3.Connection, record: MotionRecord, layout: dict | None) -> tuple[int, list[bytes]]:
+    def _insert(self, db: sqlite3.Connection, record: MotionRecord, layout: Layout | None) -> tuple[int, list[bytes]]:
         if layout is not None and self._layout(db) is None:
-            db.execute("INSERT INTO meta(key, value) VALUES ('layout', ?)", (json.dumps(layout, sort_keys=True),))
+            db.execute("INSERT INTO meta(key, value) VALUES ('layout', ?)", (layout.to_json(),))
         definition = json.dumps(record.skeleton.to_dict(), sort_keys=True)
         db.execute("INSERT OR IGNORE INTO skeleton(name, layout_hash, definition) VALUES (?, ?, ?)",
                    (record.skeleton.name, record.skeleton.layout_hash, definition))
@@ -610,20 +498,17 @@ class MotionStore:
 
     # -- reads --------------------------------------------------------------------------
     @staticmethod
-    def _layout(db: sqlite3.Connection) -> dict | None:
+    def _layout(db: sqlite3.Connection) -> Layout | None:
         row = db.execute("SELECT value FROM meta WHERE key = 'layout'").fetchone()
         if row is None:
             return None
         try:
-            layout = json.loads(row[0])
-        except (TypeError, ValueError):
-            layout = None
-        if not isinstance(layout, dict) or not isinstance(layout.get("dimension"), int):
+            return Layout.from_json(row[0])
+        except ValueError:
             raise NotADatabaseError(f"the database's meta layout is not valid: {str(row[0])[:60]!r}"
-                                    " (repair it with: biped check DB --repair)")
-        return layout
+                                    " (repair it with: biped check DB --repair)") from None
 
-    def layout(self) -> dict | None:
+    def layout(self) -> Layout | None:
         """The skeleton layout and feature all motions share (None while empty)."""
         try:
             return self._layout(self._db)
@@ -690,7 +575,56 @@ class MotionStore:
         if current is not None:
             yield current, np.stack(vectors)
 
-    # -- repair (used by engine/check.py) --
+    # -- files beside the database --------------------------------------------------------
+    def sidecar_path(self, suffix: str) -> Path | None:
+        """``DB.<suffix>`` beside the database file (None for ``":memory:"``)."""
+        if self.path == ":memory:":
+            return None
+        return Path(f"{self.path}.{suffix}")
+
+    def sidecar_files(self, pattern: str) -> dict[str, Path]:
+        return sidecar_files(self.path, pattern)
+
+    # -- snapshots (what engine/database/check.py reads) -----------------------------------
+    @contextmanager
+    def snapshot(self) -> Iterator[SQLiteSnapshot]:
+        """One read transaction on a separate read-only connection (:func:`reader_uri`): a
+        consistent snapshot that never blocks writers (WAL) and cannot change the file. A
+        private in-memory database is read on its own connection."""
+        memory = self.path == ":memory:"
+        try:
+            db = self._db if memory else sqlite3.connect(reader_uri(self.path), uri=True, isolation_level=None,
+                                                         timeout=BUSY_TIMEOUT_MS / 1000)
+        except sqlite3.Error as exc:
+            raise DatabaseError(f"cannot read database {self.path}: {exc}") from None
+        try:
+            try:
+                db.execute("BEGIN")
+            except sqlite3.Error as exc:
+                raise DatabaseError(f"cannot read database {self.path}: {exc}") from None
+            try:
+                yield SQLiteSnapshot(db)
+            except sqlite3.Error as exc:
+                raise DatabaseError(f"cannot read database {self.path}: {exc}") from None
+            if db.in_transaction:
+                try:
+                    db.execute("COMMIT")
+                except sqlite3.Error:
+                    pass  # only the end of the read transaction failed: what was read stands
+        finally:
+            if memory:
+                self._rollback()
+            else:
+                db.close()
+
+    @contextmanager
+    def repair(self) -> Iterator[SQLiteSnapshot]:
+        """The repair's write transaction (:meth:`transaction`), yielding a snapshot of the state
+        it acts on, read under the write lock."""
+        with self.transaction() as db:
+            yield SQLiteSnapshot(db)
+
+    # -- repair (used by engine/database/check.py) --
     # Each write below must be called inside ``with store.transaction():`` (the one repair
     # transaction); none commits on its own, so an error anywhere rolls the whole repair back.
     def repair_backup(self, target: str | Path) -> None:
@@ -723,11 +657,6 @@ class MotionStore:
         """Store the layout hash a skeleton row's definition gives (it is derived from it)."""
         self._db.execute("UPDATE skeleton SET layout_hash = ? WHERE skeleton_id = ?", (layout_hash, int(skeleton_id)))
 
-    def repair_state_vectors(self, motion_id: int) -> np.ndarray:
-        (blob,) = self._db.execute("SELECT state_vectors FROM animation WHERE number_animation = ?",
-                                   (int(motion_id),)).fetchone()
-        return unpack_array(blob)
-
     def repair_replace_codebook(self, motion_id: int, *, quantizer: dict, codewords: np.ndarray,
                                 index_sequence: np.ndarray, distortion: float) -> None:
         """Replace a motion's codebook row and codewords, written as :meth:`_insert` writes them."""
@@ -757,3 +686,50 @@ class MotionStore:
     def repair_bump_generation(self) -> None:
         """The repair is a write like any other: saved indexes become stale."""
         self._bump(self._db)
+
+
+class SQLiteSnapshot:
+    """The :class:`~engine.store.protocol.Snapshot` of one SQLite read (or repair) transaction:
+    the stored values as they are; a damaged page raises :class:`SnapshotReadError`."""
+
+    def __init__(self, connection: sqlite3.Connection) -> None:
+        self._db = connection
+
+    def _rows(self, sql: str, params: tuple = ()) -> list[tuple]:
+        try:
+            return self._db.execute(sql, params).fetchall()
+        except sqlite3.DatabaseError as exc:
+            raise SnapshotReadError(str(exc)) from None
+
+    def integrity(self, limit: int = 20) -> list[str]:
+        rows = [str(row[0]) for row in self._rows(f"PRAGMA integrity_check({int(limit)})")]
+        return [line for row in rows for line in row.splitlines() if not line.startswith("***")]
+
+    def meta(self) -> dict[str, object]:
+        return {str(key): value for key, value in self._rows("SELECT key, value FROM meta")}
+
+    def motions(self) -> list[RawMotion]:
+        rows = self._rows(
+            "SELECT a.number_animation, a.name, a.feature, a.n_keyframes, a.keyframe_times, a.state_vectors,"
+            " s.definition, s.layout_hash, s.skeleton_id FROM animation a LEFT JOIN skeleton s USING (skeleton_id)"
+            " ORDER BY a.number_animation")
+        return [RawMotion(*row) for row in rows]
+
+    def codebook(self, motion_id: int) -> RawCodebook | None:
+        rows = self._rows("SELECT quantizer, n_codewords, distortion, index_sequence FROM codebook"
+                          " WHERE number_animation = ?", (int(motion_id),))
+        return RawCodebook(*rows[0]) if rows else None
+
+    def codeword_blobs(self, motion_id: int) -> list[tuple[object, object]]:
+        return self._rows("SELECT number_representation, codeword FROM representation WHERE number_animation = ?"
+                          " ORDER BY number_representation", (int(motion_id),))
+
+    def orphan_codebooks(self) -> list[int]:
+        return [int(m) for (m,) in self._rows("SELECT number_animation FROM codebook WHERE number_animation NOT IN"
+                                              " (SELECT number_animation FROM animation) ORDER BY 1")]
+
+    def orphan_codewords(self) -> list[tuple[int, int]]:
+        return [(int(m), int(n)) for m, n in self._rows(
+            "SELECT number_animation, count(*) FROM representation WHERE"
+            " number_animation NOT IN (SELECT number_animation FROM animation)"
+            " GROUP BY number_animation ORDER BY 1")]

@@ -14,7 +14,7 @@
   codeword is a nearest one (what every quantizer guarantees when it stores a codebook);
 * **meta** — database id, generation counter, and the layout (skeleton, feature, dimension)
   every motion must share;
-* **index files** beside the database (``DB.<backend>.index``) — readable (magic, version,
+* **index files** kept beside the database (``DB.<backend>.index``) — readable (magic, version,
   SHA-256), current (same database id and generation), and equal *by content* to the
   database: the same motions with exactly the same codewords. The content comparison is
   what catches edits made by outside SQL, which do not bump the generation and so leave a
@@ -34,6 +34,11 @@ deleted; a missing layout or generation is restored. Then every index file that 
 current and equal to the database is rebuilt, leftover temporary files are removed, and the
 check runs again: :attr:`CheckReport.remaining` is what is still wrong (SQLite-level
 corruption is never "repaired" here: restore a backup or use ``sqlite3 DB .recover``).
+
+Every read goes through the store: one consistent :class:`~engine.store.protocol.Snapshot`
+(``store.snapshot()``, or ``store.repair()`` under the repair's write lock) with typed
+accessors, and every write through the store's ``repair_*`` methods. What an index file
+holds is read by :func:`engine.database.index_cache.read_saved`.
 """
 
 from __future__ import annotations
@@ -41,7 +46,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import sqlite3
 import time
 import uuid
 from collections import Counter
@@ -50,13 +54,17 @@ from pathlib import Path
 
 import numpy as np
 
+from engine.body.skeleton import Skeleton
+from engine.codebook.quantize import QuantizerParams, quantize
 from engine.config import Settings
-from engine.database import MAX_ABS_STATE
-from engine.errors import ConfigError, DatabaseError, IndexFileError, MotionError, NotADatabaseError
+from engine.database.encoding import MAX_ABS_STATE
+from engine.database.index_cache import (index_file, index_files, leftover_files, read_saved, saved_indexes,
+                                         saved_leftovers)
+from engine.errors import ConfigError, IndexFileError, MotionError, NotADatabaseError
 from engine.features import FeatureSpec
-from engine.quantize import QuantizerParams, quantize
-from engine.skeleton import Skeleton
-from engine.store import BUSY_TIMEOUT_MS, MotionStore, pack_array, reader_uri, unpack_array
+from engine.store import MotionStore, Snapshot, SnapshotReadError, open_store, pack_array, unpack_array
+
+__all__ = ["CheckReport", "Finding", "check_database", "index_files", "leftover_files"]
 
 PROBLEM = "problem"
 NOTE = "note"
@@ -193,13 +201,12 @@ def _codewords(blobs: list[tuple[int, bytes]], dim: int) -> np.ndarray:
     return np.stack([_array(b, f"codeword {n}", "<f4", (dim,)) for n, b in blobs])  # says which and why
 
 
-def _scan(db: sqlite3.Connection) -> _Scan:
-    """Every check of the module docstring on the connection's current snapshot."""
+def _scan(db: Snapshot) -> _Scan:
+    """Every check of the module docstring on one snapshot of the store."""
     scan = _Scan()
     try:
-        rows = [str(row[0]) for row in db.execute("PRAGMA integrity_check(20)")]
-        scan.integrity = [line for row in rows for line in row.splitlines() if not line.startswith("***")]
-    except sqlite3.DatabaseError as exc:
+        scan.integrity = db.integrity(20)
+    except SnapshotReadError as exc:
         scan.integrity = [str(exc)]
     if not scan.integrity_ok:
         shown = 5
@@ -211,13 +218,13 @@ def _scan(db: sqlite3.Connection) -> _Scan:
         _scan_meta(db, scan)
         _scan_motions(db, scan)
         _scan_orphans(db, scan)
-    except sqlite3.DatabaseError as exc:
+    except SnapshotReadError as exc:
         scan.problem("integrity", f"the database cannot be read to the end: {exc}")
     return scan
 
 
-def _scan_meta(db: sqlite3.Connection, scan: _Scan) -> None:
-    meta = {str(key): value for key, value in db.execute("SELECT key, value FROM meta")}
+def _scan_meta(db: Snapshot, scan: _Scan) -> None:
+    meta = db.meta()
     database_id = meta.get("database_id")
     if isinstance(database_id, str) and re.fullmatch(r"[0-9a-f]{32}", database_id):
         scan.database_id = database_id
@@ -244,17 +251,17 @@ def _scan_meta(db: sqlite3.Connection, scan: _Scan) -> None:
             scan.layout_error = f"meta layout is not valid ({exc})"
 
 
-def _scan_motions(db: sqlite3.Connection, scan: _Scan) -> None:
-    rows = db.execute(
-        "SELECT a.number_animation, a.name, a.feature, a.n_keyframes, a.keyframe_times, a.state_vectors,"
-        " s.definition, s.layout_hash, s.skeleton_id FROM animation a LEFT JOIN skeleton s USING (skeleton_id)"
-        " ORDER BY a.number_animation").fetchall()
+def _scan_motions(db: Snapshot, scan: _Scan) -> None:
+    rows = db.motions()
     scan.motions = len(rows)
     meta_hash = scan.layout.get("layout_hash") if scan.layout else None
     parsed = []
     skeletons: dict[object, Skeleton | _Broken] = {}  # motions share a few definitions: parse each once
     features: dict[object, dict | _Broken] = {}
-    for motion_id, name, feature, n_keyframes, times, vectors, definition, layout_hash, skeleton_id in rows:
+    for row in rows:
+        motion_id, name, feature, n_keyframes = row.id, row.name, row.feature, row.n_keyframes
+        times, vectors = row.keyframe_times, row.state_vectors
+        definition, layout_hash, skeleton_id = row.skeleton_definition, row.skeleton_layout_hash, row.skeleton_id
         what = f"motion {motion_id} ({name!r})"
         try:
             if definition is None:
@@ -393,16 +400,14 @@ def _decide_layout(scan: _Scan, parsed: list) -> tuple[str, str] | None:
     return chosen
 
 
-def _scan_codebook(db: sqlite3.Connection, scan: _Scan, motion_id: int, what: str, state: np.ndarray) -> None:
-    row = db.execute("SELECT quantizer, n_codewords, distortion, index_sequence FROM codebook"
-                     " WHERE number_animation = ?", (motion_id,)).fetchone()
-    blobs = db.execute("SELECT number_representation, codeword FROM representation WHERE number_animation = ?"
-                       " ORDER BY number_representation", (motion_id,)).fetchall()
+def _scan_codebook(db: Snapshot, scan: _Scan, motion_id: int, what: str, state: np.ndarray) -> None:
+    row = db.codebook(motion_id)
+    blobs = db.codeword_blobs(motion_id)
     params = None
     try:
         if row is None:
             raise _Broken("its codebook row is missing")
-        quantizer, n_codewords, distortion, sequence = row
+        quantizer, n_codewords, distortion, sequence = row.quantizer, row.n_codewords, row.distortion, row.index_sequence
         try:
             params = QuantizerParams.from_dict(json.loads(quantizer))
         except (ValueError, TypeError, AttributeError, MotionError) as exc:
@@ -451,49 +456,17 @@ def _check_quantization(state: np.ndarray, codewords: np.ndarray, assignment: np
         raise _Broken(f"its stored distortion {distortion:.6g} is not the {measured:.6g} its codewords give")
 
 
-def _scan_orphans(db: sqlite3.Connection, scan: _Scan) -> None:
-    for (motion_id,) in db.execute("SELECT number_animation FROM codebook WHERE number_animation NOT IN"
-                                   " (SELECT number_animation FROM animation) ORDER BY 1"):
+def _scan_orphans(db: Snapshot, scan: _Scan) -> None:
+    for motion_id in db.orphan_codebooks():
         scan.orphan_codebooks.append(int(motion_id))
         scan.problem("orphan", f"a codebook row belongs to motion {motion_id}, which does not exist", motion_id)
-    for motion_id, count in db.execute("SELECT number_animation, count(*) FROM representation WHERE"
-                                       " number_animation NOT IN (SELECT number_animation FROM animation)"
-                                       " GROUP BY number_animation ORDER BY 1"):
+    for motion_id, count in db.orphan_codewords():
         scan.orphan_codewords.append(int(motion_id))
         scan.problem("orphan", f"{count} codeword row(s) belong to motion {motion_id}, which does not exist",
                      motion_id)
 
 
 # -- index files ------------------------------------------------------------------------------
-def index_files(path: str | os.PathLike) -> dict[str, Path]:
-    """The saved index files of the database at ``path``: back-end name -> file."""
-    path = Path(path)
-    prefix, suffix = path.name + ".", ".index"
-    found = {}
-    for file in sorted(path.parent.glob(f"{_glob_escape(path.name)}.*.index")):
-        backend = file.name[len(prefix): -len(suffix)]
-        if _BACKEND_NAME.fullmatch(backend) and file.is_file():
-            found[backend] = file
-    return found
-
-
-#: What a back-end name looks like (no dot): ``DB.backup-...`` files and their own indexes are not ours.
-_BACKEND_NAME = re.compile(r"[A-Za-z0-9_-]+")
-_LEFTOVER_NAME = re.compile(r"[A-Za-z0-9_-]+\.index(\.[^.]+)?\.tmp")  # what an index save's temporary file is named
-
-
-def _glob_escape(name: str) -> str:
-    return re.sub(r"([*?\[])", r"[\1]", name)
-
-
-def leftover_files(path: str | os.PathLike) -> list[Path]:
-    """Temporary files an interrupted index save left beside the database."""
-    path = Path(path)
-    prefix = path.name + "."
-    return sorted(f for f in path.parent.glob(f"{_glob_escape(path.name)}.*.index*.tmp")
-                  if _LEFTOVER_NAME.fullmatch(f.name[len(prefix):]) and f.is_file())
-
-
 @dataclass(frozen=True)
 class _IndexState:
     backend: str
@@ -504,8 +477,6 @@ class _IndexState:
 
 
 def _check_index(backend: str, file: Path, scan: _Scan) -> _IndexState:
-    from indexes.base import read_index_file
-
     shown = file.name
 
     def state(severity: str | None, message: str = "", options: dict | None = None) -> _IndexState:
@@ -513,17 +484,10 @@ def _check_index(backend: str, file: Path, scan: _Scan) -> _IndexState:
         return _IndexState(backend, file, severity is None, finding, options or {})
 
     try:
-        header, arrays = read_index_file(file)
+        saved = read_saved(file)
     except IndexFileError as exc:
         return state(NOTE, f"{exc}; it is rebuilt when the database is next opened")
-    token = str(header.get("token", ""))
-    database_id, _, rest = token.partition(":")
-    saved_generation, _, opened_with = rest.partition(":")
-    try:  # the back-end options of the session that saved it (what a rebuild should use)
-        options = json.loads(opened_with)
-        options = options if isinstance(options, dict) else {}
-    except ValueError:
-        options = {}
+    database_id, saved_generation, options = saved.database_id, saved.generation, saved.options
     if database_id != scan.database_id:
         return state(NOTE, f"{shown} belongs to another database (id {database_id[:12] or '?'}..., this one is"
                            f" {(scan.database_id or '?')[:12]}...); it is rebuilt when the database is next opened",
@@ -531,12 +495,12 @@ def _check_index(backend: str, file: Path, scan: _Scan) -> _IndexState:
     if saved_generation != str(scan.generation):
         return state(NOTE, f"{shown} is stale (saved at generation {saved_generation}, the database is at"
                            f" {scan.generation}); it is rebuilt when the database is next opened", options)
-    if header.get("backend") != backend:
-        return state(NOTE, f"{shown} holds a {header.get('backend')!r} index; it is rebuilt when the database"
+    if saved.backend != backend:
+        return state(NOTE, f"{shown} holds a {saved.backend!r} index; it is rebuilt when the database"
                            " is next opened", options)
     if any(f.severity == PROBLEM for f in scan.findings):
         return state(NOTE, f"{shown} was not compared with the database, which has problems of its own", options)
-    mismatch = _compare_index(arrays.get("vectors"), arrays.get("ids"), scan.codebooks)
+    mismatch = _compare_index(saved.vectors, saved.ids, scan.codebooks)
     if mismatch:
         return state(PROBLEM, f"{shown} looks current (generation {saved_generation}) but {mismatch}: the"
                               " database was edited outside this program; --repair rebuilds it", options)
@@ -547,7 +511,7 @@ def _compare_index(vectors: np.ndarray | None, ids: np.ndarray | None, codebooks
     """How an index file's codeword table differs from the database's codebooks ("" when it
     does not). The search structures saved beside it come from the same in-memory index in
     the same checksummed file, and a loaded index that lacks them rebuilds them from this table."""
-    from indexes.base import codeword_ids, split_codeword_ids
+    from indexes.table import codeword_ids, split_codeword_ids
 
     expected_rows = sum(len(c) for c in codebooks.values())
     if vectors is None or ids is None or vectors.ndim != 2 or ids.shape != (len(vectors),):
@@ -586,7 +550,7 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
     ----------
     path
         A database file. A missing file, or one that is not a motion database, raises the
-        error :meth:`MotionStore.open` raises; nothing is created or changed then.
+        error :func:`~engine.store.open_store` raises; nothing is created or changed then.
     repair
         Fix what the module docstring lists, saying what was done in
         :attr:`CheckReport.actions`.
@@ -608,106 +572,88 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
     if str(path) == ":memory:":
         raise MotionError("biped check needs a database file; an in-memory database has nothing to check")
     path = Path(path)
-    store = MotionStore.open(path)  # refuses what is not a motion database, changing nothing
+    store = open_store(path)  # refuses what is not a motion database, changing nothing
     report = CheckReport(str(path))
     try:
-        first = _snapshot_scan(path)
+        first = _snapshot_scan(store)
         if repair and dry_run:
             report.dry_run = True
-            _fill(report, first, path)
-            _repair_database(None, first, settings, report, path)
-            _predict_files(path, first, backends, report)
+            _fill(report, first, store)
+            _repair_database(store, first, settings, report, write=False)
+            _predict_files(store, first, backends, report)
         elif repair and first.integrity_ok:
-            with store.transaction() as db:
-                scan = _scan(db)  # again, under the write lock: the state the repair acts on
-                _fill(report, scan, path)
-                _repair_database(store, scan, settings, report, path)
+            with store.repair() as snapshot:
+                scan = _scan(snapshot)  # again, under the write lock: the state the repair acts on
+                _fill(report, scan, store)
+                _repair_database(store, scan, settings, report, write=True)
             report.repaired = True
         else:
-            _fill(report, first, path)
+            _fill(report, first, store)
             if repair:  # never write to a file SQLite calls corrupt
                 report.actions.append(_CANNOT_MEND)
+        if not report.repaired:
+            report.remaining = list(report.findings)
+            return report
+        _repair_files(store, path, settings, backends, report)
     finally:
         store.close()
-    if not report.repaired:
-        report.remaining = list(report.findings)
-        return report
-    _repair_files(path, settings, backends, report)
     again = check_database(path, settings=settings)
     report.remaining = again.findings
     report.motions, report.codewords, report.generation = again.motions, again.codewords, again.generation
     return report
 
 
-def _snapshot_scan(path: Path) -> _Scan:
-    """The scan in one read transaction on a read-only connection: a consistent snapshot
-    that never blocks writers (WAL) and cannot change the file."""
-    uri = reader_uri(path)
-    try:
-        db = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=BUSY_TIMEOUT_MS / 1000)
-    except sqlite3.Error as exc:
-        raise DatabaseError(f"cannot read database {path}: {exc}") from None
-    try:
-        db.execute("BEGIN")
-        scan = _scan(db)  # reports what it cannot read as findings
-        if db.in_transaction:
-            db.execute("COMMIT")
-        return scan
-    except sqlite3.Error as exc:
-        if "scan" in locals():  # only the end of the read transaction failed: the findings stand
-            return scan
-        raise DatabaseError(f"cannot read database {path}: {exc}") from None
-    finally:
-        db.close()
+def _snapshot_scan(store: MotionStore) -> _Scan:
+    """The scan of one consistent snapshot, read apart from any writer (it never blocks one
+    and cannot change the store)."""
+    with store.snapshot() as snapshot:
+        return _scan(snapshot)  # reports what it cannot read as findings
 
 
-def _fill(report: CheckReport, scan: _Scan, path: Path) -> None:
+def _fill(report: CheckReport, scan: _Scan, store: MotionStore) -> None:
     report.motions, report.codewords, report.generation = scan.motions, scan.codewords, scan.generation
     report.integrity = scan.integrity
     report.findings = list(scan.findings)
-    for backend, file in index_files(path).items():
+    for backend, file in saved_indexes(store).items():
         finding = _check_index(backend, file, scan).finding
         if finding is not None:
             report.findings.append(finding)
     now = time.time()
-    for file in leftover_files(path):
+    for file in saved_leftovers(store):
         young = now - file.stat().st_mtime < LEFTOVER_AGE_S
         report.findings.append(Finding(NOTE, "leftover", f"{file.name} is left from an interrupted index save"
                                        + (" (or one in progress)" if young else "; --repair removes it"),
                                        path=str(file)))
 
 
-def _saved_tokens(path: Path) -> list[tuple[str, int]]:
+def _saved_tokens(store: MotionStore) -> list[tuple[str, int]]:
     """(database id, generation) of every readable index file beside the database."""
-    from indexes.base import read_index_file
-
     tokens = []
-    for file in index_files(path).values():
+    for file in saved_indexes(store).values():
         try:
-            header, _ = read_index_file(file)
+            saved = read_saved(file)
         except IndexFileError:
             continue
-        database_id, _, rest = str(header.get("token", "")).partition(":")
-        generation = rest.partition(":")[0]
+        database_id, generation = saved.database_id, saved.generation
         if re.fullmatch(r"[0-9a-f]{32}", database_id) and generation.isdigit():
             tokens.append((database_id, int(generation)))
     return tokens
 
 
-def _backup_path(path: Path) -> Path:
+def _backup_path(store: MotionStore) -> Path:
     """A name for a backup beside the database that no file has: ``DB.backup-YYYYmmddTHHMMSS``
     (``-2``, ``-3``... when taken in the same second)."""
     stamp = time.strftime("%Y%m%dT%H%M%S")
-    candidate, n = Path(f"{path}.backup-{stamp}"), 1
+    candidate, n = store.sidecar_path(f"backup-{stamp}"), 1
     while candidate.exists():
         n += 1
-        candidate = Path(f"{path}.backup-{stamp}-{n}")
+        candidate = store.sidecar_path(f"backup-{stamp}-{n}")
     return candidate
 
 
-def _write_backup(store: MotionStore, path: Path) -> Path:
+def _write_backup(store: MotionStore) -> Path:
     while True:
-        target = _backup_path(path)
+        target = _backup_path(store)
         try:  # claim the name: two repairs in the same second never share a file
             os.close(os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
             break
@@ -721,9 +667,9 @@ def _write_backup(store: MotionStore, path: Path) -> Path:
     return target
 
 
-def _repair_database(store: MotionStore | None, scan: _Scan, settings: Settings, report: CheckReport,
-                     path: Path) -> None:
-    """Apply the fixes of one scan inside its write transaction (``store`` None: a dry run,
+def _repair_database(store: MotionStore, scan: _Scan, settings: Settings, report: CheckReport, *,
+                     write: bool) -> None:
+    """Apply the fixes of one scan inside its write transaction (``write`` false: a dry run,
     which says the same and writes nothing)."""
     if not scan.integrity_ok:
         report.actions.append(_CANNOT_MEND)
@@ -731,11 +677,10 @@ def _repair_database(store: MotionStore | None, scan: _Scan, settings: Settings,
     if scan.refuse:
         report.actions.append(f"nothing was removed or changed: cannot decide the database layout ({scan.refuse})")
         return
-    write = store is not None
     changed = False
     if scan.remove or scan.orphan_codebooks or scan.orphan_codewords:
         # before anything is deleted: a copy of the state the repair acts on
-        target = _write_backup(store, path) if write else _backup_path(path)
+        target = _write_backup(store) if write else _backup_path(store)
         report.backup = str(target)
         report.actions.append(f"wrote a backup of the database to {target} before deleting anything")
     if scan.layout_fix is not None:
@@ -754,7 +699,7 @@ def _repair_database(store: MotionStore | None, scan: _Scan, settings: Settings,
             store.repair_skeleton_hash(skeleton_id, layout_hash)
         report.actions.append(f"recomputed the layout hash of skeleton row {skeleton_id} from its definition")
         changed = True
-    tokens = _saved_tokens(path)
+    tokens = _saved_tokens(store)
     if scan.database_id is None:
         ids = {database_id for database_id, _ in tokens}
         if len(ids) == 1:  # the saved indexes remember it
@@ -796,24 +741,24 @@ def _repair_database(store: MotionStore | None, scan: _Scan, settings: Settings,
     report.database_changed = changed or scan.generation is None
 
 
-def _predict_files(path: Path, scan: _Scan, backends: tuple[str, ...], report: CheckReport) -> None:
+def _predict_files(store: MotionStore, scan: _Scan, backends: tuple[str, ...], report: CheckReport) -> None:
     """What :func:`_repair_files` would do after the database repair of ``scan`` (a dry run)."""
     from indexes.registry import available_backends
 
     now = time.time()
-    for file in leftover_files(path):
+    for file in saved_leftovers(store):
         if now - file.stat().st_mtime >= LEFTOVER_AGE_S:
             report.actions.append(f"removed {file.name}, left from an interrupted index save")
     if not scan.integrity_ok or scan.refuse or scan.kept:
         report.actions.append("no index rebuilt: the database still has problems")
         return
     empty = scan.motions - len(scan.remove) - len(scan.kept) <= 0
-    states = {b: _check_index(b, f, scan) for b, f in index_files(path).items()}
+    states = {b: _check_index(b, f, scan) for b, f in saved_indexes(store).items()}
     for backend in dict.fromkeys(list(states) + list(backends)):
         state = states.get(backend)
         if state is not None and state.current and not report.database_changed:
             continue
-        file = state.path if state else Path(f"{path}.{backend}.index")
+        file = state.path if state else index_file(store, backend)
         if backend not in available_backends():
             report.actions.append(f"left {file.name}: no back-end is named {backend!r}")
         elif empty:
@@ -823,26 +768,27 @@ def _predict_files(path: Path, scan: _Scan, backends: tuple[str, ...], report: C
             report.actions.append(f"{'rebuilt' if state else 'built'} {file.name} from the database")
 
 
-def _repair_files(path: Path, settings: Settings, backends: tuple[str, ...], report: CheckReport) -> None:
+def _repair_files(store: MotionStore, path: Path, settings: Settings, backends: tuple[str, ...],
+                  report: CheckReport) -> None:
     """Rebuild every index file that is not current and equal to the database (and any of
     ``backends`` that is missing); remove old leftovers of interrupted saves."""
     from indexes.registry import available_backends
 
     now = time.time()
-    for file in leftover_files(path):
+    for file in saved_leftovers(store):
         if now - file.stat().st_mtime >= LEFTOVER_AGE_S:
             file.unlink(missing_ok=True)
             report.actions.append(f"removed {file.name}, left from an interrupted index save")
-    scan = _snapshot_scan(path)
+    scan = _snapshot_scan(store)
     if any(f.severity == PROBLEM for f in scan.findings):
         report.actions.append("no index rebuilt: the database still has problems")
         return
-    states = {b: _check_index(b, f, scan) for b, f in index_files(path).items()}
+    states = {b: _check_index(b, f, scan) for b, f in saved_indexes(store).items()}
     for backend in dict.fromkeys(list(states) + list(backends)):
         state = states.get(backend)
         if state is not None and state.current:
             continue
-        file = state.path if state else Path(f"{path}.{backend}.index")
+        file = state.path if state else index_file(store, backend)
         if backend not in available_backends():
             report.actions.append(f"left {file.name}: no back-end is named {backend!r}")
             continue
@@ -854,7 +800,7 @@ def _repair_files(path: Path, settings: Settings, backends: tuple[str, ...], rep
 
 def _rebuild_index(path: Path, settings: Settings, options: dict, shown: str, *, existed: bool) -> str:
     """Build one back-end's index from the database and save it; what happened, in words."""
-    from engine.database import MotionDatabase
+    from engine.database.api import MotionDatabase
 
     for attempt in (options, {}):
         try:

@@ -1,0 +1,338 @@
+"""The library API: a motion database you can add to, query, list and remove from.
+
+>>> from engine import MotionDatabase, synthetic
+>>> with MotionDatabase.open(":memory:") as db:
+...     ids = db.add_many(synthetic.named_set("30motions"))
+...     hits = db.query_id(ids[0], k=3).hits
+>>> [hit.label for hit in hits]  # doctest: +SKIP
+['walk', 'walk', 'walk']
+
+A :class:`MotionDatabase` joins the parts of :mod:`engine.database`: the store
+(:mod:`engine.store`), the encoding of motions into codebooks (:mod:`.encoding`), the codeword
+index kept equal to the store (:mod:`.index_cache`) and the radius calibration
+(:mod:`.calibration`). Every change goes to the store first, in one transaction, and reaches
+the index only once it is committed.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from engine.codebook.distances import get_distance
+from engine.codebook.quantize import Codebook
+from engine.config import Settings
+from engine.errors import CorruptDatabaseError, InvalidMotionError, SkeletonMismatchError, UnknownMotionError
+from engine.features import FeatureSpec
+from engine.motion import Motion
+from engine.store import Layout, MotionRow, MotionStore, StoredMotion, open_store
+from engine.database import calibration, encoding
+from engine.database.index_cache import IndexCache
+from indexes import CodewordIndex
+from indexes.search import Match, SearchStats
+
+
+@dataclass(frozen=True)
+class Hit:
+    """One retrieved motion."""
+
+    id: int
+    name: str
+    label: str
+    distance: float
+
+    def to_dict(self) -> dict:
+        return {"id": self.id, "name": self.name, "label": self.label, "distance": self.distance}
+
+
+@dataclass(frozen=True)
+class QueryResult:
+    """Ranked hits of one query, the back-end that answered, and how long it took."""
+
+    hits: list[Hit]
+    backend: str
+    elapsed_ms: float
+    stats: SearchStats
+    radius: float | None = None
+    """The radius searched (the calibrated value for ``radius="auto"``); None for top-k."""
+
+    def to_dict(self) -> dict:
+        found = {"hits": [h.to_dict() for h in self.hits], "backend": self.backend, "elapsed_ms": self.elapsed_ms}
+        if self.radius is not None:
+            found["radius"] = self.radius
+        return found
+
+
+class MotionDatabase:
+    """A motion database on one store, searched through a codeword index."""
+
+    def __init__(self, store: MotionStore, settings: Settings | None = None) -> None:
+        self.store = store
+        self.settings = settings or Settings()
+        self.distance = get_distance(self.settings.distance)
+        self._calibration = calibration.Calibration()
+        self.index_cache = IndexCache(store, lambda: self.settings)
+        self.index_cache.sync()
+
+    @classmethod
+    def open(cls, path: str | Path, settings: Settings | None = None, *, create: bool = False) -> MotionDatabase:
+        """Open (or with ``create``, create) the database at ``path``; ``":memory:"`` works.
+        Without ``settings``, those of the preset the database was created with. A new
+        database records the preset of its settings."""
+        store = open_store(path, create=create)
+        try:
+            if settings is None:
+                settings = Settings(preset=store.meta("preset") or "paper").with_preset()
+            if create and not store.read_only and store.meta("preset") is None and store.count() == 0:
+                store.set_meta("preset", settings.preset)
+            return cls(store, settings)
+        except BaseException:
+            store.close()
+            raise
+
+    def close(self) -> None:
+        """Save the index beside the database if it changed, then close the file."""
+        try:
+            self.save_index()
+        finally:
+            self.store.close()
+
+    def __enter__(self) -> MotionDatabase:
+        return self
+
+    def __exit__(self, exc_type: type | None, *exc: object) -> None:
+        if exc_type is not None and issubclass(exc_type, CorruptDatabaseError):
+            self.store.close()  # write nothing beside a damaged database, not even its index
+            return
+        self.close()
+
+    # -- the index ----------------------------------------------------------------------
+    @property
+    def index(self) -> CodewordIndex | None:
+        """The in-memory codeword index (None while the database is empty)."""
+        return self.index_cache.index
+
+    @property
+    def index_status(self) -> str:
+        """How the index came to be: "empty", "loaded", "built" or "rebuilt"."""
+        return self.index_cache.status
+
+    @property
+    def index_path(self) -> Path | None:
+        """Where this back-end's index is saved: beside the database (None for :memory:)."""
+        return self.index_cache.path
+
+    def save_index(self) -> Path | None:
+        """Write the index file now if it is newer than the saved one; returns its path."""
+        return self.index_cache.save()
+
+    # -- layout -------------------------------------------------------------------------
+    @property
+    def layout(self) -> Layout | None:
+        """The layout every stored motion shares (None while the database is empty)."""
+        return self.store.layout()
+
+    @property
+    def dimension(self) -> int | None:
+        layout = self.store.layout()
+        return None if layout is None else layout.dimension
+
+    def feature(self, motion: Motion | None = None) -> FeatureSpec:
+        """The feature spec state vectors are computed with: the configured one, except that
+        an expmap reference still to be fitted (``"first-motion"``) is the database's fitted
+        one, or, in an empty database, fitted on ``motion``."""
+        return encoding.feature_of(self.settings, self.store.layout(), motion)
+
+    def _check_layout(self, motion: Motion, what: str) -> None:
+        encoding.check_layout(motion, what, self.settings, self.store.layout())
+
+    # -- writes -------------------------------------------------------------------------
+    def codebook(self, motion: Motion) -> Codebook:
+        """The codebook of a motion under this database's quantizer settings."""
+        return encoding.codebook_of(motion, self.settings, self.feature(motion))
+
+    def add(self, motion: Motion, *, content_hash: str | None = None) -> int:
+        """Store one motion and its codebook; returns its id (``number_animation``).
+
+        ``content_hash`` is what recognises a re-import (:meth:`find`): by default a digest
+        of the motion itself; a file ingest passes the SHA-256 of the file's bytes."""
+        return self.add_many([motion], content_hashes=None if content_hash is None else [content_hash])[0]
+
+    def add_many(self, motions: Iterable[Motion], *, progress: Callable[[int], None] | None = None,
+                 content_hashes: Iterable[str | None] | None = None) -> list[int]:
+        """Store several motions in one transaction (all or none); returns their ids.
+        ``content_hashes``, one per motion (None for the default), as in :meth:`add`."""
+        motions = list(motions)
+        if not motions:
+            return []
+        digests = [None] * len(motions) if content_hashes is None else list(content_hashes)
+        if len(digests) != len(motions):
+            raise InvalidMotionError(f"{len(digests)} content hashes for {len(motions)} motions")
+        first = motions[0]
+        self._check_layout(first, f"motion {first.name!r}" if isinstance(first, Motion) else "motion")
+        feature = self.feature(first)
+        layout = self.store.layout() or encoding.layout_of(first, feature)
+        records = []
+        for motion, digest in zip(motions, digests):
+            self._check_layout(motion, f"motion {motion.name!r}" if isinstance(motion, Motion) else "motion")
+            if encoding.layout_of(motion, self.feature(motion)).layout_hash != layout.layout_hash:
+                raise SkeletonMismatchError(f"motion {motion.name!r} uses a skeleton layout that differs from the others in this batch")
+            records.append(encoding.record_of(motion, digest, feature, self.settings))
+            if progress:
+                progress(1)
+        cache = self.index_cache
+        cache.check_fresh()
+        previous = cache.generation
+        ids = self.store.add_many(records, layout=layout)
+
+        def change() -> None:
+            for motion_id, record in zip(ids, records):
+                cache.add(motion_id, record.codewords)
+
+        cache.committed(previous, change, f"motion(s) {', '.join(map(str, ids))} stored")
+        return ids
+
+    def remove(self, motion_id: int) -> None:
+        """Delete one motion (its codebook and codewords go with it)."""
+        cache = self.index_cache
+        cache.check_fresh()
+        previous = cache.generation
+        self.store.remove(int(motion_id))
+        cache.committed(previous, lambda: cache.discard(int(motion_id)), f"motion {int(motion_id)} removed")
+
+    # -- reads --------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return self.store.count()
+
+    def list(self) -> list[MotionRow]:
+        """Every stored motion, in id order."""
+        return self.store.rows()
+
+    def find(self, motion: Motion | None = None, *, content_hash: str | None = None) -> int | None:
+        """The id of a stored motion with the same content (skeleton, times, angles), if any;
+        or, with ``content_hash``, the one stored under that hash (a file's SHA-256)."""
+        if content_hash is None:
+            if motion is None:
+                raise InvalidMotionError("find needs a motion or a content_hash")
+            content_hash = encoding.motion_content_hash(motion)
+        return self.store.find_by_hash(content_hash)
+
+    def get(self, motion_id: int) -> StoredMotion:
+        """One stored motion with its state vectors and codebook."""
+        return self.store.get(int(motion_id))
+
+    def query(self, motion: Motion, *, k: int | None = None, radius: float | str | None = None) -> QueryResult:
+        """Motions nearest to ``motion``: the top ``k``, or all within ``radius`` (a distance,
+        or "auto" for :meth:`calibrated_radius`; default: top-k with the configured k)."""
+        self._check_layout(motion, "query")
+        self.index_cache.check_fresh()
+        started = time.perf_counter()
+        book = self.codebook(motion)
+        return self._search(book.codewords, k, radius, frozenset(), started)
+
+    def query_id(self, motion_id: int, *, k: int | None = None, radius: float | str | None = None,
+                 include_self: bool = False) -> QueryResult:
+        """Query with a stored motion's own codebook; the motion itself is left out of the
+        hits unless ``include_self``."""
+        motion_id = int(motion_id)
+        cache = self.index_cache
+        cache.check_fresh()
+        if not cache.holds(motion_id):
+            raise UnknownMotionError(f"no motion with id {motion_id} in {self.store.path}")
+        started = time.perf_counter()
+        exclude = frozenset() if include_self else frozenset({motion_id})
+        return self._search(np.array(cache.codewords(motion_id)), k, radius, exclude, started)
+
+    def calibrated_radius(self, quantile: float | None = None) -> float:
+        """The distance under which a share ``quantile`` (default: the configured
+        ``radius_quantile``) of the pairs of stored motions fall, by the configured distance:
+        a threshold that means the same on every feature, skeleton and distance (``radius =
+        "auto"``). Measured over all pairs, or :data:`~engine.database.calibration.CALIBRATION_PAIRS`
+        seeded random ones in a larger database; remembered until the database changes."""
+        quantile = self.settings.radius_quantile if quantile is None else quantile
+        quantile = calibration.check_quantile(quantile)
+        cache = self.index_cache
+        cache.check_fresh()
+
+        def measure() -> np.ndarray:
+            return calibration.pair_distances(list(cache.rows()), cache.codewords, self.distance, self.store.path,
+                                              searchable=cache.index is not None)
+
+        return self._calibration.radius(quantile, (cache.generation, self.distance.name), measure)
+
+    def _radius(self, radius: float | str | None) -> float | None:
+        """A radius given as a number, or "auto" (the calibrated one)."""
+        if radius is None:
+            return None
+        if radius == "auto":
+            return self.calibrated_radius()
+        if isinstance(radius, bool) or not isinstance(radius, (int, float, np.floating)) or not radius >= 0:
+            raise InvalidMotionError(f"radius must be a number >= 0 or \"auto\", got {radius!r}")
+        return float(radius)
+
+    def search_codebook(self, codewords: np.ndarray, *, k: int | None = None, radius: float | str | None = None,
+                        exclude: frozenset[int] = frozenset()) -> list[Match]:
+        """Raw matches (id, distance) for a query codebook, without names: the benchmark path."""
+        if self.index_cache.index is None:
+            return []
+        radius = self._radius(radius)
+        return self.index_cache.search(codewords, k or self.settings.k, radius, self.distance, exclude)
+
+    def _search(self, codewords: np.ndarray, k: int | None, radius: float | str | None,
+                exclude: frozenset[int], started: float) -> QueryResult:
+        if k is not None and radius is not None:
+            raise InvalidMotionError("give k or radius, not both")
+        radius = self._radius(radius)
+        matches, stats, rows = self.index_cache.answer(codewords, k or self.settings.k, radius, self.distance,
+                                                       exclude)
+        elapsed_ms = 1e3 * (time.perf_counter() - started)
+        hits = [Hit(m.motion_id, rows[m.motion_id].name, rows[m.motion_id].label, m.distance) for m in matches]
+        return QueryResult(hits, self.settings.backend, elapsed_ms, stats, radius)
+
+    def info(self) -> dict:
+        """Counts, layout and settings of the database (what ``biped info`` prints)."""
+        rows = self.list()
+        labels: dict[str, int] = {}
+        for row in rows:
+            labels[row.label] = labels.get(row.label, 0) + 1
+        layout = self.store.layout()
+        index, path = self.index_cache.index, self.index_path
+        return {
+            "path": self.store.path, "database_id": self.store.database_id, "generation": self.store.generation,
+            "motions": len(rows), "codewords": sum(r.n_codewords for r in rows),
+            "keyframes": sum(r.n_keyframes for r in rows), "labels": labels,
+            "layout": None if layout is None else layout.to_dict(),
+            "preset": self.store.meta("preset"), "backend": self.settings.backend,
+            "index": index.describe() if index is not None else f"{self.settings.backend}: empty",
+            "index_file": str(path) if path else None, "index_status": self.index_status,
+        }
+
+
+def stored_preset(path: str | Path) -> str | None:
+    """The preset the database at ``path`` was created with (None when it has none, or cannot
+    be read: opening it later says what is wrong)."""
+    from engine.errors import MotionError
+
+    try:
+        store = open_store(path)
+    except MotionError:
+        return None
+    try:
+        return store.meta("preset")
+    except MotionError:
+        return None
+    finally:
+        store.close()
+
+
+def read_stored(path: str | Path, motion_id: int) -> StoredMotion:
+    """One stored motion of the database at ``path``, read without building its index."""
+    store = open_store(path)
+    try:
+        return store.get(motion_id)
+    finally:
+        store.close()

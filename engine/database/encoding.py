@@ -1,0 +1,100 @@
+"""From a motion to what the store keeps: state vectors, codebook, layout, content hash.
+
+The layout (:class:`~engine.store.protocol.Layout`) is what every motion of a database
+shares: the skeleton layout, its DOF and the feature the state vectors are computed with.
+A motion that does not fit the stored layout is refused here, before anything is written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+from engine.config import Settings
+from engine.errors import InvalidMotionError, SkeletonMismatchError
+from engine.features import FeatureSpec, resolve_feature, state_vectors
+from engine.motion import Motion
+from engine.codebook.quantize import Codebook, quantize
+from engine.store import Layout, MotionRecord
+
+#: Largest magnitude a state-vector value may have: far beyond any angle or position, and small
+#: enough that float32 codewords and the squared distances of every back-end stay finite.
+MAX_ABS_STATE = 1e9
+
+
+def feature_of(settings: Settings, stored: Layout | None, motion: Motion | None = None) -> FeatureSpec:
+    """The feature spec state vectors are computed with: the configured one, except that an
+    expmap reference still to be fitted (``"first-motion"``) is the database's fitted one
+    (``stored``), or, in an empty database, fitted on ``motion``."""
+    spec = settings.feature
+    if spec.resolved:
+        return spec
+    if stored is not None and spec.accepts(stored.feature):
+        return FeatureSpec.from_dict(stored.feature)
+    if motion is None:
+        return spec
+    return resolve_feature(spec, motion)
+
+
+def layout_of(motion: Motion, feature: FeatureSpec) -> Layout:
+    """The layout a motion's state vectors under ``feature`` have."""
+    return Layout(skeleton=motion.skeleton.name, layout_hash=motion.skeleton.layout_hash,
+                  dof=motion.skeleton.dof, feature=feature.to_dict(), dimension=feature.dimension(motion.skeleton))
+
+
+def check_layout(motion: Motion, what: str, settings: Settings, stored: Layout | None) -> None:
+    """Refuse what is no motion, and a motion that does not fit the stored layout."""
+    if not isinstance(motion, Motion):
+        raise InvalidMotionError(f"{what} must be an engine.motion.Motion, got {type(motion).__name__}")
+    if stored is None:
+        return
+    mine = layout_of(motion, feature_of(settings, stored, motion))
+    if mine.dof != stored.dof:
+        raise SkeletonMismatchError(
+            f"{what} has {mine.dof} DOF but the database skeleton {stored.skeleton!r} has {stored.dof}")
+    if mine.layout_hash != stored.layout_hash:
+        raise SkeletonMismatchError(
+            f"{what} uses skeleton {motion.skeleton.name!r}, whose joints or axes differ from the"
+            f" database skeleton {stored.skeleton!r}")
+    if not FeatureSpec.from_dict(mine.feature).accepts(stored.feature):
+        raise SkeletonMismatchError(
+            f"{what} would use feature {describe_feature(mine.feature)} but the database holds"
+            f" {describe_feature(stored.feature)} motions; use the database's feature kind"
+            " (or another database)")
+
+
+def codebook_of(motion: Motion, settings: Settings, feature: FeatureSpec) -> Codebook:
+    """The codebook of a motion under the quantizer settings."""
+    return quantize(state_vectors(motion, feature), settings.quantizer)
+
+
+def record_of(motion: Motion, content_hash: str | None, feature: FeatureSpec, settings: Settings) -> MotionRecord:
+    """Everything the store keeps for one motion: state vectors, codebook, content hash."""
+    vectors = state_vectors(motion, feature)
+    if not np.all(np.abs(vectors) <= MAX_ABS_STATE):  # also false for NaN
+        raise InvalidMotionError(
+            f"motion {motion.name!r}: its {feature.kind} state vectors hold values beyond ±{MAX_ABS_STATE:g}"
+            " (or not finite); nothing was stored")
+    book = quantize(vectors, settings.quantizer)
+    return MotionRecord(
+        name=motion.name or "unnamed", label=motion.label, file=motion.source, skeleton=motion.skeleton,
+        feature=feature.to_dict(), times_s=motion.times_s, state_vectors=vectors,
+        content_hash=content_hash or motion_content_hash(motion), codewords=book.codewords,
+        index_sequence=book.assignment, distortion=book.distortion, quantizer=book.params.to_dict())
+
+
+def describe_feature(feature: dict) -> str:
+    params = feature.get("params") or {}
+    shown = ", ".join(f"{k}=" + (f"fitted ({len(v)} joints)" if isinstance(v, dict) else f"{v}")
+                      for k, v in sorted(params.items()) if v or k not in ("velocity_horizon_s", "column_weights"))
+    return f"{feature.get('kind')!r}" + (f" ({shown})" if shown else "")
+
+
+def motion_content_hash(motion: Motion) -> str:
+    """Digest of what makes a motion: skeleton layout, keyframe times and angles (the default
+    content hash; a file ingest stores the SHA-256 of the file's bytes instead)."""
+    digest = hashlib.sha256(motion.skeleton.layout_hash.encode())
+    digest.update(np.ascontiguousarray(motion.times_s, dtype=np.float64).tobytes())
+    digest.update(np.ascontiguousarray(motion.angles_deg, dtype=np.float64).tobytes())
+    return digest.hexdigest()

@@ -1,0 +1,341 @@
+"""The codeword index of a database: its lifecycle, its file, and the one error seam.
+
+:class:`IndexCache` keeps the in-memory index equal to the store: it loads the saved index
+file when it is current and sound (same database id, generation, back-end options and
+codebook digest), rebuilds it from the store otherwise (saying why, with progress), follows
+every committed add and remove, re-syncs when another process wrote in between, and saves
+the file (``DB.<backend>.index``, where the store keeps its files) when it changed.
+
+The index layer (:mod:`indexes`) raises its own exceptions (:mod:`indexes.errors`); this is
+the one place where they become the engine's (:func:`index_errors`), with their messages.
+The file's token (``database id:generation:options``) is private to this module:
+:func:`read_saved` says what a saved file holds, for ``biped check``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from engine import progress
+from engine.config import Settings
+from engine.errors import (BackendUnavailableError, ConfigError, DatabaseBusyError, IndexFileError,
+                           InvalidMotionError, MotionError, UnknownBackendError, UnknownMotionError)
+from engine.store import MotionRow, MotionStore, sidecar_files
+from indexes import CodewordIndex, backend_class
+from indexes import errors as index_layer
+from indexes.persist import read_index_file
+from indexes.search import Match, SearchStats, SetDistance
+
+log = logging.getLogger(__name__)
+
+#: Searches before a query gives up on a database that another process keeps changing under it.
+SEARCH_ATTEMPTS = 5
+
+_INDEX_SUFFIX = ".index"
+#: What a back-end name looks like (no dot): ``DB.backup-...`` files and their own indexes are not ours.
+_BACKEND_NAME = re.compile(r"[A-Za-z0-9_-]+")
+_LEFTOVER_NAME = re.compile(r"[A-Za-z0-9_-]+\.index(\.[^.]+)?\.tmp")  # what an index save's temporary file is named
+
+
+# -- the error seam ----------------------------------------------------------------------------
+def translated(exc: index_layer.IndexLayerError) -> MotionError:
+    """The engine error an index-layer error stands for, with the same message."""
+    message = str(exc)
+    if isinstance(exc, index_layer.UnknownBackendError):
+        return UnknownBackendError(message)
+    if isinstance(exc, index_layer.IndexOptionError):
+        return ConfigError(message)
+    if isinstance(exc, index_layer.BackendUnavailableError):
+        return BackendUnavailableError(message)
+    if isinstance(exc, index_layer.IndexFileError):
+        return IndexFileError(message)
+    if isinstance(exc, index_layer.UnknownMotionIdError):
+        return UnknownMotionError(message)
+    return InvalidMotionError(message)  # CodebookError, and any other
+
+
+@contextmanager
+def index_errors() -> Iterator[None]:
+    """Run index-layer calls: their errors come out as the engine's."""
+    try:
+        yield
+    except index_layer.IndexLayerError as exc:
+        raise translated(exc) from None
+
+
+def backend(name: str) -> type[CodewordIndex]:
+    """The index class of back-end ``name`` (UnknownBackendError, BackendUnavailableError)."""
+    with index_errors():
+        return backend_class(name)
+
+
+def new_index(name: str, options: dict, dim: int) -> CodewordIndex:
+    """An empty index of back-end ``name``; options it cannot take are a ConfigError (a config
+    file can name any option: it must not end in a traceback)."""
+    cls = backend(name)
+    try:
+        with index_errors():
+            return cls(dim, **options)
+    except (TypeError, ValueError, OverflowError) as exc:
+        if isinstance(exc, MotionError):
+            raise
+        raise ConfigError(f"back-end {name!r} cannot take options {options}: {exc}") from None
+
+
+# -- the files -------------------------------------------------------------------------------
+def index_file(store: MotionStore, backend_name: str) -> Path | None:
+    """Where ``backend_name``'s index of ``store`` is saved (None: the store keeps no files)."""
+    return store.sidecar_path(f"{backend_name}{_INDEX_SUFFIX}")
+
+
+def _indexes(found: dict[str, Path]) -> dict[str, Path]:
+    named = {suffix[: -len(_INDEX_SUFFIX)]: file for suffix, file in found.items()}
+    return {name: file for name, file in named.items() if _BACKEND_NAME.fullmatch(name) and file.is_file()}
+
+
+def _leftovers(found: dict[str, Path]) -> list[Path]:
+    return [file for suffix, file in found.items() if _LEFTOVER_NAME.fullmatch(suffix) and file.is_file()]
+
+
+def saved_indexes(store: MotionStore) -> dict[str, Path]:
+    """The saved index files of ``store``: back-end name -> file."""
+    return _indexes(store.sidecar_files(f"*{_INDEX_SUFFIX}"))
+
+
+def saved_leftovers(store: MotionStore) -> list[Path]:
+    """Temporary files an interrupted index save left beside ``store``."""
+    return _leftovers(store.sidecar_files(f"*{_INDEX_SUFFIX}*.tmp"))
+
+
+def index_files(location: str | os.PathLike) -> dict[str, Path]:
+    """The saved index files of the database at ``location``: back-end name -> file."""
+    return _indexes(sidecar_files(location, f"*{_INDEX_SUFFIX}"))
+
+
+def leftover_files(location: str | os.PathLike) -> list[Path]:
+    """Temporary files an interrupted index save left beside the database at ``location``."""
+    return _leftovers(sidecar_files(location, f"*{_INDEX_SUFFIX}*.tmp"))
+
+
+def _token(database_id: str, generation: int, options: dict) -> str:
+    return f"{database_id}:{generation}:{json.dumps(options, sort_keys=True)}"
+
+
+@dataclass(frozen=True)
+class SavedIndex:
+    """What a readable index file says of itself (see :func:`read_saved`)."""
+
+    backend: object
+    database_id: str
+    generation: str
+    """The generation it was saved at, as written ("" when the token has none)."""
+    options: dict
+    """The back-end options of the session that saved it (what a rebuild should use)."""
+    vectors: np.ndarray | None
+    ids: np.ndarray | None
+
+
+def read_saved(file: Path) -> SavedIndex:
+    """An index file's header and codeword table, checked (magic, version, checksum) but not
+    built into an index; IndexFileError when it cannot be read."""
+    with index_errors():
+        header, arrays = read_index_file(file)
+    database_id, _, rest = str(header.get("token", "")).partition(":")
+    generation, _, opened_with = rest.partition(":")
+    try:
+        options = json.loads(opened_with)
+        options = options if isinstance(options, dict) else {}
+    except ValueError:
+        options = {}
+    return SavedIndex(header.get("backend"), database_id, generation, options, arrays.get("vectors"),
+                      arrays.get("ids"))
+
+
+# -- the in-memory index -------------------------------------------------------------------------
+class IndexCache:
+    """The in-memory index of one store under the settings ``settings()`` gives, kept current."""
+
+    def __init__(self, store: MotionStore, settings: Callable[[], Settings]) -> None:
+        self.store = store
+        self._settings = settings
+        self.index: CodewordIndex | None = None
+        self.status = ""
+        """How the index came to be: "empty", "loaded", "built" or "rebuilt"."""
+        self.dirty = False
+        """True when the in-memory index is newer than the saved file."""
+        self.generation = -1
+        """The store generation the index holds."""
+        self.content = ""
+        """The codebook digest of the state the index holds (``MotionStore.state``)."""
+        self._rows: dict[int, MotionRow] = {}
+
+    @property
+    def backend(self) -> str:
+        return self._settings().backend
+
+    @property
+    def path(self) -> Path | None:
+        """Where this back-end's index is saved (None when the store keeps no files)."""
+        return index_file(self.store, self.backend)
+
+    def token(self, generation: int) -> str:
+        return _token(self.store.database_id, generation, self._settings().backend_options)
+
+    def new_index(self, dim: int) -> CodewordIndex:
+        settings = self._settings()
+        return new_index(settings.backend, settings.backend_options, dim)
+
+    # -- loading and rebuilding --
+    def sync(self) -> None:
+        """Make the in-memory index match the store: load the saved index file if it is
+        current and sound, otherwise rebuild it from the store (saying why)."""
+        generation, content = self.store.state()
+        layout = self.store.layout()
+        self._rows.clear()
+        self.content = content
+        if layout is None:
+            self.new_index(1)  # validate the back-end name and options now, not at the first add
+            self.index, self.generation, self.status = None, generation, "empty"
+            return
+        dimension, name = layout.dimension, self.backend
+        cls = backend(name)
+        path = self.path
+        if path is not None and path.exists():
+            try:
+                with index_errors():
+                    index = cls.load(path, token=self.token(generation), content=content)
+                if index.dim != dimension or index.n_motions != self.store.count():
+                    raise IndexFileError(f"index file {path} does not match the database")
+                self.index, self.generation, self.status = index, generation, "loaded"
+                self.dirty = False
+                return
+            except IndexFileError as exc:
+                log.warning("%s; rebuilding it from the database", exc)
+                self.status = "rebuilt"
+        else:
+            self.status = "built"
+        started = time.perf_counter()
+        index = self.new_index(dimension)
+        codebooks = []
+        with progress.progress(self.store.count(), f"reading codebooks for the {name} index") as bar:
+            for item in self.store.codebooks():
+                codebooks.append(item)
+                bar.update(1)
+        with progress.progress(None, f"building the {name} index of {len(codebooks)} motions"), index_errors():
+            index.build(codebooks)
+        log.debug("built %s index over %d motions in %.1f ms", name, index.n_motions,
+                  1e3 * (time.perf_counter() - started))
+        self.index, self.generation = index, generation
+        self.dirty = True
+
+    def check_fresh(self) -> None:
+        """Re-read the store when another process wrote since the index was read."""
+        if self.store.generation != self.generation:
+            log.info("the database changed since the index was read; re-reading it")
+            self.sync()
+
+    def save(self) -> Path | None:
+        """Write the index file now if it is newer than the saved one; returns its path."""
+        path = self.path
+        if path is None or self.index is None or not self.dirty or self.store.read_only:
+            return None  # (a read-only database: the index lives in memory only)
+        if self.store.generation != self.generation:
+            return None  # someone else wrote since: the next open rebuilds anyway
+        try:
+            with index_errors():
+                self.index.save(path, token=self.token(self.generation), content=self.content)
+        except OSError as exc:
+            log.warning("could not save the index to %s (%s); it will be rebuilt next time", path, exc)
+            return None
+        self.dirty = False
+        return path
+
+    # -- following committed writes --
+    def committed(self, previous_generation: int, change: Callable[[], None], done: str) -> None:
+        """A write is committed: apply ``change`` to the index. When the index cannot follow,
+        say so in one note and rebuild it from the store before it answers anything again."""
+        try:
+            with index_errors():
+                change()
+            self._after_write(previous_generation)
+        except Exception as exc:  # committed: the store has it; only the index is behind
+            log.warning("%s, but the %s index could not be updated (%s: %s); it is rebuilt from the database"
+                        " before the next query", done, self.backend, type(exc).__name__, exc)
+            self.index, self.generation, self.content = None, -1, ""
+            self.dirty = False
+            self._rows.clear()
+
+    def add(self, motion_id: int, codewords: np.ndarray) -> None:
+        if self.index is None:
+            self.index = self.new_index(codewords.shape[1])
+        self.index.add(motion_id, codewords)
+
+    def discard(self, motion_id: int) -> None:
+        if self.index is not None and motion_id in self.index:
+            self.index.remove(motion_id)
+
+    def _after_write(self, previous_generation: int) -> None:
+        """Our change is in the index; if another process wrote in between, re-sync."""
+        self.dirty = True
+        self._rows.clear()
+        if self.store.written_generation == previous_generation + 1:
+            self.generation = self.store.written_generation
+            self.content = self.store.written_digest or ""
+        else:
+            self.sync()
+
+    # -- reading --
+    def holds(self, motion_id: int) -> bool:
+        return self.index is not None and motion_id in self.index
+
+    def codewords(self, motion_id: int) -> np.ndarray:
+        """The codebook the index holds for one motion."""
+        if self.index is None:
+            raise UnknownMotionError(f"no motion with id {motion_id} in {self.store.path}")
+        with index_errors():
+            return self.index.codewords(motion_id)
+
+    def rows(self) -> dict[int, MotionRow]:
+        """The summary rows of the stored motions (read once per state)."""
+        if not self._rows:
+            self._rows = {row.id: row for row in self.store.rows()}
+        return self._rows
+
+    def search(self, codewords: np.ndarray, k: int | None, radius: float | None, distance: SetDistance,
+               exclude: frozenset[int] = frozenset(), stats: SearchStats | None = None) -> list[Match]:
+        """One search of the index as it is: all within ``radius`` when given, else the top ``k``."""
+        if self.index is None:
+            return []
+        with index_errors():
+            if radius is not None:
+                return self.index.within(codewords, radius, distance, exclude, stats)
+            return self.index.top_k(codewords, k, distance, exclude, stats)
+
+    def answer(self, codewords: np.ndarray, k: int | None, radius: float | None, distance: SetDistance,
+               exclude: frozenset[int]) -> tuple[list[Match], SearchStats, dict[int, MotionRow]]:
+        """Matches whose motions are all still stored, with the rows that name them: a hit
+        another process removed after the index was read makes the search run again on a
+        newer state (at most :data:`SEARCH_ATTEMPTS` times)."""
+        for _ in range(SEARCH_ATTEMPTS):
+            stats = SearchStats()
+            matches = self.search(codewords, k, radius, distance, exclude, stats)
+            rows = self.rows()
+            if any(m.motion_id not in rows for m in matches):
+                self._rows.clear()  # names read before another process added a motion
+                rows = self.rows()
+            if all(m.motion_id in rows for m in matches):
+                return matches, stats, rows
+            # another process removed a hit after the index was read: answer from a newer state
+            self.sync()
+        raise DatabaseBusyError(f"database {self.store.path} changed during each of {SEARCH_ATTEMPTS}"
+                                " attempts to answer the query; try again")
