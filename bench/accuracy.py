@@ -45,14 +45,15 @@ from bench.report import format_table, library_versions, write_results
 from engine import progress
 from engine.config import Settings, load_settings
 from engine.database import MotionDatabase
-from engine.distances import DISTANCES, occupancy, weighted_modified_hausdorff
+from engine.codebook.distances import DISTANCES, occupancy, weighted_modified_hausdorff
 from engine.errors import ConfigError, MotionError
 from engine.features import EXPMAP_REFERENCES, FEATURE_KINDS, FeatureSpec, state_vectors
-from engine.ingest import MOTION_SUFFIXES, compile_pattern, failure_line, motion_from_clip, read_motion_file
-from engine.keyframes import KEYFRAME_RULES
+from engine.formats.detect import MOTION_SUFFIXES
+from engine.ingest import compile_pattern, failure_line, motion_from_clip, read_motion_file
+from engine.features.keyframes import KEYFRAME_RULES
 from engine.motion import Motion
 from engine.presets import PRESETS
-from engine.quantize import TARGET_UNITS, quantize
+from engine.codebook.quantize import TARGET_UNITS, quantize
 
 log = logging.getLogger(__name__)
 
@@ -114,7 +115,7 @@ def render_synthetic(folder: Path, count: int, *, seed: int = 12345, fps: float 
     from scipy.interpolate import PchipInterpolator
 
     from engine.formats import Clip, write_bvh
-    from engine.skeleton import Joint, Skeleton
+    from engine.body.skeleton import Joint, Skeleton
     from engine.synthetic import generate_many
 
     folder.mkdir(parents=True, exist_ok=True)

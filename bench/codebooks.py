@@ -119,7 +119,7 @@ def statistics(books: list[np.ndarray]) -> dict[str, float]:
     """Dimensionless statistics of a set of codebooks (all pairs are measured: a few hundred
     codebooks at most): how far apart motions are by Hausdorff distance compared with how
     spread out each one is, which is what decides how well summary bounds prune."""
-    from engine.distances import hausdorff
+    from engine.codebook.distances import hausdorff
 
     books = [np.asarray(b, dtype=np.float64) for b in books]
     n = len(books)
@@ -157,7 +157,7 @@ def real_codebooks(folder: str, kind: str) -> list[np.ndarray]:
 
     from engine.features import FeatureSpec, state_vectors
     from engine.ingest import load_motion
-    from engine.quantize import QuantizerParams, quantize
+    from engine.codebook.quantize import QuantizerParams, quantize
 
     spec = FeatureSpec(kind)
     books = []

@@ -26,11 +26,12 @@ from bench.report import PLOT_HINT, format_table, library_versions, plot_latency
 from engine import progress
 from engine.config import Settings, load_settings
 from engine.database import MotionDatabase
-from engine.distances import get_distance
+from engine.database.index_cache import backend, index_errors
+from engine.codebook.distances import get_distance
 from engine.errors import BackendUnavailableError, MotionError
 from engine.presets import PRESETS
-from engine.search import brute_force, top_k, within_radius
-from indexes import available_backends, backend_class
+from indexes import available_backends
+from indexes.search import brute_force
 
 
 @dataclass
@@ -108,7 +109,7 @@ def run_compare(config: CompareConfig) -> dict:
 def backend_class_or_reason(name: str):
     """The back-end's class, or the reason it cannot be used (a string)."""
     try:
-        return backend_class(name)
+        return backend(name)
     except BackendUnavailableError as exc:
         return str(exc)
 
@@ -120,20 +121,21 @@ def _run_backend(cls, codebooks, ids, label_of, reference, distance, config: Com
     radius = auto if config.radius == "auto" else config.radius
     dim = next(iter(codebooks.values())).shape[1]
     started = time.perf_counter()
-    index = cls(dim, **(config.settings.backend_options if cls.name == config.settings.backend else {}))
+    with index_errors():
+        index = cls(dim, **(config.settings.backend_options if cls.name == config.settings.backend else {}))
     index.build(list(codebooks.items()))
     tally.build_s.append(time.perf_counter() - started)
     everyone = len(ids) - 1
     for q in ids:
         query, exclude = codebooks[q], frozenset({q})
         started = time.perf_counter()
-        best = top_k(index, query, config.k, distance, exclude)
+        best = index.top_k(query, config.k, distance, exclude)
         tally.topk_s.append(time.perf_counter() - started)
         started = time.perf_counter()
-        near = within_radius(index, query, radius, distance, exclude)
+        near = index.within(query, radius, distance, exclude)
         tally.radius_s.append(time.perf_counter() - started)
-        calibrated = near if radius == auto else within_radius(index, query, auto, distance, exclude)
-        ranking = top_k(index, query, everyone, distance, exclude) if everyone else []
+        calibrated = near if radius == auto else index.within(query, auto, distance, exclude)
+        ranking = index.top_k(query, everyone, distance, exclude) if everyone else []
         expected = reference[q]
         expected_near = [m for m in expected if m.distance <= radius]
         expected_calibrated = [m for m in expected if m.distance <= auto]

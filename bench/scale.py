@@ -27,10 +27,10 @@ from bench.codebooks import LATENT, SMALLEST, brute_force_hausdorff, make_codebo
 from bench.compare import backend_class_or_reason, versions
 from bench.metrics import percentile_ms, same_ranking
 from bench.report import PLOT_HINT, format_table, plot_available, write_results
-from engine.distances import get_distance
+from engine.codebook.distances import get_distance
 from engine.errors import MotionError
-from engine.search import SearchStats, top_k, within_radius
 from indexes import available_backends
+from indexes.search import SearchStats
 
 DEFAULT_SIZES = (30, 1_000, 10_000, 100_000, 1_000_000)
 THRESHOLD_HITS = 30
@@ -172,7 +172,7 @@ def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute
         exact, order = reference[i]
         stats = SearchStats()
         t = time.perf_counter()
-        best = top_k(index, q, config.k, distance, stats=stats)
+        best = index.top_k(q, config.k, distance, stats=stats)
         topk_s.append(time.perf_counter() - t)
         work.append((stats.candidates, stats.refined))
         # halfway between the 30th and 31st distances, so no motion sits on the boundary
@@ -181,7 +181,7 @@ def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute
         else:
             radius = float(exact.max()) * 1.01
         t = time.perf_counter()
-        near = within_radius(index, q, radius, distance)
+        near = index.within(q, radius, distance)
         radius_s.append(time.perf_counter() - t)
         want_top = order[: config.k]
         want_near = order[exact[order] <= radius]

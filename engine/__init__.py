@@ -7,35 +7,23 @@ The public API is small::
     db.add_many(synthetic.named_set("30motions"))
     result = db.query(synthetic.generate("walk", seed=7), k=5)
 
-See docs/api.md. Names are imported on first use, so ``import engine.errors`` (which the
-``indexes`` package does) stays light and free of import cycles.
+See docs/api.md. The data path runs through the subpackages in order: ``formats`` (files to
+clips), ``body`` (skeletons, rotations, kinematics, the rig), ``features`` (keyframes and state
+vectors), ``codebook`` (quantizers and set distances), ``store`` (the motion store),
+``database`` (the library API over store and index); the codeword search back-ends are the
+separate ``indexes`` package, which imports nothing from here.
 """
 
 from __future__ import annotations
 
-import importlib
+from engine import formats, synthetic
+from engine.body import Joint, Skeleton, default_biped
+from engine.codebook import Codebook, QuantizerParams, enhanced_lbg, lbg, lbg_split, quantize
+from engine.config import Settings, load_settings
+from engine.database import Hit, MotionDatabase, QueryResult
+from engine.errors import MotionError
+from engine.motion import Motion
 
-_EXPORTS = {
-    "Settings": "engine.config", "load_settings": "engine.config",
-    "Hit": "engine.database", "MotionDatabase": "engine.database", "QueryResult": "engine.database",
-    "MotionError": "engine.errors",
-    "Motion": "engine.motion",
-    "Codebook": "engine.quantize", "QuantizerParams": "engine.quantize", "enhanced_lbg": "engine.quantize",
-    "lbg": "engine.quantize", "lbg_split": "engine.quantize", "quantize": "engine.quantize",
-    "Joint": "engine.skeleton", "Skeleton": "engine.skeleton", "default_biped": "engine.skeleton",
-}
-_SUBMODULES = {"synthetic", "formats"}
-
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    if name in _SUBMODULES:
-        return importlib.import_module(f"engine.{name}")
-    raise AttributeError(f"module 'engine' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS) | _SUBMODULES)
+__all__ = ["Codebook", "Hit", "Joint", "Motion", "MotionDatabase", "MotionError", "QuantizerParams", "QueryResult",
+           "Settings", "Skeleton", "default_biped", "enhanced_lbg", "formats", "lbg", "lbg_split", "load_settings",
+           "quantize", "synthetic"]

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 
 from engine.errors import FormatError, InvalidMotionError
 from engine.formats import Clip, read_bvh, read_clip, write_bvh
-from engine.formats.clip import DEFAULT_MAX_BYTES
-from engine.skeleton import Joint, Skeleton
+from engine.formats.files import DEFAULT_MAX_BYTES
+from engine.body.skeleton import Joint, Skeleton
 
 BANDAI = Path(__file__).parent.parent.parent / "shared" / "data" / "bandai-namco-1" / "data"
 

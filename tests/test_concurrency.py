@@ -28,14 +28,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import engine.store
+import engine.store.sqlite
 from engine import MotionDatabase
-from engine.check import check_database
+from engine.database.check import check_database
 from engine.cli import main
-from engine.distances import hausdorff
+from engine.codebook.distances import hausdorff
 from engine.errors import DatabaseBusyError
-from engine.search import as_stored
 from engine.synthetic import KINDS, generate
+from indexes.search import as_stored
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="uses a fork server")
 
@@ -227,7 +227,7 @@ def test_a_writer_that_finds_the_database_locked_fails_clearly_after_a_bounded_w
     with MotionDatabase.open(path, create=True) as db:
         db.add(generate("walk", 1))
     before = snapshot(path)
-    monkeypatch.setattr(engine.store, "BUSY_TIMEOUT_MS", 300)
+    monkeypatch.setattr(engine.store.sqlite, "BUSY_TIMEOUT_MS", 300)
     holder = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
     holder.execute("BEGIN IMMEDIATE")  # another process in the middle of a write
     try:
@@ -245,7 +245,7 @@ def test_a_writer_that_finds_the_database_locked_fails_clearly_after_a_bounded_w
         assert snapshot(path) == before  # nothing half-written
 
         # a lock held for less than the timeout is waited for: the writes serialize
-        monkeypatch.setattr(engine.store, "BUSY_TIMEOUT_MS", 5000)
+        monkeypatch.setattr(engine.store.sqlite, "BUSY_TIMEOUT_MS", 5000)
         release = threading.Timer(0.3, lambda: holder.execute("ROLLBACK"))
         release.start()
         with MotionDatabase.open(path) as db:

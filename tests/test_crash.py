@@ -9,7 +9,7 @@ kills in a row), so every run starts from the state the previous kill left. Afte
 * ``PRAGMA integrity_check`` is ``ok`` and the foreign keys hold;
 * the database holds only whole motions (state vectors, codebook row, codewords numbered
   0..n-1, index sequence of the right length and range), no orphan rows, and
-  :func:`engine.check.check_database` finds no problem (in the save test, every fourth kill);
+  :func:`engine.database.check.check_database` finds no problem (in the save test, every fourth kill);
 * nothing committed is lost: every batch the script logged as committed is stored, and the
   batch the kill interrupted is stored entirely or not at all;
 * the index each back-end opens with is exactly the database's codebooks, whether it was
@@ -34,11 +34,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import engine.check
+import engine.database.check
 from engine import MotionDatabase, Settings
-from engine.check import check_database, index_files, leftover_files
-from engine.store import MotionStore, pack_array, unpack_array
-from indexes.base import read_index_file
+from engine.database.check import check_database, index_files, leftover_files
+from engine.store import SQLiteStore, pack_array, unpack_array
+from indexes.persist import read_index_file
 from indexes.registry import backend_class
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32" or not hasattr(signal, "SIGKILL"),
@@ -50,7 +50,7 @@ RUNS_PER_BACKEND = 5     # consecutive runs share a back-end, so its index file 
 SAVE_KILLS = 50  # kills that land inside an index save
 DIM = 36         # the synthetic biped's angles
 
-PRELOAD = ["engine.database", "engine.synthetic", "engine.check", "indexes.fastscan", "indexes.kdtree",
+PRELOAD = ["engine.database", "engine.synthetic", "engine.database.check", "indexes.fastscan", "indexes.kdtree",
            "indexes.rtree_index", "indexes.faiss_index"]
 
 
@@ -130,7 +130,7 @@ while True:
     if round_ % 8 == 2:  # now and then a write, so files of older generations are saved too
         found = db.find(extra)
         db.add(extra) if found is None else db.remove(found)
-    db._index_dirty = True  # save again although nothing changed: the save is what is killed
+    db.index_cache.dirty = True  # save again although nothing changed: the save is what is killed
     note("save")
     db.save_index()
     note("saved")
@@ -161,7 +161,7 @@ def blob_size(dtype: str, shape: tuple[int, ...]) -> int:
 
 
 def stored_motions(path: Path, seen: set[int] | None = None) -> tuple[dict[str, int], dict[int, np.ndarray]]:
-    """Independent of engine.check: assert SQLite integrity and that every stored motion is
+    """Independent of engine.database.check: assert SQLite integrity and that every stored motion is
     whole (row counts, codeword numbering and array sizes for all; dtypes, shapes and index
     ranges decoded for the motions not in ``seen``), with no orphan rows. Returns name -> id
     and id -> codewords."""
@@ -310,7 +310,7 @@ def test_killed_index_saves_never_leave_a_torn_file(tmp_path, monkeypatch):
         counts["kills"] += 1
         counts["inside an index save"] += lines[-1] == "save"
 
-        with closing(MotionStore.open(path)) as store:  # the database itself is the ingest test's subject
+        with closing(SQLiteStore.open(path)) as store:  # the database itself is the ingest test's subject
             codebooks, current = dict(store.codebooks()), [store.database_id, str(store.generation)]
         file = index_files(path).get(backend)
         stale = False
@@ -327,7 +327,7 @@ def test_killed_index_saves_never_leave_a_torn_file(tmp_path, monkeypatch):
         counts[{"built": "no file yet, built", "rebuilt": "file stale, rebuilt", "loaded": "file loaded"}[status]] += 1
 
     leftovers = leftover_files(path)
-    monkeypatch.setattr(engine.check, "LEFTOVER_AGE_S", 0.0)
+    monkeypatch.setattr(engine.database.check, "LEFTOVER_AGE_S", 0.0)
     report = check_database(path, repair=True)
     assert report.healthy and not leftover_files(path)
     assert sum("interrupted index save" in action for action in report.actions) == len(leftovers)

@@ -9,10 +9,10 @@ from engine import MotionDatabase, Settings
 from engine.errors import (DatabaseNotFoundError, InvalidMotionError, NotADatabaseError, SchemaVersionError,
                            SkeletonMismatchError, UnknownBackendError, UnknownMotionError)
 from engine.motion import Motion
-from engine.search import brute_force
-from engine.skeleton import Joint, Skeleton, default_biped
-from engine.store import MotionStore, pack_array, unpack_array
+from engine.body.skeleton import Joint, Skeleton, default_biped
+from engine.store import SQLiteStore, pack_array, unpack_array
 from engine.synthetic import generate
+from indexes.search import brute_force
 
 
 def snapshot(path):
@@ -73,7 +73,7 @@ def test_arrays_are_blobs_with_dtype_and_shape_and_malformed_blobs_are_refused()
 def test_a_failure_halfway_through_a_batch_leaves_the_database_as_it_was(filled, thirty, monkeypatch):
     before = snapshot(filled)
     calls = {"n": 0}
-    original = MotionStore._insert
+    original = SQLiteStore._insert
 
     def failing(self, db, record, layout):
         calls["n"] += 1
@@ -81,7 +81,7 @@ def test_a_failure_halfway_through_a_batch_leaves_the_database_as_it_was(filled,
             raise RuntimeError("disk on fire")
         return original(self, db, record, layout)
 
-    monkeypatch.setattr(MotionStore, "_insert", failing)
+    monkeypatch.setattr(SQLiteStore, "_insert", failing)
     with MotionDatabase.open(filled) as db:
         with pytest.raises(RuntimeError, match="disk on fire"):
             db.add_many(thirty[10:15])

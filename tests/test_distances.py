@@ -6,7 +6,7 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.distance import directed_hausdorff as scipy_directed
 
-from engine.distances import (DISTANCES, directed_hausdorff, get_distance, hausdorff, modified_hausdorff, occupancy,
+from engine.codebook.distances import (DISTANCES, directed_hausdorff, get_distance, hausdorff, modified_hausdorff, occupancy,
                               weighted_modified_hausdorff)
 from engine.errors import ConfigError, InvalidMotionError
 

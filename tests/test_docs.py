@@ -264,7 +264,7 @@ def test_configuration_reference_lists_every_key():
 
     from engine.config import _SECTIONS
     from engine.features import FEATURE_PARAMS
-    from engine.keyframes import KeyframeSpec
+    from engine.features.keyframes import KeyframeSpec
 
     keys = set()
     for section, names in _SECTIONS.items():

@@ -7,13 +7,14 @@ import pytest
 
 from engine import MotionDatabase, Settings
 from engine.errors import ConfigError, SkeletonMismatchError
-from engine.features import (FEATURE_KINDS, FeatureSpec, body_of, euler_deg, joint_rotations, resolve_feature, rotation_log,
+from engine.body import body_of, euler_deg, joint_rotations, rotation_log
+from engine.features import (FEATURE_KINDS, FeatureSpec, resolve_feature,
                              state_vectors)
 from engine.formats import Clip, read_bvh
 from engine.ingest import motion_from_clip
-from engine.keyframes import KeyframeSpec
+from engine.features.keyframes import KeyframeSpec
 from engine.motion import Motion
-from engine.skeleton import Joint, Skeleton, axis_rotation, default_biped
+from engine.body import Joint, Skeleton, axis_rotation, default_biped
 from engine.synthetic import generate
 
 BANDAI = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "bandai-namco-1" / "data"
@@ -177,7 +178,7 @@ def test_database_refuses_a_query_in_another_feature_kind():
     motions = [generate("walk", s) for s in range(3)]
     with MotionDatabase.open(":memory:", Settings(feature=FeatureSpec("positions"))) as db:
         db.add_many(motions)
-        assert db.dimension == 60 and db.store.layout()["feature"] == {"kind": "positions", "params": {"scale": 1.0, "velocity_horizon_s": 0.0, "column_weights": []}}
+        assert db.dimension == 60 and db.store.layout().feature == {"kind": "positions", "params": {"scale": 1.0, "velocity_horizon_s": 0.0, "column_weights": []}}
         other = MotionDatabase(db.store, Settings(feature=FeatureSpec("angles")))
         with pytest.raises(SkeletonMismatchError, match="query would use feature 'angles' but the database holds 'positions' \\(scale=1.0\\)"):
             other.query(motions[0])
@@ -206,7 +207,7 @@ def test_expmap_reference_fitted_on_the_first_motion_keeps_rotations_off_the_cut
     settings = Settings(feature=FeatureSpec("expmap", {"reference": "first-motion"}))
     with MotionDatabase.open(":memory:", settings) as db:
         db.add_many([a, b])
-        stored = db.store.layout()["feature"]
+        stored = db.store.layout().feature
         assert stored == fitted.to_dict() and db.get(2).record.feature == stored
         assert db.query(b, k=1).hits[0].distance == 0.0
         np.testing.assert_allclose(db.get(2).record.state_vectors, state_vectors(b, fitted))

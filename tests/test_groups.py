@@ -11,8 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engine.distances import get_distance
-from engine.search import top_k, within_radius
+from engine.codebook.distances import get_distance
 from indexes.registry import create_index
 from indexes.summaries import GroupBoxes, MotionSummaries, extent_directions, extents, kd_groups, ranges
 from test_search import assert_same  # one definition of "the same answer"
@@ -133,10 +132,10 @@ def test_grouped_search_equals_brute_force(dim):
             query = base if trial % 2 else (base + rng.normal(scale=0.5, size=base.shape)).astype(np.float32)
         want = brute(books, query)
         for k in (1, 10, len(want)):
-            assert_same(top_k(index, query, k, distance), want[:k])
+            assert_same(index.top_k(query, k, distance), want[:k])
         values = np.unique([d for d, _ in want])
         for radius in (values[:2].mean(), values[5:7].mean(), values[40:42].mean()):
-            assert_same(within_radius(index, query, radius, distance), [w for w in want if w[0] <= radius])
+            assert_same(index.within(query, radius, distance), [w for w in want if w[0] <= radius])
 
 
 @pytest.mark.parametrize("name", ["fastscan", "kdtree", "rtree"])
@@ -165,7 +164,7 @@ def test_grouped_search_after_adds_and_removes(name):
         if step % 90 == 0:
             query = book + np.float32(0.25)
             want = brute(live, query)
-            assert_same(top_k(index, query, 10, distance), want[:10])
+            assert_same(index.top_k(query, 10, distance), want[:10])
     if name == "fastscan":
         assert regroups >= 2 and index.summaries.used > index.summaries.grouped  # a tail is pending
     for motion in list(live)[: len(live) // 2]:
@@ -173,10 +172,10 @@ def test_grouped_search_after_adds_and_removes(name):
         del live[motion]
     for query in list(live.values())[:4]:
         want = brute(live, query)
-        assert_same(top_k(index, query, 7, distance), want[:7])
-        assert_same(top_k(index, query, len(live), distance), want)
+        assert_same(index.top_k(query, 7, distance), want[:7])
+        assert_same(index.top_k(query, len(live), distance), want)
         radius = float(np.mean([want[15][0], want[16][0]]))
-        assert_same(within_radius(index, query, radius, distance), [w for w in want if w[0] <= radius])
+        assert_same(index.within(query, radius, distance), [w for w in want if w[0] <= radius])
 
 
 @pytest.mark.parametrize("removed", [0, 3])
@@ -196,11 +195,11 @@ def test_grouped_index_round_trips_through_save_and_load(tmp_path, removed):
     assert len(loaded.summaries.groups) == len(index.summaries.groups)
     distance = get_distance("hausdorff")
     for query in list(books.values())[5:8]:
-        assert top_k(index, query, 12, distance) == top_k(loaded, query, 12, distance)
-        assert_same(top_k(loaded, query, 12, distance), brute(books, query)[:12])
+        assert index.top_k(query, 12, distance) == loaded.top_k(query, 12, distance)
+        assert_same(loaded.top_k(query, 12, distance), brute(books, query)[:12])
     loaded.add(10_000, books[list(books)[9]])
     books[10_000] = books[list(books)[9]]
-    assert_same(top_k(loaded, books[10_000], 5, distance), brute(books, books[10_000])[:5])
+    assert_same(loaded.top_k(books[10_000], 5, distance), brute(books, books[10_000])[:5])
 
 
 # -- kernels and bulk building ------------------------------------------------------------------
@@ -231,25 +230,25 @@ def test_float32_kernels_are_lower_bounds_close_to_the_distances(offset):
 
 @pytest.mark.parametrize("name", ["fastscan", "kdtree", "faiss"])
 def test_bulk_build_validates_like_add_and_leaves_the_index_unchanged_on_error(name):
-    from engine.errors import InvalidMotionError
+    from indexes.errors import CodebookError
 
     pytest.importorskip("faiss") if name == "faiss" else None
     index = create_index(name, 3)
     index.build({1: np.ones((2, 3)), 2: np.eye(3, dtype=np.float64)})
     bad = np.ones((2, 3))
     bad[1, 2] = np.nan
-    with pytest.raises(InvalidMotionError, match="codewords holds NaN or infinite values"):
+    with pytest.raises(CodebookError, match="codewords holds NaN or infinite values"):
         index.build({5: np.zeros((1, 3)), 6: bad})
-    with pytest.raises(InvalidMotionError, match="codewords holds NaN or infinite values"):
+    with pytest.raises(CodebookError, match="codewords holds NaN or infinite values"):
         index.build({7: np.full((1, 3), 1e39)})  # beyond float32
-    with pytest.raises(InvalidMotionError, match="motion 8 is already in the index"):
+    with pytest.raises(CodebookError, match="motion 8 is already in the index"):
         index.build([(8, np.zeros((1, 3))), (8, np.ones((1, 3)))])
-    with pytest.raises(InvalidMotionError, match="motion 2 is already in the index"):
+    with pytest.raises(CodebookError, match="motion 2 is already in the index"):
         index.build({2: np.zeros((1, 3))})
-    with pytest.raises(InvalidMotionError, match=r"codewords must have shape \(n, 3\)"):
+    with pytest.raises(CodebookError, match=r"codewords must have shape \(n, 3\)"):
         index.build({9: np.zeros((2, 4))})
     assert sorted(index.motion_ids().tolist()) == [1, 2] and len(index) == 5
     index.build({3: [[1, 2, 3]], 4: np.arange(6).reshape(2, 3)})  # lists and integers are converted
     np.testing.assert_array_equal(index.codewords(4), np.arange(6, dtype=np.float32).reshape(2, 3))
     distance = get_distance("hausdorff")
-    assert [m.motion_id for m in top_k(index, np.eye(3), 4, distance)][0] == 2
+    assert [m.motion_id for m in index.top_k(np.eye(3), 4, distance)][0] == 2

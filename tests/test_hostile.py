@@ -4,7 +4,7 @@ Angles of 1e308, NaN in the middle of a clip, a million-joint (and million-bone)
 skeleton with a cycle, a database file that is a text file, an index file from another
 database or hand-made with a valid checksum, outside SQL that leaves a saved index looking
 current; then the rules that keep loading safe: nothing is unpickled, index files are checked
-before use, SQL takes values only through placeholders. ``biped check`` (engine/check.py) is
+before use, SQL takes values only through placeholders. ``biped check`` (engine/database/check.py) is
 exercised here on the databases those cases leave.
 """
 
@@ -23,20 +23,21 @@ import numpy as np
 import pytest
 
 from engine import MotionDatabase, Settings
-from engine.check import check_database
+from engine.database.check import check_database
 from engine.cli import main
-from engine.distances import hausdorff
-from engine.errors import FormatError, IndexFileError, InvalidMotionError, NotADatabaseError, SkeletonError
+from engine.codebook.distances import hausdorff
+from engine.errors import FormatError, InvalidMotionError, NotADatabaseError, SkeletonError
 from engine.features import FeatureSpec
 from engine.formats import Clip, read_bvh, read_milkshape, write_bvh, write_milkshape
 from engine.formats.clip import MAX_JOINTS
 from engine.motion import Motion
-from engine.quantize import QuantizerParams, quantize
-from engine.search import as_stored
-from engine.skeleton import Joint, Skeleton
+from engine.codebook.quantize import QuantizerParams, quantize
+from engine.body.skeleton import Joint, Skeleton
 from engine.store import pack_array, unpack_array
 from engine.synthetic import generate, generate_many
+from indexes.errors import IndexFileError
 from indexes.registry import backend_class
+from indexes.search import as_stored
 from test_fuzz import memory_cap  # noqa: F401  (autouse: a regression here must not exhaust the machine)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -456,7 +457,7 @@ def test_a_motion_built_in_code_refuses_absurd_angles():
 
     from engine.errors import InvalidMotionError
     from engine.motion import Motion
-    from engine.skeleton import default_biped
+    from engine.body.skeleton import default_biped
 
     skeleton = default_biped()
     angles = np.zeros((3, skeleton.dof))

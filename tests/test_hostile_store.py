@@ -22,7 +22,8 @@ from engine import MotionDatabase
 from engine.cli import main
 from engine.errors import CorruptDatabaseError, DatabaseError, DatabaseReadOnlyError
 from engine.formats import Clip, write_bvh
-from engine.store import DIGEST_KEY, MotionStore, _digest_text
+from engine.store import DIGEST_KEY, SQLiteStore
+from engine.store.digest import digest_text
 from engine.synthetic import generate, generate_many
 from indexes.registry import available_backends, backend_class
 from test_hostile import files_beside, snapshot
@@ -294,14 +295,14 @@ def test_a_read_only_database_can_be_read_and_refuses_writes_clearly(shared_dir,
     finally:
         os.chmod(shared_dir, 0o755)
         os.chmod(path, 0o644)
-    assert snapshot(path) and MotionStore.open(path).count() == 5
+    assert snapshot(path) and SQLiteStore.open(path).count() == 5
 
 
 def test_a_read_only_store_refuses_writes_in_the_library(tmp_path):
     path = tmp_path / "lib.db"
     with MotionDatabase.open(path, create=True) as db:
         db.add(generate("walk", 1))
-    store = MotionStore.open(path)
+    store = SQLiteStore.open(path)
     store.read_only = True
     with pytest.raises(DatabaseReadOnlyError, match="is read-only"):
         store.remove(1)
@@ -335,15 +336,15 @@ def test_the_codebook_digest_follows_every_write_and_is_made_for_old_databases(t
         ids = db.add_many(generate_many(4, seed=5))
         db.remove(ids[1])
         db.add(generate("jump", 50))
-    store = MotionStore.open(path)
+    store = SQLiteStore.open(path)
     try:
-        assert store.meta(DIGEST_KEY) == _digest_text(store._computed_digest(store._db))
+        assert store.meta(DIGEST_KEY) == digest_text(store._computed_digest(store._db))
     finally:
         store.close()
     with closing(sqlite3.connect(path)) as db, db:  # a database made before the digest existed
         db.execute("DELETE FROM meta WHERE key = ?", (DIGEST_KEY,))
     with MotionDatabase.open(path) as db:
-        assert db.store.meta(DIGEST_KEY) == _digest_text(db.store._computed_digest(db.store._db))
+        assert db.store.meta(DIGEST_KEY) == digest_text(db.store._computed_digest(db.store._db))
         assert db.index_status == "loaded"  # the same codebooks give the same digest
 
 

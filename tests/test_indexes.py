@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from engine.errors import BackendUnavailableError, ConfigError, IndexFileError, UnknownBackendError
+from indexes.errors import BackendUnavailableError, IndexFileError, IndexOptionError, UnknownBackendError
 from indexes import registry
 from indexes.base import Capabilities, CodewordIndex
 from indexes.registry import available_backends, backend_class, create_index
@@ -174,8 +174,8 @@ def test_knn_and_within_match_brute_force(name, dim, style, dtype):
     total = len(oracle.rows()[1])
     assert len(index) == total and index.n_motions == len(books)
     for k in (1, 7, total + 2):
-        batch = index.knn(queries, k)
-        single = index.knn(queries[0], k)
+        batch = index.nearest_codewords(queries, k)
+        single = index.nearest_codewords(queries[0], k)
         if not is_exact(name):
             assert_contract_shape(index, oracle, queries, batch, k)
             continue
@@ -186,7 +186,7 @@ def test_knn_and_within_match_brute_force(name, dim, style, dtype):
     for q, query in enumerate(queries):
         ref_d, ref_i = oracle.ranked(query)
         for radius in radii_between(ref_d, 4, rng) + [float(ref_d[-1]) * 2, np.inf]:
-            got = index.within(query, radius)
+            got = index.codewords_within(query, radius)
             assert len(got) == 1
             if is_exact(name):
                 assert_same_within(got[0], ref_d, ref_i, radius)
@@ -204,24 +204,24 @@ def test_ties_go_to_the_lower_id(name):
     index = make(name, 3)
     for motion, codewords in books.items():
         index.add(motion, codewords)
-    found = index.knn(point, 2)
+    found = index.nearest_codewords(point, 2)
     np.testing.assert_array_equal(found.ids, [[(3 << BITS) + 1, 7 << BITS]])
     np.testing.assert_array_equal(found.distances, [[0.0, 0.0]])
-    inside = index.within(point, 0.0)[0]
+    inside = index.codewords_within(point, 0.0)[0]
     np.testing.assert_array_equal(inside.ids, [(3 << BITS) + 1, 7 << BITS, 9 << BITS])
     # distinct codewords at one distance: (8, 0) and (4, 0) are both 1 from `point - 3`
     index.add(8, [point - 3 + [1, 0, 0]])
     index.add(4, [point - 3 - [0, 1, 0]])
-    between = index.knn(point - 3, 1)
+    between = index.nearest_codewords(point - 3, 1)
     np.testing.assert_array_equal(between.ids, [[4 << BITS]])
 
 
 @pytest.mark.parametrize("name", BACKENDS)
 def test_empty_index_answers_nothing(name):
     index = make(name, 4)
-    found = index.knn(np.zeros((2, 4)), 3)
+    found = index.nearest_codewords(np.zeros((2, 4)), 3)
     assert found.ids.shape == (2, 3) and np.all(found.ids == -1) and np.all(np.isinf(found.distances))
-    assert [len(n.ids) for n in index.within(np.zeros((2, 4)), 5.0)] == [0, 0]
+    assert [len(n.ids) for n in index.codewords_within(np.zeros((2, 4)), 5.0)] == [0, 0]
     assert len(index.candidates(np.zeros((3, 4)), 5.0)[0]) == 0
     assert len(index.seeds(np.zeros((3, 4)), 5)) == 0
 
@@ -235,7 +235,7 @@ def test_approximate_recall_on_easy_data(name):
     index.build(books)
     oracle = Oracle(books)
     queries = centres[rng.integers(0, 20, size=40)] + rng.normal(size=(40, 16))
-    found = index.knn(queries, 10)
+    found = index.nearest_codewords(queries, 10)
     recall = np.mean([len(set(found.ids[q].tolist()) & set(oracle.ranked(query)[1][:10].tolist())) / 10
                       for q, query in enumerate(queries)])
     print(f"{name}: recall@10 = {recall:.3f}")
@@ -286,7 +286,7 @@ def check_against(index: CodewordIndex, oracle: Oracle, rng, exact: bool) -> Non
         return
     queries = vectors[rng.choice(len(vectors), size=2)] + rng.normal(scale=0.3, size=(2, vectors.shape[1]))
     for k in (2, len(ids) + 1):
-        found = index.knn(queries, k)
+        found = index.nearest_codewords(queries, k)
         for q, query in enumerate(queries):
             ref_d, ref_i = oracle.ranked(query)
             if exact:
@@ -296,7 +296,7 @@ def check_against(index: CodewordIndex, oracle: Oracle, rng, exact: bool) -> Non
     if exact:
         ref_d, ref_i = oracle.ranked(queries[0])
         for radius in radii_between(ref_d, 2, rng):
-            assert_same_within(index.within(queries[0], radius)[0], ref_d, ref_i, radius)
+            assert_same_within(index.codewords_within(queries[0], radius)[0], ref_d, ref_i, radius)
         query = next(iter(oracle.codebooks.values()))
         truth = {m: oracle.distance(query, m, "max") for m in oracle.codebooks}
         between = radii_between(np.array(list(truth.values())), 1, rng)
@@ -361,8 +361,8 @@ def test_many_adds_then_removals_stay_exact(name):
 # -- persistence --------------------------------------------------------------------------------
 def answers(index: CodewordIndex, queries: np.ndarray, query_book: np.ndarray):
     """Every exact answer (seeds are a heuristic of the structure: a rebuilt tree may differ)."""
-    found = index.knn(queries, 4)
-    inside = index.within(queries, 2.5)
+    found = index.nearest_codewords(queries, 4)
+    inside = index.codewords_within(queries, 2.5)
     return ([found.distances, found.ids] + [a for n in inside for a in (n.distances, n.ids)]
             + list(index.candidates(query_book, 3.0, "max")) + list(index.candidates(query_book, 2.0, "mean")))
 
@@ -428,7 +428,6 @@ def test_backend_with_missing_library_fails_only_when_asked(monkeypatch):
 def test_backends_declare_name_and_capabilities(name):
     cls = load_class(name)
     assert cls.name == name and isinstance(cls.capabilities, Capabilities)
-    assert cls.capabilities.good_at and cls.capabilities.bad_at
     assert (cls.__module__ and __import__(cls.__module__, fromlist=["_"]).__doc__.strip())
     index = cls(4)
     assert ("exact" if cls.capabilities.exact else "approximate") in index.describe()
@@ -451,5 +450,49 @@ def test_faiss_hnsw_mode_is_declared_approximate():
     ("faiss-hnsw", {"ef_search": 0}, "faiss option ef_search must be a positive integer (at most 65536), got 0"),
 ])
 def test_bad_options_name_the_option_and_value(name, options, message):
-    with pytest.raises(ConfigError, match=re.escape(message)):
+    with pytest.raises(IndexOptionError, match=re.escape(message)):
         make(name, 4, **options)
+
+
+def test_the_index_layer_imports_nothing_from_the_engine():
+    import subprocess
+    import sys
+
+    code = ("import sys, indexes, indexes.search, indexes.persist, indexes.options\n"
+            "from indexes.registry import available_backends, backend_class\n"
+            "for name in available_backends():\n"
+            "    try:\n        backend_class(name)\n    except ImportError:\n        pass\n"
+            "print(sorted(m for m in sys.modules if m == 'engine' or m.startswith('engine.')))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert run.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+def test_motion_search_goes_through_the_contract(name):
+    """``top_k`` and ``within`` are the contract's own methods (a composite back-end overrides
+    them); by default they answer as the exact search over ``seeds`` and ``candidates``."""
+    from indexes.search import SearchStats, brute_force
+
+    class Hausdorff:
+        aggregate = "max"
+
+        def many(self, query, books):
+            return np.array([Oracle({0: b}).distance(query, 0, "max") for b in books])
+
+    rng = np.random.default_rng(4)
+    books = {m: rng.normal(size=(int(rng.integers(1, 6)), 5)) for m in range(30)}
+    index = make(name, 5)
+    index.build(books)
+    assert 3 in index and 99 not in index
+    query = books[3] + rng.normal(scale=0.1, size=books[3].shape)
+    want = brute_force({m: index.codewords(m) for m in books}, query, Hausdorff(), frozenset({3}))
+    stats = SearchStats()
+    got = index.top_k(query, 5, Hausdorff(), exclude=frozenset({3}), stats=stats)
+    if is_exact(name):
+        assert [m.motion_id for m in got] == [m.motion_id for m in want[:5]]
+        assert stats.refined >= 5
+        radius = (want[6].distance + want[7].distance) / 2
+        assert [m.motion_id for m in index.within(query, radius, Hausdorff(), exclude=frozenset({3}))] == \
+            [m.motion_id for m in want[:7]]
+    else:
+        assert len(got) == 5

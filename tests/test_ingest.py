@@ -14,9 +14,10 @@ from engine import MotionDatabase, Settings
 from engine.cli import main
 from engine.errors import FormatError
 from engine.formats import Clip, write_bvh, write_milkshape
-from engine.ingest import detect_format, expand_paths, ingest_files, read_motion_file
-from engine.quantize import QuantizerParams
-from engine.skeleton import Joint, Skeleton
+from engine.formats.detect import detect_format
+from engine.ingest import expand_paths, ingest_files, read_motion_file
+from engine.codebook.quantize import QuantizerParams
+from engine.body.skeleton import Joint, Skeleton
 
 BANDAI = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "bandai-namco-1" / "data"
 
@@ -173,10 +174,10 @@ def test_a_bad_file_gets_one_line_and_the_others_go_in(name, tmp_path, capsys, d
 
 def test_a_failure_while_storing_leaves_no_partial_motion(tmp_path, db_path, monkeypatch):
     from engine.errors import DatabaseError
-    from engine.store import MotionStore
+    from engine.store import SQLiteStore
 
     files = [bvh(tmp_path, f"g{i}.bvh", i) for i in range(3)]
-    original = MotionStore._insert
+    original = SQLiteStore._insert
 
     def failing(self, db, record, layout):
         motion_id = original(self, db, record, layout)  # rows written, then the transaction fails
@@ -184,7 +185,7 @@ def test_a_failure_while_storing_leaves_no_partial_motion(tmp_path, db_path, mon
             raise DatabaseError("disk full")
         return motion_id
 
-    monkeypatch.setattr(MotionStore, "_insert", failing)
+    monkeypatch.setattr(SQLiteStore, "_insert", failing)
     with MotionDatabase.open(db_path, create=True) as db:
         report = ingest_files(db, files)
         assert [f for f, _ in report.failed] == [str(files[1])] and "disk full" in report.failed[0][1]
@@ -223,7 +224,7 @@ def test_every_shared_bvh_file_ingests(tmp_path):
     with MotionDatabase.open(tmp_path / "bandai.db", settings, create=True) as db:
         report = ingest_files(db, files, label_pattern=r"dataset-1_([^_]+)_")
         assert report.failed == [] and len(report.added) == 174
-        assert db.store.layout()["dimension"] == 63
+        assert db.store.layout().dimension == 63
         labels = {row.label for row in db.list()}
         assert {"walk", "walk-back", "run", "bow", "dance-short"} <= labels
         again = ingest_files(db, files[:5])

@@ -8,8 +8,8 @@ from engine.errors import ConfigError
 from engine.formats import Clip, write_milkshape
 from engine.formats.milkshape import MilkshapeBone, MilkshapeModel
 from engine.ingest import motion_from_clip, read_motion_file
-from engine.keyframes import DEFAULT_STEP_S, KeyframeSpec, select_keyframes, simplify
-from engine.skeleton import Joint, Skeleton
+from engine.features.keyframes import DEFAULT_STEP_S, KeyframeSpec, select_keyframes, simplify
+from engine.body.skeleton import Joint, Skeleton
 
 
 def test_fixed_step_takes_every_nth_frame():

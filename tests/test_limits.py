@@ -26,14 +26,15 @@ from engine import MotionDatabase
 from engine.cli import main
 from engine.config import Settings, load_settings, settings_from_mapping
 from engine.errors import ConfigError, FormatError
-from engine.features import body_of
+from engine.body import body_of
 from engine.formats import read_bvh
-from engine.keyframes import KeyframeSpec
+from engine.features.keyframes import KeyframeSpec
 from engine.limits import MAX_CONFIG_DEPTH, MAX_ITERATIONS, bounded, nesting_depth
-from engine.quantize import QuantizerParams
-from engine.skeleton import Joint, Skeleton
+from engine.codebook.quantize import QuantizerParams
+from engine.body.skeleton import Joint, Skeleton
 from engine.synthetic import generate, generate_many
 from indexes.bounds import pca_basis
+from indexes.errors import IndexOptionError
 from indexes.registry import backend_class, create_index
 from indexes.summaries import MotionSummaries
 from test_fuzz import memory_cap  # noqa: F401  (autouse: a regression here must not exhaust the machine)
@@ -96,7 +97,7 @@ def test_forward_axis_is_linear_in_the_pelvis_children():
 
 
 def test_forward_axis_of_a_biped_unchanged():
-    from engine.skeleton import default_biped
+    from engine.body.skeleton import default_biped
     forward = body_of(default_biped()).forward
     assert np.allclose(np.abs(forward), np.abs(np.round(forward)))  # an axis of the rig
 
@@ -213,7 +214,7 @@ def test_hostile_backend_options_are_config_errors(backend, options, message):
         backend_class(backend)
     except ImportError:
         pytest.skip(f"{backend} is not installed")
-    with pytest.raises(ConfigError) as caught:
+    with pytest.raises(IndexOptionError) as caught:
         create_index(backend, 36, **options)
     assert message in str(caught.value)
     assert repr(next(iter(options.values()))) in str(caught.value)
@@ -316,7 +317,7 @@ def test_faiss_index_file_holds_no_faiss_blob(tmp_path, monkeypatch, backend):
     monkeypatch.setattr(faiss, "deserialize_index", refuse)
     loaded = type(index).load(path, token="t")
     query = _codebooks()[4]
-    before, after = index.knn(query, 3), loaded.knn(query, 3)
+    before, after = index.nearest_codewords(query, 3), loaded.nearest_codewords(query, 3)
     np.testing.assert_array_equal(before.ids, after.ids)  # HNSW too: the same graph is restored
     assert loaded._faiss.ntotal == len(index)
 
@@ -357,7 +358,7 @@ def test_handmade_faiss_blob_with_a_valid_checksum_is_never_deserialized(tmp_pat
     path.write_bytes(bytes(data))
     rebuilt = type(hnsw).load(path, token="t")  # refused as a graph, rebuilt from the codewords
     assert rebuilt._faiss.ntotal == len(hnsw) and int(faiss.vector_to_array(rebuilt._faiss.hnsw.neighbors).max()) < len(hnsw)
-    np.testing.assert_array_equal(loaded.knn(vectors[:2], 2).ids, index.knn(vectors[:2], 2).ids)
+    np.testing.assert_array_equal(loaded.nearest_codewords(vectors[:2], 2).ids, index.nearest_codewords(vectors[:2], 2).ids)
 
 
 def test_a_real_database_round_trips_on_every_backend(tmp_path):

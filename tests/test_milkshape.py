@@ -17,7 +17,6 @@ from engine.formats import (
     MilkshapeBone,
     MilkshapeModel,
     keyframe_times,
-    matrices_to_euler_deg,
     milkshape_rotation_matrices,
     milkshape_to_clip,
     read_bvh,
@@ -26,7 +25,7 @@ from engine.formats import (
     sample_pose,
     write_milkshape,
 )
-from engine.skeleton import Joint, Skeleton, axis_rotation, default_biped
+from engine.body import Joint, Skeleton, axis_rotation, default_biped, matrices_to_euler_deg
 
 # Meshes and materials to read past, a child listed before its parent, comments and blank
 # lines inside sections, tabs and runs of spaces, names with spaces, Frames: late, trailers.

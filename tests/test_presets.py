@@ -123,7 +123,7 @@ def test_a_bad_radius_on_the_command_line_is_one_line(tmp_path, capsys):
 def test_the_mocap_preset_searches_exactly_on_every_exact_backend(backend):
     from dataclasses import replace
 
-    from engine.search import brute_force
+    from indexes.search import brute_force
 
     motions = synthetic.generate_many(40, 77)
     settings = replace(load_settings(env={}, preset="mocap"), backend=backend)

@@ -13,7 +13,8 @@ import pytest
 from engine import synthetic
 from engine.cli import main
 from engine.errors import MissingDependencyError
-from engine.features import FeatureSpec, body_of, state_vectors
+from engine.body import body_of
+from engine.features import FeatureSpec, state_vectors
 from engine.render import INSTALL_HINT, StickMotion, pick_keyframes, require_matplotlib, save_gif, save_strip
 
 PIL = pytest.importorskip("PIL.Image", reason="pictures need matplotlib (which brings Pillow)")

@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from engine import MotionDatabase
-from engine.check import check_database, index_files, leftover_files
+from engine.database.check import check_database, index_files, leftover_files
 from engine.cli import main
-from engine.skeleton import Joint, Skeleton, default_biped
-from engine.store import MotionStore, pack_array, unpack_array
+from engine.body.skeleton import Joint, Skeleton, default_biped
+from engine.store import SQLiteStore, pack_array, unpack_array
 from engine.synthetic import generate, generate_many
 from test_hostile import snapshot
 
@@ -280,14 +280,14 @@ def test_a_crash_inside_the_repair_transaction_leaves_the_database_as_it_was(lib
     break_several(library)
     before = snapshot(library)
     calls = []
-    original = MotionStore.repair_remove_motion
+    original = SQLiteStore.repair_remove_motion
 
     def crash_on_second(self, *args, **kwargs):
         calls.append(args)
         original(self, *args, **kwargs)
         raise RuntimeError("killed halfway through the repair")
 
-    monkeypatch.setattr(MotionStore, "repair_remove_motion", crash_on_second)
+    monkeypatch.setattr(SQLiteStore, "repair_remove_motion", crash_on_second)
     with pytest.raises(RuntimeError, match="killed halfway"):
         check_database(library, repair=True)
     assert calls and snapshot(library) == before

@@ -8,8 +8,7 @@ and within each run of equal distances the same set of motion ids.
 import numpy as np
 import pytest
 
-from engine.distances import get_distance
-from engine.search import top_k, within_radius
+from engine.codebook.distances import get_distance
 from indexes import available_backends, backend_class
 from indexes.registry import create_index
 
@@ -106,17 +105,17 @@ def test_top_k_and_radius_equal_brute_force(backend, dim, kind):
             exclude = frozenset({query_id})
         want = oracle(books, query, kind, exclude)
         for k in (1, 5, len(want)):
-            assert_same(top_k(index, query, k, distance, exclude), want[:k])
+            assert_same(index.top_k(query, k, distance, exclude), want[:k])
         # radii between two distinct distances: a radius equal to a distance would make the
         # answer depend on the last bit of two different (both correct) float computations
         values = np.unique([d for d, _ in want])
         between = (values[:-1] + values[1:]) / 2
         for radius in (0.0, np.inf, *between[[0, len(between) // 10, len(between) // 2, -1]]):
-            assert_same(within_radius(index, query, radius, distance, exclude),
+            assert_same(index.within(query, radius, distance, exclude),
                         [w for w in want if w[0] <= radius])
         # inclusive at the boundary, by the engine's own distance
-        nearest = top_k(index, query, 1, distance, exclude)[0]
-        assert nearest in within_radius(index, query, nearest.distance, distance, exclude)
+        nearest = index.top_k(query, 1, distance, exclude)[0]
+        assert nearest in index.within(query, nearest.distance, distance, exclude)
 
 
 def test_k_larger_than_database_and_empty_results(backend):
@@ -126,10 +125,10 @@ def test_k_larger_than_database_and_empty_results(backend):
     index.build(list(books.items()))
     distance = get_distance("hausdorff")
     query = books[next(iter(books))]
-    assert len(top_k(index, query, 50, distance)) == len(books)
+    assert len(index.top_k(query, 50, distance)) == len(books)
     far = np.full((1, 4), 1e6, dtype=np.float32)
-    assert within_radius(index, far, 1.0, distance) == []
-    assert top_k(index, query, 3, distance, exclude=frozenset(books)) == []
+    assert index.within(far, 1.0, distance) == []
+    assert index.top_k(query, 3, distance, exclude=frozenset(books)) == []
 
 
 def test_search_after_adds_and_removes(backend):
@@ -147,5 +146,5 @@ def test_search_after_adds_and_removes(backend):
             del live[victim]
     query = books[next(iter(books))]
     want = oracle(live, query, "hausdorff")
-    assert_same(top_k(index, query, 10, distance), want[:10])
-    assert_same(within_radius(index, query, want[5][0], distance), [w for w in want if w[0] <= want[5][0]])
+    assert_same(index.top_k(query, 10, distance), want[:10])
+    assert_same(index.within(query, want[5][0], distance), [w for w in want if w[0] <= want[5][0]])

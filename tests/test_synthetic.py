@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from engine.errors import ConfigError, SkeletonMismatchError
-from engine.skeleton import Joint, Skeleton, default_biped
+from engine.body.skeleton import Joint, Skeleton, default_biped
 from engine.synthetic import (HYPEREXTENSION_DEG, JOINT_LIMITS, KEYFRAME_RANGE, KINDS, NAMED_SETS,
                               THIRTY_MOTIONS_SIZES, generate, generate_many, named_set)
 
