@@ -1,10 +1,6 @@
 """Shared fixtures: small synthetic motion sets and database files in a temporary folder."""
 
-from pathlib import Path
-
 import pytest
-
-SHARED_DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
 
 
 @pytest.fixture(scope="session")

@@ -37,9 +37,9 @@ from indexes.bounds import pca_basis
 from indexes.errors import IndexOptionError
 from indexes.registry import backend_class, create_index
 from indexes.summaries import MotionSummaries
-from test_fuzz import memory_cap  # noqa: F401  (autouse: a regression here must not exhaust the machine)
+from support import ROOT, memory_cap  # noqa: F401  (memory_cap is autouse: a regression here must not exhaust the machine)
 
-ROOT = Path(__file__).resolve().parents[1]
+
 
 
 def _one_line_error(capsys, code: int) -> str:

@@ -16,7 +16,7 @@ kills in a row), so every run starts from the state the previous kill left. Afte
   loaded from its file (current) or detected as stale and rebuilt; an index file is never
   torn (a kill during a save leaves the old file or the new one, both whole).
 
-The counts are printed (``pytest -rP tests/test_crash.py``) and recorded in docs/robustness.md.
+The counts are printed (``pytest -rP tests/robustness/test_crash.py``) and recorded in docs/robustness.md.
 """
 
 from __future__ import annotations

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import BANDAI
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -16,7 +17,6 @@ from engine.formats import Clip, read_bvh, read_clip, write_bvh
 from engine.formats.files import DEFAULT_MAX_BYTES
 from engine.body.skeleton import Joint, Skeleton
 
-BANDAI = Path(__file__).parent.parent.parent / "shared" / "data" / "bandai-namco-1" / "data"
 
 # Mixed channel orders and counts, 6-channel joints, names with spaces, colons and dots,
 # tabs, runs of spaces, an End Site, a tab after "Frame Time:"; CRLF is added by the tests.

@@ -13,6 +13,7 @@ import re
 
 import numpy as np
 import pytest
+from oracles import set_distance
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -51,12 +52,7 @@ class Oracle:
         return distances[order], ids[order]
 
     def distance(self, query: np.ndarray, motion: int, aggregate: str) -> float:
-        q, m = stored(query), self.codebooks[motion]
-        pair = np.sqrt(((q[:, None, :] - m[None, :, :]) ** 2).sum(axis=2))
-        forward, backward = pair.min(axis=1), pair.min(axis=0)
-        if aggregate == "max":
-            return float(max(forward.max(), backward.max()))
-        return float(max(forward.mean(), backward.mean()))
+        return set_distance(stored(query), self.codebooks[motion], aggregate)
 
 
 def tie_groups(distances: np.ndarray) -> list[tuple[int, int]]:

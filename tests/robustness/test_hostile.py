@@ -38,19 +38,8 @@ from engine.synthetic import generate, generate_many
 from indexes.errors import IndexFileError
 from indexes.registry import backend_class
 from indexes.search import as_stored
-from test_fuzz import memory_cap  # noqa: F401  (autouse: a regression here must not exhaust the machine)
+from support import ROOT, files_beside, memory_cap, snapshot  # noqa: F401  (autouse: a regression here must not exhaust the machine)
 
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def snapshot(path: Path) -> list[str]:
-    """Everything the database holds, as SQL."""
-    with closing(sqlite3.connect(path)) as db:
-        return list(db.iterdump())
-
-
-def files_beside(path: Path) -> dict[str, bytes]:
-    return {f.name: f.read_bytes() for f in sorted(path.parent.iterdir()) if f.name.startswith(path.name)}
 
 
 @pytest.fixture

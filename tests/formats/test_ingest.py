@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import BANDAI
 
 from engine import MotionDatabase, Settings
 from engine.cli import main
@@ -19,7 +20,6 @@ from engine.ingest import expand_paths, ingest_files, read_motion_file
 from engine.codebook.quantize import QuantizerParams
 from engine.body.skeleton import Joint, Skeleton
 
-BANDAI = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "bandai-namco-1" / "data"
 
 
 def rig() -> Skeleton:

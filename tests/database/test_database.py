@@ -4,6 +4,7 @@ import sqlite3
 
 import numpy as np
 import pytest
+from support import snapshot
 
 from engine import MotionDatabase, Settings
 from engine.errors import (DatabaseNotFoundError, InvalidMotionError, NotADatabaseError, SchemaVersionError,
@@ -15,10 +16,6 @@ from engine.synthetic import generate
 from indexes.search import brute_force
 
 
-def snapshot(path):
-    """Everything the file holds, as SQL (independent of page layout)."""
-    with sqlite3.connect(path) as db:
-        return list(db.iterdump())
 
 
 @pytest.fixture

@@ -14,17 +14,11 @@ import pytest
 from engine.codebook.distances import get_distance
 from indexes.registry import create_index
 from indexes.summaries import GroupBoxes, MotionSummaries, extent_directions, extents, kd_groups, ranges
-from test_search import assert_same  # one definition of "the same answer"
-
-
-def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
-    a, b = a.astype(np.float64), b.astype(np.float64)
-    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2))
-    return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
+from oracles import assert_same, ranked, set_distance
 
 
 def brute(books: dict[int, np.ndarray], query: np.ndarray) -> list[tuple[float, int]]:
-    return sorted((hausdorff(query, book), motion) for motion, book in books.items())
+    return ranked(books, query, "hausdorff")
 
 
 def clustered(rng, n: int, dim: int, offset: float = 0.0) -> dict[int, np.ndarray]:
@@ -85,7 +79,7 @@ def test_extents_bound_is_a_lower_bound(dim):
     for query in books[:8] + [books[0] + np.float32(0.5)]:
         q_ext, slack = summaries.query_extents(query)
         bounds = summaries._extent_bounds(np.arange(len(books)), q_ext, slack)
-        truth = np.array([hausdorff(query, book) for book in books])
+        truth = np.array([set_distance(query, book) for book in books])
         assert np.all(bounds <= truth + 1e-12), (bounds - truth).max()
     np.testing.assert_array_equal(extents(vectors, offsets, directions)[0], summaries.extents[: len(books)])
 

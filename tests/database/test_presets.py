@@ -45,7 +45,7 @@ def test_layering_merges_nested_tables_key_by_key():
 
 
 @pytest.mark.parametrize("document, message", [
-    ({"preset": "fast"}, "unknown preset 'fast'; valid: paper, mocap"),
+    ({"preset": "fast"}, "unknown preset 'fast'; valid: paper, mocap, capture"),
     ({"preset": 3}, "unknown preset 3"),
     ({"search": {"radius": "sometimes"}}, "radius must be a number >= 0 or \"auto\""),
     ({"search": {"radius_quantile": 1.5}}, "radius_quantile must be a number between 0 and 1"),
@@ -55,7 +55,7 @@ def test_layering_merges_nested_tables_key_by_key():
 def test_bad_preset_values_are_clear_errors(document, message):
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
         settings_from_mapping(document)
-    assert set(PRESETS) == {"paper", "mocap"}
+    assert set(PRESETS) == {"paper", "mocap", "capture"}
 
 
 def test_the_calibrated_radius_is_the_quantile_of_all_pair_distances():

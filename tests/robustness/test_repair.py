@@ -24,7 +24,7 @@ from engine.cli import main
 from engine.body.skeleton import Joint, Skeleton, default_biped
 from engine.store import SQLiteStore, pack_array, unpack_array
 from engine.synthetic import generate, generate_many
-from test_hostile import snapshot
+from support import snapshot
 
 N = 30
 

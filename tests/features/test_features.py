@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import BANDAI
 
 from engine import MotionDatabase, Settings
 from engine.errors import ConfigError, SkeletonMismatchError
@@ -17,7 +18,6 @@ from engine.motion import Motion
 from engine.body import Joint, Skeleton, axis_rotation, default_biped
 from engine.synthetic import generate
 
-BANDAI = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "bandai-namco-1" / "data"
 EVERY_FRAME = KeyframeSpec(step_s=0.0)
 
 

@@ -2,7 +2,7 @@
 (WAL), two writers at once, and a writer that finds the database locked.
 
 The processes are forked from a ``multiprocessing`` fork server with the engine imported
-(see tests/test_crash.py). What is shown:
+(see tests/robustness/test_crash.py). What is shown:
 
 * every answer a reader gets is the exact answer on *one* committed state of the database
   (its set of motions is one of the states the writer's operations went through, and each
@@ -11,7 +11,7 @@ The processes are forked from a ``multiprocessing`` fork server with the engine 
 * a writer that cannot get the lock within the busy timeout fails with a one-line
   "database ... is busy" error after a bounded wait, and the database is exactly as before.
 
-The counts are printed (``pytest -rP tests/test_concurrency.py``) and recorded in
+The counts are printed (``pytest -rP tests/robustness/test_concurrency.py``) and recorded in
 docs/robustness.md.
 """
 
@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import snapshot
 
 import engine.store.sqlite
 from engine import MotionDatabase
@@ -216,9 +217,6 @@ def test_two_writers_serialize_and_nothing_is_lost(tmp_path):
     print("concurrency: 2 writers added 15 motions each at once; all 30 stored, each writer saw all 31")
 
 
-def snapshot(path: Path) -> list[str]:
-    with closing(sqlite3.connect(path)) as db:
-        return list(db.iterdump())
 
 
 def test_a_writer_that_finds_the_database_locked_fails_clearly_after_a_bounded_wait(tmp_path, monkeypatch,

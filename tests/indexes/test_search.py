@@ -1,12 +1,14 @@
 """Motion-level exact search: every exact back-end equals a float64 numpy brute force.
 
-The oracle below is written independently of engine/ and indexes/: plain numpy loops over all
+The oracle (tests/oracles.py) is written independently of engine/ and indexes/: plain numpy loops over all
 stored codebooks. Results are compared the scikit-learn / faiss way: distances to a tolerance,
 and within each run of equal distances the same set of motion ids.
 """
 
 import numpy as np
 import pytest
+from oracles import assert_same
+from oracles import ranked as oracle
 
 from engine.codebook.distances import get_distance
 from indexes import available_backends, backend_class
@@ -25,42 +27,6 @@ def small_collections(request):
         if request.param == "staged bounds":
             patch.setattr(MotionSummaries, "DIRECT_MOTIONS", 0)
         yield request.param
-
-
-def oracle(codebooks, query, kind, exclude=()):
-    """[(distance, id)] of every motion, ascending by (distance, id)."""
-    q = query.astype(np.float64)
-    out = []
-    for motion_id, book in codebooks.items():
-        if motion_id in exclude:
-            continue
-        b = book.astype(np.float64)
-        d = np.sqrt(((q[:, None, :] - b[None, :, :]) ** 2).sum(axis=2))
-        forward, backward = d.min(axis=1), d.min(axis=0)
-        if kind == "hausdorff":
-            value = max(forward.max(), backward.max())
-        else:
-            value = max(forward.mean(), backward.mean())
-        out.append((float(value), int(motion_id)))
-    return sorted(out)
-
-
-def assert_same(got, want) -> None:
-    """Same distances (1e-9), within each run of equal distances the same motions, and the
-    hits in (distance, id) order."""
-    got_d = np.array([m.distance for m in got])
-    want_d = np.array([d for d, _ in want])
-    assert got_d.shape == want_d.shape, (len(got), len(want))
-    np.testing.assert_allclose(got_d, want_d, rtol=1e-9, atol=1e-9)
-    start = 0
-    while start < len(want):
-        stop = start + 1
-        while stop < len(want) and np.isclose(want_d[stop], want_d[start], rtol=1e-9, atol=1e-9):
-            stop += 1
-        assert {m.motion_id for m in got[start:stop]} == {i for _, i in want[start:stop]}
-        start = stop
-    ids = [m.motion_id for m in got]
-    assert all((a.distance, a.motion_id) <= (b.distance, b.motion_id) for a, b in zip(got, got[1:])), ids
 
 
 def random_codebooks(rng, n_motions, dim, classes=6, ties=True):

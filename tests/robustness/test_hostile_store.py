@@ -26,7 +26,7 @@ from engine.store import DIGEST_KEY, SQLiteStore
 from engine.store.digest import digest_text
 from engine.synthetic import generate, generate_many
 from indexes.registry import available_backends, backend_class
-from test_hostile import files_beside, snapshot
+from support import files_beside, snapshot
 
 BACKENDS = available_backends()
 

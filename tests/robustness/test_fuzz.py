@@ -14,7 +14,7 @@ there, real Bandai Namco BVH files. Mutations: bytes flipped, lines cut, duplica
 swapped, truncation, numbers replaced by text, counts replaced by huge numbers, extreme
 values (1e308, nan, 1e400, ...), structural tokens inserted, line endings changed. A
 deterministic loop (fixed seeds) and hypothesis (derandomized, fixed ``max_examples``)
-generate them; each test prints how many cases it ran (``pytest -rP tests/test_fuzz.py``).
+generate them; each test prints how many cases it ran (``pytest -rP tests/robustness/test_fuzz.py``).
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+from support import BANDAI
+from support import memory_cap  # noqa: F401  (autouse: a case must not exhaust the machine)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -40,9 +42,7 @@ from engine.formats import Clip, write_bvh, write_milkshape
 from engine.ingest import load_motion
 from engine.synthetic import generate
 
-BANDAI = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "bandai-namco-1" / "data"
 CASE_LIMIT_S = 5.0             # a case slower than this counts as a hang
-MEMORY_HEADROOM = 2 << 30      # bytes of address space a test may add to what the process holds
 MUTANTS_PER_KIND = 12          # deterministic loop: cases per mutation kind and seed file
 REAL_MUTANTS_PER_KIND = 3      # the same for each real file (they are 30 times larger)
 HYPOTHESIS_EXAMPLES = 150
@@ -66,29 +66,6 @@ def time_limit(seconds: float):
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
-
-
-def address_space_bytes() -> int:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmSize:"):
-            return int(line.split()[1]) * 1024
-    raise OSError("no VmSize in /proc/self/status")
-
-
-@pytest.fixture(autouse=True)
-def memory_cap():
-    """Cap this process's address space for the test (Linux; elsewhere no cap)."""
-    try:
-        limit = address_space_bytes() + MEMORY_HEADROOM
-    except OSError:
-        yield
-        return
-    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
-    resource.setrlimit(resource.RLIMIT_AS, (limit if hard == resource.RLIM_INFINITY else min(limit, hard), hard))
-    try:
-        yield
-    finally:
-        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
 
 
 # -- seed files -----------------------------------------------------------------------------------
