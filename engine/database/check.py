@@ -4,8 +4,8 @@
 
 * **integrity** — SQLite's own ``PRAGMA integrity_check`` (pages, b-trees, table indexes);
 * **whole motions** — every ``animation`` row has its skeleton, its ``codebook`` row and its
-  codewords numbered 0..n-1; no ``codebook`` or ``representation`` row belongs to a motion
-  that does not exist (orphans, which outside SQL with foreign keys off can leave);
+  codewords numbered 0..n-1; no ``codebook``, ``representation`` or ``rig`` row belongs to a
+  motion that does not exist (orphans, which outside SQL with foreign keys off can leave);
 * **shapes and dtypes** — keyframe times float64 (n,) strictly increasing, state vectors
   float64 (n, D) with D the layout's dimension, codewords float32 (D,), the index sequence
   int32 (n,) with values in 0..n_codewords-1; every value finite;
@@ -148,6 +148,7 @@ class _Scan:
     requantize: dict[int, tuple[str, QuantizerParams | None]] = field(default_factory=dict)
     orphan_codebooks: list[int] = field(default_factory=list)
     orphan_codewords: list[int] = field(default_factory=list)
+    orphan_rigs: list[int] = field(default_factory=list)
     codebooks: dict[int, np.ndarray] = field(default_factory=dict)  # what an index built now would hold
 
     def problem(self, kind: str, message: str, motion_id: int | None = None) -> None:
@@ -333,8 +334,14 @@ def _scan_motions(db: Snapshot, scan: _Scan) -> None:
         _scan_codebook(db, scan, motion_id, what, state)
 
 
+#: The skeleton part of the signature of the rig-free feature ``canonical``: its motions share
+#: the feature alone, whatever their rigs (docs/rigs.md).
+_ANY_RIG = "any rig"
+
+
 def _signature(skeleton: Skeleton, feature: dict) -> tuple[str, str]:
-    return skeleton.layout_hash, json.dumps(feature, sort_keys=True)
+    rig = _ANY_RIG if feature.get("kind") == "canonical" else skeleton.layout_hash
+    return rig, json.dumps(feature, sort_keys=True)
 
 
 def _decide_layout(scan: _Scan, parsed: list) -> tuple[str, str] | None:
@@ -359,7 +366,8 @@ def _decide_layout(scan: _Scan, parsed: list) -> tuple[str, str] | None:
     if meta is not None:
         meta_feature = _parse(lambda: json.dumps(FeatureSpec.from_dict(meta["feature"]).to_dict(), sort_keys=True),
                               "feature")
-        meta_sig = (meta["layout_hash"], meta_feature)
+        rig_free = isinstance(meta["feature"], dict) and meta["feature"].get("kind") == "canonical"
+        meta_sig = (_ANY_RIG if rig_free else meta["layout_hash"], meta_feature)
     if meta_sig in groups and groups[meta_sig] >= top_n:
         chosen = meta_sig
     elif meta_sig in groups:
@@ -379,7 +387,7 @@ def _decide_layout(scan: _Scan, parsed: list) -> tuple[str, str] | None:
     names = [s.name for _, s, _, _ in members]
     name = meta["skeleton"] if meta is not None and meta.get("skeleton") in names else names[0]
     skeleton = next(s for _, s, _, _ in members if s.name == name)
-    expected = {"skeleton": name, "layout_hash": chosen[0], "dof": skeleton.dof, "feature": members[0][2],
+    expected = {"skeleton": name, "layout_hash": skeleton.layout_hash, "dof": skeleton.dof, "feature": members[0][2],
                 "dimension": int(members[0][3].shape[1])}
     if meta is not None and all(meta.get(key) == expected[key] for key in ("skeleton", "layout_hash", "dof", "dimension")) \
             and meta_sig == chosen:
@@ -464,6 +472,9 @@ def _scan_orphans(db: Snapshot, scan: _Scan) -> None:
         scan.orphan_codewords.append(int(motion_id))
         scan.problem("orphan", f"{count} codeword row(s) belong to motion {motion_id}, which does not exist",
                      motion_id)
+    for motion_id in db.orphan_rigs():
+        scan.orphan_rigs.append(int(motion_id))
+        scan.problem("orphan", f"a rig row belongs to motion {motion_id}, which does not exist", motion_id)
 
 
 # -- index files ------------------------------------------------------------------------------
@@ -678,7 +689,7 @@ def _repair_database(store: MotionStore, scan: _Scan, settings: Settings, report
         report.actions.append(f"nothing was removed or changed: cannot decide the database layout ({scan.refuse})")
         return
     changed = False
-    if scan.remove or scan.orphan_codebooks or scan.orphan_codewords:
+    if scan.remove or scan.orphan_codebooks or scan.orphan_codewords or scan.orphan_rigs:
         # before anything is deleted: a copy of the state the repair acts on
         target = _write_backup(store) if write else _backup_path(store)
         report.backup = str(target)
@@ -725,7 +736,7 @@ def _repair_database(store: MotionStore, scan: _Scan, settings: Settings, report
         report.actions.append(f"quantized {what} again ({len(book.codewords)} codewords, "
                               + ("its stored parameters)" if params else "the configured parameters: its own were lost)"))
         changed = True
-    for motion_id in sorted(set(scan.orphan_codebooks) | set(scan.orphan_codewords)):
+    for motion_id in sorted(set(scan.orphan_codebooks) | set(scan.orphan_codewords) | set(scan.orphan_rigs)):
         if write:
             store.repair_remove_orphans(motion_id)
         report.actions.append(f"deleted the orphan rows of missing motion {motion_id}")

@@ -3,14 +3,18 @@
 The layout (:class:`~engine.store.protocol.Layout`) is what every motion of a database
 shares: the skeleton layout, its DOF and the feature the state vectors are computed with.
 A motion that does not fit the stored layout is refused here, before anything is written.
+The rig-free feature ``canonical`` (docs/rigs.md) takes every skeleton the canonical body maps
+onto (:mod:`engine.body.canonical`): its layout check is the feature's alone.
 """
 
 from __future__ import annotations
 
 import hashlib
+from typing import Callable
 
 import numpy as np
 
+from engine.body.canonical import map_rig
 from engine.config import Settings
 from engine.errors import InvalidMotionError, SkeletonMismatchError
 from engine.features import FeatureSpec, resolve_feature, state_vectors
@@ -43,25 +47,54 @@ def layout_of(motion: Motion, feature: FeatureSpec) -> Layout:
                   dof=motion.skeleton.dof, feature=feature.to_dict(), dimension=feature.dimension(motion.skeleton))
 
 
-def check_layout(motion: Motion, what: str, settings: Settings, stored: Layout | None) -> None:
-    """Refuse what is no motion, and a motion that does not fit the stored layout."""
+def check_layout(motion: Motion, what: str, settings: Settings, stored: Layout | None,
+                 preset: Callable[[], str | None] = lambda: None) -> None:
+    """Refuse what is no motion, and a motion that does not fit the stored layout.
+    ``preset`` gives the database's preset, read only for the message of a rig mismatch."""
     if not isinstance(motion, Motion):
         raise InvalidMotionError(f"{what} must be an engine.motion.Motion, got {type(motion).__name__}")
     if stored is None:
+        if settings.feature.kind == "canonical":
+            map_rig(motion.skeleton, motion.meta.get("joint_map"))  # a rig that cannot map fails here
         return
     mine = layout_of(motion, feature_of(settings, stored, motion))
+    if mine.feature.get("kind") == "canonical" and rig_free(motion, mine.feature, stored.feature):
+        return
+
+    def one_rig() -> str:
+        return (f"; feature {describe_feature(stored.feature)} (preset {preset() or 'paper'!r}) compares one rig"
+                " only: a database of several rigs needs the rig-free feature 'canonical' (docs/rigs.md)")
     if mine.dof != stored.dof:
         raise SkeletonMismatchError(
-            f"{what} has {mine.dof} DOF but the database skeleton {stored.skeleton!r} has {stored.dof}")
+            f"{what} has {mine.dof} DOF but the database skeleton {stored.skeleton!r} has {stored.dof}" + one_rig())
     if mine.layout_hash != stored.layout_hash:
         raise SkeletonMismatchError(
             f"{what} uses skeleton {motion.skeleton.name!r}, whose joints or axes differ from the"
-            f" database skeleton {stored.skeleton!r}")
+            f" database skeleton {stored.skeleton!r}" + one_rig())
     if not FeatureSpec.from_dict(mine.feature).accepts(stored.feature):
         raise SkeletonMismatchError(
             f"{what} would use feature {describe_feature(mine.feature)} but the database holds"
             f" {describe_feature(stored.feature)} motions; use the database's feature kind"
             " (or another database)")
+
+
+def rig_free(motion: Motion, mine: dict, stored: dict) -> bool:
+    """For the rig-free feature ``mine`` (``canonical``): map the motion's rig now (a rig that
+    cannot be mapped is its clear error) and say whether motions stored with feature
+    ``stored`` take it whatever its skeleton; ``canonical`` with other parameters is an error."""
+    map_rig(motion.skeleton, motion.meta.get("joint_map"))
+    accepted = FeatureSpec.from_dict(mine).accepts(stored)
+    if stored.get("kind") == "canonical" and not accepted:
+        raise SkeletonMismatchError(f"the motion would use feature {describe_feature(mine)} but the database"
+                                    f" holds {describe_feature(stored)} motions")
+    return accepted
+
+
+def rig_record(motion: Motion, feature: FeatureSpec) -> dict | None:
+    """The clip's rig and mapping, stored with it when the feature is rig-free."""
+    if feature.kind != "canonical":
+        return None
+    return map_rig(motion.skeleton, motion.meta.get("joint_map")).to_dict()
 
 
 def codebook_of(motion: Motion, settings: Settings, feature: FeatureSpec) -> Codebook:
@@ -81,7 +114,8 @@ def record_of(motion: Motion, content_hash: str | None, feature: FeatureSpec, se
         name=motion.name or "unnamed", label=motion.label, file=motion.source, skeleton=motion.skeleton,
         feature=feature.to_dict(), times_s=motion.times_s, state_vectors=vectors,
         content_hash=content_hash or motion_content_hash(motion), codewords=book.codewords,
-        index_sequence=book.assignment, distortion=book.distortion, quantizer=book.params.to_dict())
+        index_sequence=book.assignment, distortion=book.distortion, quantizer=book.params.to_dict(),
+        rig=rig_record(motion, feature))
 
 
 def describe_feature(feature: dict) -> str:

@@ -87,6 +87,10 @@ class MotionRecord:
     index_sequence: np.ndarray
     distortion: float
     quantizer: dict
+    rig: dict | None = None
+    """The clip's rig and its canonical mapping (:meth:`Rig.to_dict
+    <engine.body.canonical.Rig.to_dict>`; rig-free features only, schema 2); :meth:`MotionStore.get`
+    leaves it None (read it with :meth:`MotionStore.rig_of`)."""
 
 
 @dataclass(frozen=True)
@@ -172,6 +176,10 @@ class Snapshot(Protocol):
         """``(motion id, codeword rows)`` of motions that have codewords but no ``animation`` row."""
         ...
 
+    def orphan_rigs(self) -> list[int]:
+        """Motions that have a ``rig`` row but no ``animation`` row."""
+        ...
+
 
 # -- the contract ------------------------------------------------------------------------------
 @runtime_checkable
@@ -224,6 +232,14 @@ class MotionStore(Protocol):
 
     def count(self) -> int: ...
 
+    def rigs(self) -> dict[str, int]:
+        """Skeleton (rig) name -> number of motions stored with it."""
+        ...
+
+    def rig_of(self, motion_id: int) -> dict | None:
+        """The rig and mapping recorded with a motion (None when none was)."""
+        ...
+
     def find_by_hash(self, content_hash: str) -> int | None: ...
 
     def rows(self) -> list[MotionRow]: ...
@@ -232,6 +248,11 @@ class MotionStore(Protocol):
 
     def codebooks(self) -> Iterator[tuple[int, np.ndarray]]:
         """Every whole motion's codewords, in id order."""
+        ...
+
+    def sequences(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+        """Every motion's ``(id, state vectors, index sequence)``, in id order (issue 13: the
+        cascade's alignment and the occupancy weights of EMD)."""
         ...
 
     # -- files kept beside the store (index files, backups) --
@@ -267,6 +288,8 @@ class MotionStore(Protocol):
 
     def repair_remove_motion(self, motion_id: int) -> None: ...
 
-    def repair_remove_orphans(self, motion_id: int) -> None: ...
+    def repair_remove_orphans(self, motion_id: int) -> None:
+        """Delete every row (codebook, codewords, rig) of a motion that does not exist."""
+        ...
 
     def repair_bump_generation(self) -> None: ...

@@ -10,6 +10,9 @@ Tables (docs/architecture.md draws them):
 * ``codebook`` — per motion: the per-keyframe codeword index sequence, the distortion and the
   quantizer parameters the codebook was made with;
 * ``skeleton`` — skeleton definitions (JSON), shared by the motions that use them;
+* ``rig`` (schema 2) — per motion stored with the rig-free ``canonical`` feature: its rig's
+  name and how its joints map onto the canonical body (JSON, :meth:`Rig.to_dict
+  <engine.body.canonical.Rig.to_dict>`), gone with its ``animation`` row;
 * ``meta`` — the database's id, its write generation (bumped by every write transaction, so an index file
   can tell it is stale), the layout every motion must share, and ``codebook_digest``
   (:mod:`engine.store.digest`), updated in the transaction of every add and remove.
@@ -48,7 +51,8 @@ from engine.store.protocol import (Layout, MotionRecord, MotionRow, RawCodebook,
                                    StoredMotion)
 from engine.store.text import shown_text
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping, issue 14)."""
 APPLICATION_ID = 0x42495044  # "BIPD": marks the file as a motion database
 BUSY_TIMEOUT_MS = 5000
 
@@ -90,6 +94,20 @@ CREATE TABLE meta (
     key   TEXT PRIMARY KEY,
     value TEXT NOT NULL
 );
+CREATE TABLE rig (
+    number_animation INTEGER PRIMARY KEY REFERENCES animation(number_animation) ON DELETE CASCADE,
+    name             TEXT NOT NULL,
+    mapping          TEXT NOT NULL
+);
+"""
+
+#: What schema 1 -> 2 adds (run on open, once, in one transaction: :meth:`SQLiteStore._migrate_1_to_2`).
+_MIGRATE_1_TO_2 = """
+CREATE TABLE IF NOT EXISTS rig (
+    number_animation INTEGER PRIMARY KEY REFERENCES animation(number_animation) ON DELETE CASCADE,
+    name             TEXT NOT NULL,
+    mapping          TEXT NOT NULL
+)
 """
 
 
@@ -259,6 +277,25 @@ class SQLiteStore:
                 f"{self.path} has schema version {version}, newer than this program's {SCHEMA_VERSION}; upgrade the program")
         if version < 1:
             raise NotADatabaseError(f"{self.path} has no schema version; it is not a complete motion database")
+        if version == 1:
+            self._migrate_1_to_2()
+
+    def _migrate_1_to_2(self) -> None:
+        """Schema 1 -> 2: add the ``rig`` table. A database this process cannot write stays
+        at version 1 and is read as it is (it has no rigs recorded)."""
+        try:
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                if self._db.execute("PRAGMA user_version").fetchone()[0] == 1:
+                    self._db.execute(_MIGRATE_1_TO_2)
+                    self._db.execute("PRAGMA user_version = 2")
+                self._db.execute("COMMIT")
+            except BaseException:
+                self._rollback()
+                raise
+        except sqlite3.OperationalError as exc:
+            if not _read_only_failure(exc) and "readonly" not in str(exc) and "read-only" not in str(exc):
+                raise self._translate(exc) from None
 
     def _initialise(self) -> None:
         if self.path != ":memory:":
@@ -479,6 +516,10 @@ class SQLiteStore:
         blobs = [pack_array(vector) for vector in codewords]
         db.executemany("INSERT INTO representation(number_animation, number_representation, codeword) VALUES (?, ?, ?)",
                        [(motion_id, number, blob) for number, blob in enumerate(blobs)])
+        if record.rig is not None:  # schema 2: the clip's rig and mapping
+            db.execute("INSERT INTO rig(number_animation, name, mapping) VALUES (?, ?, ?)",
+                       (motion_id, shown_text(str(record.rig.get("rig", record.skeleton.name))),
+                        json.dumps(record.rig, sort_keys=True)))
         return motion_id, blobs
 
     def remove(self, motion_id: int) -> None:
@@ -517,6 +558,20 @@ class SQLiteStore:
 
     def count(self) -> int:
         return int(self._fetch_one("SELECT count(*) FROM animation")[0])
+
+    def rigs(self) -> dict[str, int]:
+        """Skeleton (rig) name -> number of motions stored with it."""
+        rows = self._fetch("SELECT s.name, count(*) FROM animation a JOIN skeleton s USING (skeleton_id)"
+                           " GROUP BY s.name ORDER BY s.name")
+        return {str(name): int(n) for name, n in rows}
+
+    def rig_of(self, motion_id: int) -> dict | None:
+        """The rig and mapping recorded with a motion (None: not recorded, or schema 1)."""
+        try:
+            row = self._fetch_one("SELECT mapping FROM rig WHERE number_animation = ?", (int(motion_id),))
+        except DatabaseError:
+            return None
+        return None if row is None else json.loads(row[0])
 
     def find_by_hash(self, content_hash: str) -> int | None:
         row = self._fetch_one("SELECT number_animation FROM animation WHERE content_hash = ? LIMIT 1",
@@ -574,6 +629,13 @@ class SQLiteStore:
             vectors.append(unpack_array(blob))
         if current is not None:
             yield current, np.stack(vectors)
+
+    def sequences(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+        """Every motion's ``(id, state vectors, index sequence)``, in id order (issue 13)."""
+        rows = self._fetch("SELECT a.number_animation, a.state_vectors, c.index_sequence FROM animation a"
+                           " JOIN codebook c USING (number_animation) ORDER BY a.number_animation")
+        for motion_id, vectors, sequence in rows:
+            yield int(motion_id), unpack_array(vectors), unpack_array(sequence)
 
     # -- files beside the database --------------------------------------------------------
     def sidecar_path(self, suffix: str) -> Path | None:
@@ -675,17 +737,28 @@ class SQLiteStore:
         """Delete a motion and every row of it (explicitly: the rows may predate foreign keys)."""
         for statement in ("DELETE FROM representation WHERE number_animation = ?",
                           "DELETE FROM codebook WHERE number_animation = ?",
+                          *(("DELETE FROM rig WHERE number_animation = ?",) if _has_rig_table(self._db) else ()),
                           "DELETE FROM animation WHERE number_animation = ?"):
             self._db.execute(statement, (int(motion_id),))
 
     def repair_remove_orphans(self, motion_id: int) -> None:
-        """Delete the codebook and codeword rows of a motion that does not exist."""
+        """Delete the codebook, codeword and rig rows of a motion that does not exist."""
         self._db.execute("DELETE FROM codebook WHERE number_animation = ?", (int(motion_id),))
         self._db.execute("DELETE FROM representation WHERE number_animation = ?", (int(motion_id),))
+        if _has_rig_table(self._db):
+            self._db.execute("DELETE FROM rig WHERE number_animation = ?", (int(motion_id),))
 
     def repair_bump_generation(self) -> None:
         """The repair is a write like any other: saved indexes become stale."""
         self._bump(self._db)
+
+
+_RIG_TABLE = "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'rig'"
+
+
+def _has_rig_table(db: sqlite3.Connection) -> bool:
+    """Whether the ``rig`` table exists (schema 2; a read-only schema-1 file has none)."""
+    return db.execute(_RIG_TABLE).fetchone() is not None
 
 
 class SQLiteSnapshot:
@@ -733,3 +806,9 @@ class SQLiteSnapshot:
             "SELECT number_animation, count(*) FROM representation WHERE"
             " number_animation NOT IN (SELECT number_animation FROM animation)"
             " GROUP BY number_animation ORDER BY 1")]
+
+    def orphan_rigs(self) -> list[int]:
+        if not self._rows(_RIG_TABLE):
+            return []  # schema 1, read as it is
+        return [int(m) for (m,) in self._rows("SELECT number_animation FROM rig WHERE number_animation NOT IN"
+                                              " (SELECT number_animation FROM animation) ORDER BY 1")]
