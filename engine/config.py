@@ -38,6 +38,7 @@ keys and values are errors that list the valid ones (docs/configuration.md has t
 
 from __future__ import annotations
 
+import math
 import os
 import tomllib
 from dataclasses import dataclass, field, fields, replace
@@ -47,12 +48,67 @@ from typing import Any, Mapping
 import numpy as np
 
 from engine.codebook.distances import DISTANCES
+from engine.codebook.transport import TRANSPORT_DISTANCES
 from engine.errors import ConfigError
 from engine.features import FeatureSpec
 from engine.features.keyframes import KeyframeSpec
 from engine.limits import MAX_CONFIG_DEPTH, MAX_K, MAX_RADIUS, bounded, nesting_depth
 from engine.presets import PRESETS, layered, preset_document
 from engine.codebook.quantize import QuantizerParams
+
+# -- issue 13: [cascade], the re-rank stage (engine/database/cascade.py) -------------------------
+COMPONENTS = ("dtw", "mean_pose", "first", "emd")
+ALIGNMENTS = ("dtw",)
+STAGE_FIRST = "first"
+STAGE_RERANK = "rerank"
+MAX_CANDIDATES = 100_000
+MAX_PAIRS = 1_000_000
+CASCADE_KEYS = ("alignment", "candidates", "fusion", "pairs", "seed", "window_s")
+
+
+@dataclass(frozen=True)
+class CascadeSpec:
+    """``[cascade]`` of a config: ``candidates`` K (0: off), ``alignment`` (dtw),
+    ``window_s`` (DTW window in seconds, 0: none), ``fusion`` (components summed, each over
+    its median), ``pairs`` (sample size for the medians and the calibrated radius), ``seed``."""
+
+    candidates: int = 0
+    alignment: str = "dtw"
+    window_s: float = 0.0
+    fusion: tuple[str, ...] = ("dtw", "mean_pose")
+    pairs: int = 2000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name, high in (("candidates", MAX_CANDIDATES), ("pairs", MAX_PAIRS), ("seed", 2 ** 32)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= high:
+                raise ConfigError(f"[cascade] {name} must be an integer between 0 and {high}, got {value!r}")
+        if self.pairs < 1:
+            raise ConfigError(f"[cascade] pairs must be at least 1, got {self.pairs}")
+        if self.alignment not in ALIGNMENTS:
+            raise ConfigError(f"[cascade] unknown alignment {self.alignment!r}; valid: {', '.join(ALIGNMENTS)}")
+        w = self.window_s
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w < 0:
+            raise ConfigError(f"[cascade] window_s must be a number >= 0, got {w!r}")
+        fusion = tuple(self.fusion) if isinstance(self.fusion, (list, tuple)) else None
+        if not fusion or any(c not in COMPONENTS for c in fusion) or len(set(fusion)) != len(fusion):
+            raise ConfigError(f"[cascade] fusion must be a list of distinct components of {', '.join(COMPONENTS)},"
+                              f" got {self.fusion!r}")
+        object.__setattr__(self, "fusion", fusion)
+        object.__setattr__(self, "window_s", float(w))
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> CascadeSpec:
+        unknown = set(data) - set(CASCADE_KEYS)
+        if unknown:
+            raise ConfigError(f"unknown key(s) {sorted(unknown)} in [cascade]; valid: {', '.join(CASCADE_KEYS)}")
+        return cls(**{k: (tuple(v) if k == "fusion" and isinstance(v, list) else v) for k, v in data.items()})
+
+    def to_dict(self) -> dict:
+        return {"candidates": self.candidates, "alignment": self.alignment, "window_s": self.window_s,
+                "fusion": list(self.fusion), "pairs": self.pairs, "seed": self.seed}
+
 
 AUTO = "auto"
 """The radius that is calibrated to the database (:meth:`MotionDatabase.calibrated_radius`)."""
@@ -76,10 +132,14 @@ class Settings:
     feature: FeatureSpec = field(default_factory=FeatureSpec)
     keyframes: KeyframeSpec = field(default_factory=KeyframeSpec)
     preset: str = "paper"
+    joint_map: str | None = None
+    """A TOML file mapping body points to joints, for rigs the names and topology miss (docs/rigs.md)."""
+    cascade: CascadeSpec = field(default_factory=CascadeSpec)  # issue 13: the re-rank stage
 
     def __post_init__(self) -> None:
-        if self.distance not in DISTANCES:
-            raise ConfigError(f"unknown distance {self.distance!r}; valid: {', '.join(sorted(DISTANCES))}")
+        if self.distance not in DISTANCES and self.distance not in TRANSPORT_DISTANCES:  # issue 13: emd
+            raise ConfigError(f"unknown distance {self.distance!r}; valid:"
+                              f" {', '.join(sorted(DISTANCES) + list(TRANSPORT_DISTANCES))}")
         bounded("k", self.k, low=1, high=MAX_K, integer=True)
         if self.radius != AUTO and (not isinstance(self.radius, (int, float)) or isinstance(self.radius, bool)
                                     or not 0 <= self.radius <= MAX_RADIUS):
@@ -114,7 +174,8 @@ _SECTIONS = {
     "index": {"backend", "options"},
     "quantizer": {f.name for f in fields(QuantizerParams)},
     "search": {"distance", "k", "radius", "radius_quantile"},
-    "features": {"kind", "params", "keyframes"},
+    "features": {"kind", "params", "keyframes", "joint_map"},
+    "cascade": set(CASCADE_KEYS),  # issue 13
 }
 
 
@@ -159,11 +220,22 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
             preset=preset,
             feature=FeatureSpec(features.get("kind", "angles"), dict(features.get("params", {}))),
             keyframes=KeyframeSpec.from_mapping(dict(features.get("keyframes", {}))),
+            joint_map=_joint_map_path(features.get("joint_map")),
+            cascade=CascadeSpec.from_mapping(dict(data.get("cascade", {}))),  # issue 13
         )
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     except TypeError as exc:
         raise ConfigError(f"{source}: {exc}") from None
+
+
+def _joint_map_path(value: Any) -> str | None:
+    """``[features] joint_map``: the path of a joint map (docs/rigs.md), or None."""
+    if value is None or value == "":
+        return None
+    if not isinstance(value, str):
+        raise ConfigError(f"[features] joint_map must be a file path (a string), got {value!r}")
+    return value
 
 
 def _check_type(source: str, what: str, value: Any, expected: type) -> None:

@@ -28,7 +28,10 @@ from engine.body.rotations import matrices_to_euler_deg
 from engine.body.skeleton import Skeleton
 from engine.errors import CorruptDatabaseError, DatabaseReadOnlyError, FormatError, MotionError
 from engine.features import FeatureSpec, state_vectors
+from engine.features import trajectory
 from engine.features.keyframes import KeyframeSpec, select_keyframes
+from engine.threads import limited
+from engine.formats.asfamc import read_asfamc
 from engine.formats.bvh import parse_bvh
 from engine.formats.clip import Clip
 from engine.formats.detect import MOTION_SUFFIXES, detect_format
@@ -54,10 +57,12 @@ class LoadedFile:
 
 
 def read_motion_file(path: str | os.PathLike, *, max_bytes: int = DEFAULT_MAX_BYTES,
-                     data: bytes | None = None) -> LoadedFile:
-    """Read a BVH or Milkshape 3D ASCII file, the format told by its content. The file is
+                     data: bytes | None = None, amc_fps: float | None = None) -> LoadedFile:
+    """Read a BVH, Milkshape 3D ASCII or AMC file, the format told by its content. The file is
     read once: the bytes hashed (``sha256``) are the bytes parsed. ``data``: the file's bytes
-    when already read.
+    when already read. An AMC motion is read with the ``.asf`` beside it
+    (:func:`engine.formats.asfamc.find_asf`) at ``amc_fps`` (default 120, CMU's); an ASF
+    alone is a skeleton without motion, an error.
 
     Milkshape files give keys: when some frame between the first and the last key has no
     key, the file is *sparse* and its keys (the union of all bones' key times) are kept as
@@ -70,6 +75,11 @@ def read_motion_file(path: str | os.PathLike, *, max_bytes: int = DEFAULT_MAX_BY
     kind = detect_format(data, path.name)
     if kind == "bvh":
         return LoadedFile(parse_bvh(data, path.name, source=str(path)), kind, digest)
+    if kind == "asf":
+        raise FormatError(f"{path.name}: an ASF file is a skeleton without motion; add its .amc motions"
+                          " (each finds its .asf beside it)")
+    if kind == "amc":
+        return LoadedFile(read_asfamc(path, data=data, fps=amc_fps, max_bytes=max_bytes), kind, digest)
     model = parse_milkshape(data, path.name, source=str(path))
     clip = milkshape_to_clip(model)
     keys = keyframe_times(model)
@@ -101,8 +111,9 @@ def motion_from_clip(clip: Clip, *, keyframes: KeyframeSpec | None = None, featu
     ----------
     clip
         What a reader returned. Its skeleton is kept (joints, rotation channels as axes,
-        offsets) under a name made from its layout; translations are dropped (every feature
-        removes them).
+        offsets) under a name made from its layout; of the translations only the pelvis'
+        world position is kept (``Motion.pelvis_positions``, for the trajectory block: every
+        feature kind removes the rest).
     keyframes
         How to pick keyframes from the dense frames (default: fixed step,
         :data:`engine.features.keyframes.DEFAULT_STEP_S`). ``adaptive`` measures pose change in the
@@ -119,10 +130,12 @@ def motion_from_clip(clip: Clip, *, keyframes: KeyframeSpec | None = None, featu
     meta = {"frames": clip.n_frames, "frame_time_s": clip.frame_time_s}
     common = dict(name=clip.name if name is None else name, label=label,
                   source=clip.source if source is None else source)
+    pelvis = trajectory.pelvis_world_positions(clip)  # issue 13: the pelvis' travel, wherever the chain carries it
     if key_times_s is not None:
         meta["keyframes"] = "file"
-        return Motion(skeleton=skeleton, times_s=np.asarray(key_times_s, dtype=np.float64),
-                      angles_deg=key_rotations_deg, meta=meta, **common)
+        key_times = np.asarray(key_times_s, dtype=np.float64)
+        return Motion(skeleton=skeleton, times_s=key_times, angles_deg=key_rotations_deg, meta=meta,
+                      pelvis_positions=trajectory.sample_positions(pelvis, clip.times_s, key_times), **common)
     poses = None
     if keyframes.rule == "adaptive" and clip.n_frames > 2:
         dense = Motion(skeleton=skeleton, times_s=clip.times_s, angles_deg=clip.rotations_deg)
@@ -131,13 +144,14 @@ def motion_from_clip(clip: Clip, *, keyframes: KeyframeSpec | None = None, featu
     frames = select_keyframes(clip.n_frames, clip.frame_time_s, keyframes, poses)
     meta["keyframes"] = keyframes.to_dict()
     return Motion(skeleton=skeleton, times_s=clip.times_s[frames], angles_deg=clip.rotations_deg[frames],
-                  meta=meta, **common)
+                  meta=meta, pelvis_positions=pelvis[frames], **common)
 
 
 def load_motion(path: str | os.PathLike, *, keyframes: KeyframeSpec | None = None,
-                feature: FeatureSpec | None = None, label: str = "") -> tuple[Motion, str]:
+                feature: FeatureSpec | None = None, label: str = "",
+                amc_fps: float | None = None) -> tuple[Motion, str]:
     """Read a file and make its motion; returns the motion and the file's SHA-256."""
-    loaded = read_motion_file(path)
+    loaded = read_motion_file(path, amc_fps=amc_fps)
     motion = motion_from_clip(loaded.clip, keyframes=keyframes, feature=feature, key_times_s=loaded.key_times_s,
                               key_rotations_deg=loaded.key_rotations_deg, label=label, source=str(path))
     return motion, loaded.sha256
@@ -166,8 +180,8 @@ def label_from_name(path: str | os.PathLike, pattern: re.Pattern, flag: str = "-
 
 
 def expand_paths(arguments: Iterable[str | os.PathLike]) -> list[Path]:
-    """Files named by the arguments: a file as it is, a folder as its ``.bvh`` and ``.txt``
-    files (recursively, sorted), a glob pattern that names no file (quoted, so the shell did
+    """Files named by the arguments: a file as it is, a folder as its ``.bvh``, ``.txt`` and
+    ``.amc`` files (recursively, sorted), a glob pattern that names no file (quoted, so the shell did
     not expand it) as its matches. Order is kept; repeats are dropped."""
     import glob
 
@@ -234,10 +248,12 @@ def failure_line(path: str | os.PathLike, error: BaseException) -> str:
     return f"{shown}: {text}"
 
 
+@limited  # issue 15: one BLAS thread by default ($BIPED_THREADS for more)
 def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = None,
                  label_pattern: str | re.Pattern | None = None, keyframes: KeyframeSpec | None = None,
                  progress: Callable[[int], None] | None = None,
-                 on_failure: Callable[[str], None] | None = None) -> IngestReport:
+                 on_failure: Callable[[str], None] | None = None,
+                 amc_fps: float | None = None) -> IngestReport:
     """Add motion files to ``db`` (a :class:`~engine.database.MotionDatabase`).
 
     Each file is its own transaction: read the bytes, skip it if a motion with the same
@@ -255,6 +271,8 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
         in the file's name, is the label (a name that does not match fails that file).
     keyframes
         Keyframe rule for dense files (default: ``db.settings.keyframes``).
+    amc_fps
+        Frame rate of AMC motions, which do not carry one (default 120, CMU's).
     """
     if label is not None and label_pattern is not None:
         raise MotionError("give a label or a label pattern, not both")
@@ -273,7 +291,7 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
                 report.duplicates.append((shown, existing))
             else:
                 motion_label = label_from_name(path, pattern) if pattern is not None else (label or "")
-                loaded = read_motion_file(path, data=data)
+                loaded = read_motion_file(path, data=data, amc_fps=amc_fps)
                 del data
                 motion = motion_from_clip(loaded.clip, keyframes=keyframes, feature=db.feature(),
                                           key_times_s=loaded.key_times_s,

@@ -39,6 +39,13 @@ class Motion:
     label: str = ""
     source: str = ""
     meta: dict = field(default_factory=dict, compare=False)
+    # -- issue 13: the pelvis trajectory (engine/features/trajectory.py) ------------------------
+    pelvis_positions: np.ndarray | None = field(default=None, compare=False)
+    """World position of the pelvis per keyframe (keyframes, 3), in the skeleton's units; None
+    when the source gives no translation (the trajectory block then takes it as standing)."""
+    heading_deg: np.ndarray | None = field(default=None, compare=False)
+    """Heading (yaw about Y, degrees) per keyframe for skeletons whose DOF carry none (the
+    synthetic biped); ignored when the root chain rotates about Y (the pose has the heading)."""
 
     def __post_init__(self) -> None:
         what = f"motion {self.name!r}" if self.name else "motion"
@@ -72,6 +79,18 @@ class Motion:
         times.setflags(write=False)
         object.__setattr__(self, "angles_deg", wrapped)
         object.__setattr__(self, "times_s", times)
+        for name, width in (("pelvis_positions", 3), ("heading_deg", None)):  # issue 13 hook
+            value = getattr(self, name)
+            if value is None:
+                continue
+            array = np.array(value, dtype=np.float64)
+            shape = (angles.shape[0], width) if width else (angles.shape[0],)
+            if array.shape != shape:
+                raise InvalidMotionError(f"{what}: {name} has shape {array.shape}, expected {shape}")
+            if not np.all(np.isfinite(array)) or np.any(np.abs(array) > MAX_ABS_VALUE):
+                raise InvalidMotionError(f"{what}: {name} holds non-finite or huge values")
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
 
     @property
     def n_keyframes(self) -> int:

@@ -14,6 +14,14 @@
     modified Hausdorff (less ruled by one outlying codeword), and a threshold calibrated to
     the database: the distance under which the closest 5% of pairs of stored motions fall.
 
+``capture`` (issue 13, the default for motion capture)
+    Joint positions plus the trajectory block (pelvis velocity in its heading frame, turning
+    rate and height, unit-free by body size and a 1 s horizon: engine/features/trajectory.py),
+    16 codewords by LBG, an exact first stage by the distance of the codebooks' weighted
+    centroids (EMD's lower bound, one search of the centroid index), and a re-rank of its
+    first 10 candidates (the hits a query returns by default) by DTW within a 0.5 s window
+    (+) mean pose, each over its median (engine/database/cascade.py).
+
 A preset is a partial config document; keys given in the config file or by flags override
 its values, key by key.
 """
@@ -35,6 +43,20 @@ PRESETS: dict[str, dict[str, dict]] = {
         "features": {"kind": "positions", "params": {"velocity_horizon_s": 0.5}, "keyframes": {"step_s": 1 / 12}},
         "quantizer": {"method": "lbg", "size": 16, "improvement_threshold": 0.2},
         "search": {"distance": "modified_hausdorff", "radius": "auto", "radius_quantile": 0.05},
+    },
+    # issue 13: positions + the trajectory block, EMD first stage, DTW (+) mean pose re-rank (docs/quality.md)
+    "capture": {
+        "features": {"kind": "positions",
+                     "params": {"velocity_horizon_s": 0.0, "trajectory_weight": 1.0, "trajectory_horizon_s": 1.0,
+                                # by the protocol (docs/quality.md): turning helps on the travel set and on
+                                # every half of both shared splits; height does not (half B)
+                                "trajectory_turn_weight": 1.0, "trajectory_height_weight": 0.0},
+                     "keyframes": {"step_s": 1 / 6}},
+        "quantizer": {"method": "lbg", "size": 16, "improvement_threshold": 0.2},
+        # speed (issue 13, docs/quality.md): the centroid first stage instead of EMD, K = k = 10,
+        # a 0.5 s window (half a gait cycle of timing difference between two performances)
+        "search": {"distance": "centroid", "radius": "auto", "radius_quantile": 0.05},
+        "cascade": {"candidates": 10, "alignment": "dtw", "window_s": 0.5, "fusion": ["dtw", "mean_pose"]},
     },
 }
 

@@ -86,7 +86,7 @@ from engine.errors import ConfigError, SkeletonMismatchError
 from engine.motion import Motion
 from engine.body.skeleton import Skeleton, default_biped
 
-__all__ = ["KINDS", "KEYFRAME_RANGE", "NAMED_SETS", "THIRTY_MOTIONS_SEED", "THIRTY_MOTIONS_SIZES",
+__all__ = ["KINDS", "TRAVEL_KINDS", "TRAVEL_SET_KINDS", "KEYFRAME_RANGE", "NAMED_SETS", "THIRTY_MOTIONS_SEED", "THIRTY_MOTIONS_SIZES",
            "JOINT_LIMITS", "HYPEREXTENSION_DEG", "generate", "generate_many", "named_set"]
 
 KINDS: tuple[str, ...] = ("walk", "run", "jump", "kick")
@@ -570,10 +570,161 @@ _KIND_FUNCTIONS: dict[str, tuple[Callable[[np.random.Generator], dict], Callable
 }
 
 
+# -- issue 13: contents that differ by direction of travel, turning, and acting side --------------
+# The trajectory of every kind (pelvis position and heading per keyframe) is a deterministic
+# function of the drawn parameters: no random number is drawn for it, so the angles of the
+# original kinds (and the ``30motions`` set) are bit-identical to what they were.
+
+#: Kinds added for the trajectory block (not in :data:`KINDS`, so ``generate_many`` and the
+#: named sets keep their clips): walking backwards and sideways, turning, and one-sided actions.
+TRAVEL_KINDS: tuple[str, ...] = ("walk-back", "walk-left", "walk-right", "turn-left", "turn-right",
+                                 "kick-left", "kick-right", "wave-left", "wave-right")
+
+#: The contents of the travel set (``bench accuracy --data synthetic-travel:N``): the original
+#: walk, run and jump (the two-sided kick is replaced by its sided versions) and every travel kind.
+TRAVEL_SET_KINDS: tuple[str, ...] = ("walk", "run", "jump", *TRAVEL_KINDS)
+
+#: Rest height of the synthetic biped's pelvis (its units, cm), and gravity in cm/s^2.
+_PELVIS_HEIGHT = 94.0
+_GRAVITY = 981.0
+
+
+def _draw_walk_back(rng: np.random.Generator) -> dict[str, float]:
+    p = _draw_walk(rng)
+    p["speed_mps"] *= 0.6                           # backwards: shorter, slower steps
+    p["direction"] = 180.0
+    return p
+
+
+def _pose_walk_back(p: dict[str, float], t: np.ndarray) -> _Pose:
+    return _pose_walk(p, -np.asarray(t))            # the gait cycle run backwards
+
+
+def _draw_side(side: float) -> Callable[[np.random.Generator], dict]:
+    def draw(rng: np.random.Generator) -> dict[str, float]:
+        p = _draw_walk(rng)
+        p["speed_mps"] = rng.uniform(0.4, 1.0)
+        p["side_step"] = rng.uniform(12.0, 22.0)    # hip abduction of the leading leg, degrees
+        p["direction"] = 90.0 * side                # +90: to the character's left
+        return p
+    return draw
+
+
+def _pose_side(p: dict[str, float], t: np.ndarray) -> _Pose:
+    pose = _pose_walk(p, t)
+    phase = p["phase"] + np.asarray(t) / p["cycle_s"]
+    lead = "l" if p["direction"] > 0 else "r"
+    trail = "r" if lead == "l" else "l"
+    for name in ("l_thigh.X", "r_thigh.X", "l_upper_arm.X", "r_upper_arm.X"):
+        pose[name] = 0.3 * pose[name]               # little swing forward and back
+    for side, offset in ((lead, 0.0), (trail, 0.5)):
+        sign = 1.0 if side == "l" else -1.0
+        amount = p["side_step"] * np.maximum(_wave(phase, offset), 0.0) * (1.0 if side == lead else 0.6)
+        pose[f"{side}_thigh.Z"] = pose[f"{side}_thigh.Z"] + sign * amount
+    return pose
+
+
+def _draw_turn(side: float) -> Callable[[np.random.Generator], dict]:
+    def draw(rng: np.random.Generator) -> dict[str, float]:
+        p = _draw_walk(rng)
+        p["speed_mps"] = min(p["speed_mps"], 1.4)
+        p["turn_rate_dps"] = side * rng.uniform(45.0, 90.0)   # +: to the left (counter-clockwise from above)
+        return p
+    return draw
+
+
+def _draw_kick_side(side: float) -> Callable[[np.random.Generator], dict]:
+    def draw(rng: np.random.Generator) -> dict[str, float]:
+        p = _draw_kick(rng)
+        p["kick_side"] = side
+        return p
+    return draw
+
+
+def _draw_wave(side: float) -> Callable[[np.random.Generator], dict]:
+    def draw(rng: np.random.Generator) -> dict[str, float]:
+        p = _draw_common_style(rng)
+        p.update({"wave_side": side, "wave_hz": rng.uniform(1.5, 3.0), "raise_deg": rng.uniform(130.0, 170.0),
+                  "wave_deg": rng.uniform(20.0, 40.0), "amplitude": 1.0, "phase": rng.uniform(0.0, 1.0),
+                  "lead_s": rng.uniform(0.2, 0.5), "duration_s": rng.uniform(1.5, 3.0),
+                  "elbow_flexion": rng.uniform(10.0, 30.0)})
+        return p
+    return draw
+
+
+def _pose_wave(p: dict[str, float], t: np.ndarray) -> _Pose:
+    pose: _Pose = {}
+    t = np.asarray(t, dtype=np.float64)
+    zero = np.zeros_like(t)
+    _trunk(pose, tilt=zero + 2.0, roll=zero, lean=zero + 3.0, twist=zero, side_bend=zero,
+           head_pitch=p["head_pitch"])
+    for side in ("l", "r"):
+        _leg(pose, side, flexion=zero + 4.0, abduction=zero + p["step_width"], rotation=zero + p["toe_out"],
+             knee=zero + 4.0 + 3.0 * p["stiffness"], dorsiflexion=zero, eversion=zero)
+    up = np.clip(t / p["lead_s"], 0.0, 1.0)            # the arm rises, then waves
+    waving = "l" if p["wave_side"] > 0 else "r"
+    for side in ("l", "r"):
+        if side == waving:
+            swing = p["wave_deg"] * up * np.sin(2 * np.pi * (p["wave_hz"] * t + p["phase"]))
+            _arm(pose, side, flexion=up * p["raise_deg"], abduction=p["arm_abduction"] + 15.0 * up + 0.3 * swing,
+                 rotation=zero + p["arm_rotation"], elbow=p["elbow_flexion"] + 25.0 * up + swing.clip(-20, 40),
+                 wrist=zero + p["wrist_flexion"], shrug=p["shrug"] + 4.0 * up)
+        else:
+            _arm(pose, side, flexion=zero + 3.0, abduction=zero + p["arm_abduction"], rotation=zero + p["arm_rotation"],
+                 elbow=zero + p["elbow_flexion"], wrist=zero + p["wrist_flexion"], shrug=zero + p["shrug"])
+    return pose
+
+
+_KIND_FUNCTIONS.update({
+    "walk-back": (_draw_walk_back, _pose_walk_back),
+    "walk-left": (_draw_side(1.0), _pose_side),
+    "walk-right": (_draw_side(-1.0), _pose_side),
+    "turn-left": (_draw_turn(1.0), _pose_walk),
+    "turn-right": (_draw_turn(-1.0), _pose_walk),
+    "kick-left": (_draw_kick_side(1.0), _pose_kick),
+    "kick-right": (_draw_kick_side(-1.0), _pose_kick),
+    "wave-left": (_draw_wave(1.0), _pose_wave),
+    "wave-right": (_draw_wave(-1.0), _pose_wave),
+})
+
+
+def _trajectory(kind: str, p: dict[str, float], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pelvis position (keyframes, 3; cm, Y up, facing +Z at heading 0, +X to the left) and
+    heading (degrees) of a clip, from its parameters: travel at ``speed_mps`` in the
+    direction ``direction`` (degrees from forward) turning at ``turn_rate_dps``, with a
+    vertical bob of the gait; a jump's pelvis follows its crouch and a ballistic flight."""
+    t = np.asarray(t, dtype=np.float64)
+    height = np.full_like(t, _PELVIS_HEIGHT)
+    heading = np.zeros_like(t)
+    position = np.zeros((len(t), 3))
+    if "speed_mps" in p:
+        speed = 100.0 * p["speed_mps"]
+        rate = np.radians(p.get("turn_rate_dps", 0.0))
+        direction = np.radians(p.get("direction", 0.0))
+        heading = rate * t
+        # the travel direction turns with the heading: integrate the velocity in closed form
+        angle0 = direction
+        if abs(rate) > 1e-12:
+            position[:, 0] = speed * (np.cos(angle0) - np.cos(angle0 + rate * t)) / rate
+            position[:, 2] = speed * (np.sin(angle0 + rate * t) - np.sin(angle0)) / rate
+        else:
+            position[:, 0] = speed * np.sin(angle0) * t
+            position[:, 2] = speed * np.cos(angle0) * t
+        bob = (5.0 if kind == "run" else 2.0) * p.get("amplitude", 1.0)
+        height = height - bob * (1 + np.cos(4 * np.pi * (p["phase"] + t / p["cycle_s"]))) / 2
+    elif "depth" in p:  # a jump: stand, crouch, push off, fly, land, recover
+        knots = np.array([p[f"t{i}"] for i in range(9)])
+        apex = _GRAVITY * (p["flight_s"] / 2) ** 2 / 2
+        values = np.array([0.0, 0.0, -25.0 * p["depth"], 0.0, apex, 0.0, -15.0 * p["depth"], 0.0, 0.0])
+        height = height + _pchip(knots, values[:, None], t[:, None])[:, 0]
+    position[:, 1] = height
+    return position, np.degrees(heading)
+
+
 # -- public API --------------------------------------------------------------------------------
 def _check_kind(kind: object) -> str:
     if not isinstance(kind, str) or kind not in _KIND_FUNCTIONS:
-        raise ConfigError(f"unknown motion kind {kind!r}; valid kinds: {', '.join(KINDS)}")
+        raise ConfigError(f"unknown motion kind {kind!r}; valid kinds: {', '.join(KINDS + TRAVEL_KINDS)}")
     return kind
 
 
@@ -655,8 +806,10 @@ def generate(kind: str, seed: int, *, n_keyframes: int | None = None,
         full[:, columns] = angles
         angles = full
     meta = {key: value for key, value in params.items() if not (key[0] == "t" and key[1:].isdigit())}
+    pelvis, heading = _trajectory(kind, params, times)  # issue 13: no random draw, angles unchanged
     return Motion(skeleton=skeleton, times_s=times, angles_deg=angles, name=f"{kind}-{seed:04d}",
-                  label=kind, source=f"synthetic:{kind}:{seed}", meta=meta)
+                  label=kind, source=f"synthetic:{kind}:{seed}", meta=meta, pelvis_positions=pelvis,
+                  heading_deg=heading)
 
 
 def _clip_seeds(count: int, seed: int) -> list[int]:

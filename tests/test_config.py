@@ -41,10 +41,10 @@ def test_file_then_environment_then_flags(tmp_path):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("[serach]\nk = 3\n", r"unknown section\(s\) \['serach'\]; valid: features, index, quantizer, search"),
+    ("[serach]\nk = 3\n", r"unknown section\(s\) \['serach'\]; valid: cascade, features, index, quantizer, search"),
     ("[search]\nkay = 3\n", r"unknown key\(s\) \['kay'\] in \[search\]; valid: distance, k, radius"),
     ("[quantizer]\nmethod = 'kmeans'\n", "unknown method 'kmeans'; valid: enhanced-lbg, lbg, lbg-split"),
-    ("[search]\ndistance = 'emd'\n", "unknown distance 'emd'"),
+    ("[search]\ndistance = 'energy'\n", "unknown distance 'energy'"),
     ("[search]\nk = 0\n", "k must be a positive integer"),
     ("[search]\nradius = -1\n", "radius must be a number >= 0"),
     ("[features]\nkind = 'quaternions'\n", "unknown feature kind 'quaternions'"),

@@ -38,7 +38,8 @@ class Body:
     below: tuple[int, ...]          # descendants of the pelvis (``positions``)
 
 
-def _children(skeleton: Skeleton) -> list[list[int]]:
+def children_of(skeleton: Skeleton) -> list[list[int]]:
+    """The children of every joint (indices, in file order)."""
     children: list[list[int]] = [[] for _ in skeleton.joints]
     for j, parent in enumerate(skeleton.parent_indices):
         if parent >= 0:
@@ -95,7 +96,7 @@ def _forward_axis(skeleton: Skeleton, children: list[list[int]], pelvis: int) ->
 @lru_cache(maxsize=256)
 def body_of(skeleton: Skeleton) -> Body:
     """Pelvis, root chain, forward axis and the columns every kind keeps (cached)."""
-    children = _children(skeleton)
+    children = children_of(skeleton)
     chain = [0]
     while len(children[chain[-1]]) == 1:
         chain.append(children[chain[-1]][0])
@@ -125,22 +126,40 @@ def body_of(skeleton: Skeleton) -> Body:
     return Body(pelvis, tuple(chain), remove_heading, forward, angle_columns, rotating, tuple(below))
 
 
+def _pelvis_world(skeleton: Skeleton, angles_deg: np.ndarray) -> np.ndarray:
+    """The pelvis' world orientation (frames, 3, 3): the rotations of the root chain composed."""
+    chain = list(body_of(skeleton).chain)
+    starts = np.cumsum([0] + [j.dof for j in skeleton.joints])
+    columns = np.concatenate([np.arange(starts[j], starts[j + 1]) for j in chain]).astype(np.int64)
+    local = local_rotations([skeleton.joints[j].axes for j in chain], np.asarray(angles_deg)[:, columns])
+    world, _ = forward_kinematics(local, [-1] + list(range(len(chain) - 1)), np.zeros((len(chain), 3)))
+    return world[:, -1]
+
+
+def _heading(body: Body, world: np.ndarray) -> np.ndarray:
+    forward = world @ body.forward
+    return np.arctan2(forward[:, 0], forward[:, 2])
+
+
+def pelvis_heading(skeleton: Skeleton, angles_deg: np.ndarray) -> np.ndarray:
+    """The heading psi (radians, in (-pi, pi]) of the pelvis' forward axis per frame: zero
+    for every frame when the root chain has no rotation about Y (issue 13: the trajectory
+    block turns the pelvis velocity into this frame)."""
+    body = body_of(skeleton)
+    if not body.remove_heading:
+        return np.zeros(np.asarray(angles_deg).shape[0])
+    return _heading(body, _pelvis_world(skeleton, angles_deg))
+
+
 def heading_free_pelvis(skeleton: Skeleton, angles_deg: np.ndarray) -> np.ndarray:
     """The pelvis' world orientation with the heading removed, shape (frames, 3, 3), from
     angles (frames, DOF): the rotations of the root chain composed, then turned about Y so
     that the pelvis' forward axis points along +Z in the horizontal plane."""
     body = body_of(skeleton)
-    chain = list(body.chain)
-    starts = np.cumsum([0] + [j.dof for j in skeleton.joints])
-    columns = np.concatenate([np.arange(starts[j], starts[j + 1]) for j in chain]).astype(np.int64)
-    local = local_rotations([skeleton.joints[j].axes for j in chain], np.asarray(angles_deg)[:, columns])
-    world, _ = forward_kinematics(local, [-1] + list(range(len(chain) - 1)), np.zeros((len(chain), 3)))
-    world = world[:, -1]
+    world = _pelvis_world(skeleton, angles_deg)
     if not body.remove_heading:
         return world
-    forward = world @ body.forward
-    heading = np.arctan2(forward[:, 0], forward[:, 2])
-    return axis_rotation("Y", -np.degrees(heading)) @ world
+    return axis_rotation("Y", -np.degrees(_heading(body, world))) @ world
 
 
 def pose_rotations(skeleton: Skeleton, angles_deg: np.ndarray) -> np.ndarray:

@@ -23,14 +23,16 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from engine.codebook.distances import get_distance
-from engine.codebook.quantize import Codebook
+from engine.threads import limited
+from engine.codebook.distances import get_distance, occupancy
+from engine.codebook.quantize import Codebook, quantize
+from engine.body.canonical import with_joint_map
 from engine.config import Settings
 from engine.errors import CorruptDatabaseError, InvalidMotionError, SkeletonMismatchError, UnknownMotionError
-from engine.features import FeatureSpec
+from engine.features import FeatureSpec, state_vectors
 from engine.motion import Motion
 from engine.store import Layout, MotionRow, MotionStore, StoredMotion, open_store
-from engine.database import calibration, encoding
+from engine.database import calibration, cascade, encoding
 from engine.database.index_cache import IndexCache
 from indexes import CodewordIndex
 from indexes.search import Match, SearchStats
@@ -44,9 +46,14 @@ class Hit:
     name: str
     label: str
     distance: float
+    stage: str = ""
+    """Which stage ranked the hit: "first" or "rerank" for a cascade (:mod:`.cascade`), "" otherwise."""
 
     def to_dict(self) -> dict:
-        return {"id": self.id, "name": self.name, "label": self.label, "distance": self.distance}
+        found = {"id": self.id, "name": self.name, "label": self.label, "distance": self.distance}
+        if self.stage:  # issue 13
+            found["stage"] = self.stage
+        return found
 
 
 @dataclass(frozen=True)
@@ -73,7 +80,8 @@ class MotionDatabase:
     def __init__(self, store: MotionStore, settings: Settings | None = None) -> None:
         self.store = store
         self.settings = settings or Settings()
-        self.distance = get_distance(self.settings.distance)
+        self.distance = get_distance(cascade.index_distance_name(self.settings.distance))  # issue 13
+        self.cascade = cascade.Cascade(self)  # issue 13: EMD first stage and re-rank (engine/database/cascade.py)
         self._calibration = calibration.Calibration()
         self.index_cache = IndexCache(store, lambda: self.settings)
         self.index_cache.sync()
@@ -148,7 +156,14 @@ class MotionDatabase:
         return encoding.feature_of(self.settings, self.store.layout(), motion)
 
     def _check_layout(self, motion: Motion, what: str) -> None:
-        encoding.check_layout(motion, what, self.settings, self.store.layout())
+        encoding.check_layout(motion, what, self.settings, self.store.layout(), lambda: self.store.meta("preset"))
+
+    def with_joint_map(self, motion: Motion) -> Motion:
+        """``motion`` carrying the configured joint map (``settings.joint_map``, a TOML file:
+        docs/rigs.md) in its meta, when one is set and the motion has none."""
+        if not self.settings.joint_map:
+            return motion
+        return with_joint_map(motion, self.settings.joint_map)
 
     # -- writes -------------------------------------------------------------------------
     def codebook(self, motion: Motion) -> Codebook:
@@ -162,11 +177,12 @@ class MotionDatabase:
         of the motion itself; a file ingest passes the SHA-256 of the file's bytes."""
         return self.add_many([motion], content_hashes=None if content_hash is None else [content_hash])[0]
 
+    @limited
     def add_many(self, motions: Iterable[Motion], *, progress: Callable[[int], None] | None = None,
                  content_hashes: Iterable[str | None] | None = None) -> list[int]:
         """Store several motions in one transaction (all or none); returns their ids.
         ``content_hashes``, one per motion (None for the default), as in :meth:`add`."""
-        motions = list(motions)
+        motions = [self.with_joint_map(m) for m in motions]  # the user's joint map (docs/rigs.md)
         if not motions:
             return []
         digests = [None] * len(motions) if content_hashes is None else list(content_hashes)
@@ -179,7 +195,8 @@ class MotionDatabase:
         records = []
         for motion, digest in zip(motions, digests):
             self._check_layout(motion, f"motion {motion.name!r}" if isinstance(motion, Motion) else "motion")
-            if encoding.layout_of(motion, self.feature(motion)).layout_hash != layout.layout_hash:
+            if feature.kind != "canonical" and \
+                    encoding.layout_of(motion, self.feature(motion)).layout_hash != layout.layout_hash:
                 raise SkeletonMismatchError(f"motion {motion.name!r} uses a skeleton layout that differs from the others in this batch")
             records.append(encoding.record_of(motion, digest, feature, self.settings))
             if progress:
@@ -225,15 +242,23 @@ class MotionDatabase:
         """One stored motion with its state vectors and codebook."""
         return self.store.get(int(motion_id))
 
+    @limited
     def query(self, motion: Motion, *, k: int | None = None, radius: float | str | None = None) -> QueryResult:
         """Motions nearest to ``motion``: the top ``k``, or all within ``radius`` (a distance,
         or "auto" for :meth:`calibrated_radius`; default: top-k with the configured k)."""
+        motion = self.with_joint_map(motion)
         self._check_layout(motion, "query")
         self.index_cache.check_fresh()
         started = time.perf_counter()
+        if cascade.active(self.settings):  # issue 13
+            vectors = state_vectors(motion, self.feature(motion))
+            book = quantize(vectors, self.settings.quantizer)
+            weights = occupancy(book.assignment, len(book.codewords))
+            return self._cascade(vectors, book.codewords, weights, k, radius, frozenset(), started)
         book = self.codebook(motion)
         return self._search(book.codewords, k, radius, frozenset(), started)
 
+    @limited
     def query_id(self, motion_id: int, *, k: int | None = None, radius: float | str | None = None,
                  include_self: bool = False) -> QueryResult:
         """Query with a stored motion's own codebook; the motion itself is left out of the
@@ -245,8 +270,13 @@ class MotionDatabase:
             raise UnknownMotionError(f"no motion with id {motion_id} in {self.store.path}")
         started = time.perf_counter()
         exclude = frozenset() if include_self else frozenset({motion_id})
+        if cascade.active(self.settings):  # issue 13
+            state = self.cascade.state()
+            return self._cascade(state.vectors[motion_id], np.array(cache.codewords(motion_id)),
+                                 state.weights[motion_id], k, radius, exclude, started)
         return self._search(np.array(cache.codewords(motion_id)), k, radius, exclude, started)
 
+    @limited
     def calibrated_radius(self, quantile: float | None = None) -> float:
         """The distance under which a share ``quantile`` (default: the configured
         ``radius_quantile``) of the pairs of stored motions fall, by the configured distance:
@@ -262,6 +292,8 @@ class MotionDatabase:
             return calibration.pair_distances(list(cache.rows()), cache.codewords, self.distance, self.store.path,
                                               searchable=cache.index is not None)
 
+        if cascade.active(self.settings):  # issue 13: the quantile of the cascade's final distance
+            return self._calibration.radius(quantile, ("cascade",) + self.cascade.key(), self.cascade.pair_values)
         return self._calibration.radius(quantile, (cache.generation, self.distance.name), measure)
 
     def _radius(self, radius: float | str | None) -> float | None:
@@ -293,6 +325,20 @@ class MotionDatabase:
         hits = [Hit(m.motion_id, rows[m.motion_id].name, rows[m.motion_id].label, m.distance) for m in matches]
         return QueryResult(hits, self.settings.backend, elapsed_ms, stats, radius)
 
+    def _cascade(self, vectors: np.ndarray, codewords: np.ndarray, weights: np.ndarray, k: int | None,
+                 radius: float | str | None, exclude: frozenset[int], started: float) -> QueryResult:
+        """A query through the cascade (issue 13): its stages rank, the rows name the hits."""
+        if k is not None and radius is not None:
+            raise InvalidMotionError("give k or radius, not both")
+        radius = self._radius(radius)
+        matches = self.cascade.search(vectors, codewords, weights, k=None if radius is not None else (k or self.settings.k),
+                                      radius=radius, exclude=exclude)
+        rows = self.index_cache.rows()
+        hits = [Hit(m.motion_id, rows[m.motion_id].name, rows[m.motion_id].label, m.distance, m.stage)
+                for m in matches if m.motion_id in rows]
+        elapsed_ms = 1e3 * (time.perf_counter() - started)
+        return QueryResult(hits, self.settings.backend, elapsed_ms, SearchStats(), radius)
+
     def info(self) -> dict:
         """Counts, layout and settings of the database (what ``biped info`` prints)."""
         rows = self.list()
@@ -305,7 +351,7 @@ class MotionDatabase:
             "path": self.store.path, "database_id": self.store.database_id, "generation": self.store.generation,
             "motions": len(rows), "codewords": sum(r.n_codewords for r in rows),
             "keyframes": sum(r.n_keyframes for r in rows), "labels": labels,
-            "layout": None if layout is None else layout.to_dict(),
+            "layout": None if layout is None else layout.to_dict(), "rigs": self.store.rigs(),
             "preset": self.store.meta("preset"), "backend": self.settings.backend,
             "index": index.describe() if index is not None else f"{self.settings.backend}: empty",
             "index_file": str(path) if path else None, "index_status": self.index_status,

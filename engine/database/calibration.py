@@ -25,22 +25,30 @@ def check_quantile(quantile: object) -> float:
     return quantile
 
 
+def sample_pairs(n: int, count: int, seed: int, *, what: str = "a calibrated radius",
+                 where: str = "the database") -> tuple[np.ndarray, np.ndarray]:
+    """Positions ``(firsts, seconds)`` of pairs of ``n`` motions: all pairs when there are at
+    most ``count``, else ``count`` pairs drawn with ``seed`` (never a motion with itself)."""
+    if n < 2:
+        raise InvalidMotionError(f"{what} needs at least 2 stored motions; {where} has {n}")
+    if n * (n - 1) // 2 <= count:
+        return np.triu_indices(n, 1)
+    rng = np.random.default_rng(seed)
+    firsts = rng.integers(n, size=count)
+    seconds = rng.integers(n - 1, size=count)
+    seconds += seconds >= firsts
+    return firsts, seconds
+
+
 def pair_distances(ids: Sequence[int], codewords: Callable[[int], np.ndarray], distance: CodebookDistance,
                    where: str, *, searchable: bool = True) -> np.ndarray:
     """The distances of all pairs of the motions ``ids`` (or of :data:`CALIBRATION_PAIRS`
     seeded random pairs), each motion's codebook given by ``codewords``; ``searchable`` false
     (no index to read codebooks from) counts as too few motions."""
     ids = sorted(ids)
-    n = len(ids)
-    if not searchable or n < 2:
-        raise InvalidMotionError(f"a calibrated radius needs at least 2 stored motions; {where} has {n}")
-    if n * (n - 1) // 2 <= CALIBRATION_PAIRS:
-        firsts, seconds = np.triu_indices(n, 1)
-    else:
-        rng = np.random.default_rng(0)
-        firsts = rng.integers(n, size=CALIBRATION_PAIRS)
-        seconds = rng.integers(n - 1, size=CALIBRATION_PAIRS)
-        seconds += seconds >= firsts
+    if not searchable and len(ids) >= 2:
+        raise InvalidMotionError(f"a calibrated radius needs at least 2 stored motions; {where} has {len(ids)}")
+    firsts, seconds = sample_pairs(len(ids), CALIBRATION_PAIRS, 0, where=where)
     values = []
     for first in np.unique(firsts):
         others = seconds[firsts == first]

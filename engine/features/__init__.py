@@ -1,6 +1,6 @@
 """State vectors: the numbers per keyframe that codebooks are made of.
 
-A feature kind turns a motion into one state vector per keyframe. Three kinds exist, and in
+A feature kind turns a motion into one state vector per keyframe. Four kinds exist, and in
 every one the character's global translation and heading (yaw about the vertical Y axis)
 are removed, so the same clip walked in any direction from any place gives the same vectors:
 
@@ -26,6 +26,13 @@ are removed, so the same clip walked in any direction from any place gives the s
     Every joint below the pelvis, positioned by forward kinematics from the skeleton's
     offsets, relative to the pelvis, in a heading-aligned frame, in the file's units times
     ``scale`` (parameter, default 1). Joints with no DOF (toe tips) are included.
+``canonical`` (rig-free)
+    The 18 points of the canonical body other than the pelvis (spine, chest, neck, head and,
+    per side, shoulder, elbow, wrist, hip, knee, ankle, toe), found in any humanoid rig by
+    name, by topology or by a user's joint map (:mod:`engine.body.canonical`), relative to
+    the pelvis, the heading removed, divided by the body size (leg length) times ``scale``
+    (default 100: percent of leg length). The same for every skeleton, so one database may
+    hold clips of several rigs (docs/rigs.md).
 
 **Dynamics.** Every kind takes ``velocity_horizon_s`` (default 0, off): when positive, each
 state vector gets its coordinates' rates of change times that many seconds appended (how far

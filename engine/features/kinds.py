@@ -1,4 +1,5 @@
-"""The feature kinds: state vectors of a motion (``angles``, ``expmap``, ``positions``), and
+"""The feature kinds: state vectors of a motion (``angles``, ``expmap``, ``positions``,
+``canonical``), and
 the velocities every kind may append. See :mod:`engine.features` for what each kind computes.
 """
 
@@ -6,10 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from engine.body.canonical import canonical_vectors
 from engine.body.kinematics import forward_kinematics
 from engine.body.rig import body_of, heading_free_pelvis, pose_rotations
 from engine.body.rotations import continuous_rotation_vectors, euler_deg, rotation_log
 from engine.errors import ConfigError, InvalidMotionError
+from engine.features import trajectory
 from engine.features.spec import FeatureSpec, reference_rotations
 from engine.motion import Motion
 
@@ -33,10 +36,14 @@ def state_vectors(motion: Motion, spec: FeatureSpec | None = None) -> np.ndarray
         vectors = _angles(motion)
     elif spec.kind == "expmap":
         vectors = _expmap(motion, spec.params["reference"])
+    elif spec.kind == "canonical":
+        vectors = canonical_vectors(motion, spec.params["scale"])
     else:
         vectors = _positions(motion, spec.params["scale"])
     if spec.params["velocity_horizon_s"]:
         vectors = with_velocities(vectors, motion.times_s, spec.params["velocity_horizon_s"])
+    if trajectory.enabled(spec.params):  # issue 13: the pelvis' travel (engine/features/trajectory.py)
+        vectors = np.hstack([vectors, trajectory.trajectory_block(motion, spec.kind, spec.params)])
     weights = spec.params["column_weights"]
     if weights:
         if len(weights) != vectors.shape[1]:

@@ -10,20 +10,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from engine.body.canonical import FEATURE_POINTS
+from engine.body.canonical import column_names as canonical_column_names
 from engine.body.rig import body_of, pose_rotations
 from engine.body.rotations import rotation_exp, rotation_log
 from engine.body.skeleton import Skeleton
 from engine.errors import ConfigError
+from engine.features import trajectory
 from engine.limits import MAX_HORIZON_S, MAX_SCALE, bounded
 from engine.motion import Motion
 
-FEATURE_KINDS = ("angles", "expmap", "positions")
+FEATURE_KINDS = ("angles", "expmap", "positions", "canonical")  # canonical: rig-free (engine/body/canonical.py)
 
 #: Parameters of each kind with their defaults; a spec always holds all of them.
 _COMMON_PARAMS = {"velocity_horizon_s": 0.0, "column_weights": []}
 FEATURE_PARAMS: dict[str, dict] = {"angles": dict(_COMMON_PARAMS),
                                    "expmap": {"reference": "identity", **_COMMON_PARAMS},
-                                   "positions": {"scale": 1.0, **_COMMON_PARAMS}}
+                                   "positions": {"scale": 1.0, **_COMMON_PARAMS},
+                                   "canonical": {"scale": 100.0, **_COMMON_PARAMS}}  # percent of leg length
 
 #: Values of the expmap ``reference`` parameter besides a fitted one (a mapping).
 EXPMAP_REFERENCES = ("identity", "first-motion")
@@ -51,14 +55,14 @@ class FeatureSpec:
             raise ConfigError(f"unknown feature kind {self.kind!r}; valid: {', '.join(FEATURE_KINDS)}")
         defaults = FEATURE_PARAMS[self.kind]
         given = dict(self.params or {})
-        unknown = sorted(set(given) - set(defaults))
+        unknown = sorted(set(given) - set(defaults) - set(trajectory.TRAJECTORY_PARAMS))  # issue 13
         if unknown:
             valid = ", ".join(sorted(defaults)) or "none"
             raise ConfigError(f"unknown parameter(s) {unknown} for feature kind {self.kind!r}; valid: {valid}")
         params = {**defaults, **given}
         if self.kind == "expmap":
             params["reference"] = _check_reference(params["reference"])
-        if self.kind == "positions":
+        if self.kind in ("positions", "canonical"):
             params["scale"] = bounded("feature parameter scale", params["scale"], low=0, low_open=True,
                                       high=MAX_SCALE)
         params["velocity_horizon_s"] = bounded("feature parameter velocity_horizon_s", params["velocity_horizon_s"],
@@ -70,6 +74,7 @@ class FeatureSpec:
             raise ConfigError(f"feature parameter column_weights must be a list of numbers >= 0 (at most"
                               f" {MAX_SCALE:g}), got {weights!r}")
         params["column_weights"] = [float(w) for w in weights]
+        params = trajectory.complete_params(params)  # issue 13: the trajectory block's keys, only when on
         object.__setattr__(self, "params", params)
 
     def to_dict(self) -> dict:
@@ -107,20 +112,24 @@ class FeatureSpec:
             if self.kind != "angles":
                 raise ConfigError(f"the dimension of feature kind {self.kind!r} depends on the skeleton, not only its DOF")
             return int(skeleton)
-        body = body_of(skeleton)
-        if self.kind == "angles":
-            pose = int(len(body.angle_columns))
+        if self.kind == "canonical":  # rig-free: the same for every skeleton
+            pose = 3 * len(FEATURE_POINTS)
+        elif self.kind == "angles":
+            pose = int(len(body_of(skeleton).angle_columns))
         elif self.kind == "expmap":
-            pose = 3 * len(body.rotating)
+            pose = 3 * len(body_of(skeleton).rotating)
         else:
-            pose = 3 * len(body.below)
-        return 2 * pose if self.params["velocity_horizon_s"] else pose
+            pose = 3 * len(body_of(skeleton).below)
+        pose = 2 * pose if self.params["velocity_horizon_s"] else pose
+        return pose + (len(trajectory.TRAJECTORY_COLUMNS) if trajectory.enabled(self.params) else 0)
 
     def column_names(self, skeleton: Skeleton) -> list[str]:
         """What each state-vector column means, e.g. ``"Hips.Z"``, ``"Hips.rx"``, ``"Head.y"``."""
         body = body_of(skeleton)
         joints = skeleton.joints
-        if self.kind == "angles":
+        if self.kind == "canonical":
+            names = canonical_column_names()
+        elif self.kind == "angles":
             names = [skeleton.dof_names[c] for c in body.angle_columns]
         elif self.kind == "expmap":
             names = [f"{joints[j].name}.r{a}" for j in body.rotating for a in "xyz"]
@@ -128,6 +137,8 @@ class FeatureSpec:
             names = [f"{joints[j].name}.{a}" for j in body.below for a in "xyz"]
         if self.params["velocity_horizon_s"]:
             names += [f"{name}'" for name in names]
+        if trajectory.enabled(self.params):
+            names += trajectory.column_names()
         return names
 
 

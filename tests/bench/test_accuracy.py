@@ -95,8 +95,8 @@ def test_missing_dtw_is_reported_as_skipped(folder, tmp_path, capsys, monkeypatc
     document = json.loads(capsys.readouterr().out)
     assert code == 0 and [r["kind"] for r in document["rows"]] == ["codebook", "mean-pose"]
     assert document["skipped_methods"] == [{"method": "dtw", "reason": "dtaidistance's compiled C library is missing"}]
-    assert document["variants"][0]["keyframes"]["rule"] == "adaptive" and np.isnan(document["rows"][0]["cross_group_map"])
-    assert np.isnan(document["rows"][0]["time_vs_dtw"])
+    assert document["variants"][0]["keyframes"]["rule"] == "adaptive" and document["rows"][0]["cross_group_map"] is None
+    assert document["rows"][0]["time_vs_dtw"] is None  # strict JSON: undefined is null, not NaN
 
 
 def test_usage_errors(folder, tmp_path, capsys):
@@ -105,7 +105,7 @@ def test_usage_errors(folder, tmp_path, capsys):
     assert main(["accuracy", "--data", str(folder), "--label-pattern", "x", "--quiet"]) == 2
     assert "needs a group in parentheses" in capsys.readouterr().err
     assert main(["accuracy", "--data", str(folder), "--label-pattern", "(x)", "--feature", "quats", "--quiet"]) == 2
-    assert "unknown feature kind quats; valid: angles, expmap, positions" in capsys.readouterr().err
+    assert "unknown feature kind quats; valid: angles, expmap, positions, canonical" in capsys.readouterr().err
     assert main(["accuracy", "--data", str(folder), "--label-pattern", "(zzz)", "--quiet"]) == 2
     assert "0 usable motion file(s)" in capsys.readouterr().err
 

@@ -1,4 +1,4 @@
-"""Occupancy-weighted EMD (engine/transport.py): the solvers agree, the centroid bound holds,
+"""Occupancy-weighted EMD and the centroid distance (engine/codebook/transport.py): the solvers agree, the centroid bound holds,
 and the exact search through the centroid index equals brute force on every back-end."""
 
 from dataclasses import replace
@@ -23,10 +23,11 @@ def test_pot_and_linprog_agree_and_the_centroid_is_a_lower_bound():
     assert emd(a, wa, a, wa) == pytest.approx(0.0, abs=1e-9)
 
 
+@pytest.mark.parametrize("distance", ["emd", "centroid"])
 @pytest.mark.parametrize("backend", ["fastscan", "kdtree", "rtree", "faiss"])
-def test_emd_search_is_exact_on_every_exact_backend(backend):
+def test_emd_and_centroid_search_are_exact_on_every_exact_backend(backend, distance):
     settings = load_settings(env={}, preset="capture")
-    settings = replace(settings, backend=backend, cascade=replace(settings.cascade, candidates=0))
+    settings = replace(settings, backend=backend, distance=distance, cascade=replace(settings.cascade, candidates=0))
     motions = synthetic.generate_many(36, 21, kinds=synthetic.TRAVEL_SET_KINDS)
     with MotionDatabase.open(":memory:", settings) as db:
         ids = db.add_many(motions)
@@ -34,9 +35,10 @@ def test_emd_search_is_exact_on_every_exact_backend(backend):
         radius = db.calibrated_radius()
         for query in ids[::5]:
             codewords, weights = np.array(db.index.codewords(query)), state.weights[query]
-            want = state.emd.brute_force(codewords, weights, frozenset({query}))
+            want = db.cascade.brute_force(None, codewords, weights, frozenset({query}))
             got = db.query_id(query, k=8).hits
             assert [h.id for h in got] == [m.motion_id for m in want[:8]]
             assert np.allclose([h.distance for h in got], [m.distance for m in want[:8]])
             near = db.query_id(query, radius="auto").hits
             assert [h.id for h in near] == [m.motion_id for m in want if m.distance <= radius]
+

@@ -1,4 +1,4 @@
-"""The cascade (engine/cascade.py): config, the re-rank stage, the fused final distance with
+"""The cascade (engine/database/cascade.py): config, the re-rank stage, the fused final distance with
 its medians and calibrated radius, and the stage shown by the library and `biped query`."""
 
 import json

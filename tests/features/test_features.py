@@ -57,7 +57,7 @@ def turned(clip: Clip, yaw_deg: float, shift) -> Clip:
                 root_positions=clip.root_positions @ turn.T + np.asarray(shift), name=clip.name)
 
 
-@pytest.mark.parametrize("kind", FEATURE_KINDS)
+@pytest.mark.parametrize("kind", [k for k in FEATURE_KINDS if k != "canonical"])  # the tiny rig has no arms
 @pytest.mark.parametrize("static_root, order", [(False, "ZXY"), (True, "ZXY"), (False, "YXZ"), (False, "XYZ")])
 def test_every_kind_ignores_heading_and_translation(kind, static_root, order):
     spec = FeatureSpec(kind)
@@ -76,7 +76,7 @@ def test_real_clip_turned_by_its_helper_root_gives_the_same_vectors(kind):
     for yaw in (90.0, -137.0):
         other = state_vectors(motion_from_clip(turned(clip, yaw, (10.0, 0.0, 5.0))), FeatureSpec(kind))
         np.testing.assert_allclose(other, reference, rtol=0, atol=1e-9)
-    assert reference.shape[1] == {"angles": 63, "expmap": 63, "positions": 60}[kind]
+    assert reference.shape[1] == {"angles": 63, "expmap": 63, "positions": 60, "canonical": 54}[kind]
 
 
 def test_angles_of_the_default_biped_are_its_joint_angles():
@@ -170,7 +170,7 @@ def test_feature_spec_parameters():
         FeatureSpec("positions", {"scal": 2})
     with pytest.raises(ConfigError, match="scale must be a positive number"):
         FeatureSpec("positions", {"scale": -1})
-    with pytest.raises(ConfigError, match="unknown feature kind 'quaternions'; valid: angles, expmap, positions"):
+    with pytest.raises(ConfigError, match="unknown feature kind 'quaternions'; valid: angles, expmap, positions, canonical"):
         FeatureSpec("quaternions")
 
 

@@ -1,4 +1,4 @@
-"""The trajectory block (engine/trajectory.py): unit-free, invariant to place and heading,
+"""The trajectory block (engine/features/trajectory.py): unit-free, invariant to place and heading,
 filled from files and the synthetic generator, and the travel contents it tells apart."""
 
 import numpy as np
