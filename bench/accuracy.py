@@ -41,8 +41,9 @@ import numpy as np
 
 from bench.baselines import BASELINES, DTWBaseline, dtw_unavailable
 from bench.metrics import average_precision, percentile_ms, precision_at
-from bench.report import format_table, library_versions, write_results
+from bench.report import format_table, library_versions, strict_json, write_results
 from engine import progress
+from engine.database.cascade import active as cascade_active
 from engine.config import Settings, load_settings
 from engine.database import MotionDatabase
 from engine.codebook.distances import DISTANCES, occupancy, weighted_modified_hausdorff
@@ -146,19 +147,69 @@ def render_synthetic(folder: Path, count: int, *, seed: int = 12345, fps: float 
     return paths
 
 
+TRAVEL_PREFIX = "synthetic-travel:"
+
+
+def render_travel(folder: Path, count: int, *, seed: int = 13, fps: float = 30.0) -> list[Path]:
+    """Write ``count`` clips of the travel set (:data:`engine.synthetic.TRAVEL_SET_KINDS`:
+    contents that differ by direction of travel, turning and acting side) as dense BVH: the
+    hips get a Y channel with a random heading plus the clip's own heading, and the clip's own
+    pelvis trajectory turned by that heading and moved to a random place (no random drift: a
+    drift would be a turn)."""
+    from scipy.interpolate import PchipInterpolator
+
+    from engine.formats import Clip, write_bvh
+    from engine.body.skeleton import Joint, Skeleton
+    from engine.synthetic import TRAVEL_SET_KINDS, generate_many
+
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    paths = []
+    for motion in generate_many(count, seed, kinds=TRAVEL_SET_KINDS):
+        times = np.arange(0.0, motion.duration_s + 1e-9, 1.0 / fps)
+        key = motion.times_s - motion.times_s[0]
+        if motion.n_keyframes == 1:
+            angles = np.repeat(motion.angles_deg, len(times), axis=0)
+            pelvis = np.repeat(motion.pelvis_positions, len(times), axis=0)
+            own = np.repeat(motion.heading_deg, len(times))
+        else:
+            angles = PchipInterpolator(key, motion.angles_deg, axis=0)(times)
+            pelvis = PchipInterpolator(key, motion.pelvis_positions, axis=0)(times)
+            own = PchipInterpolator(key, motion.heading_deg)(times)
+        joints = list(motion.skeleton.joints)
+        hips = joints[0]
+        joints[0] = Joint(hips.name, None, "Y" + hips.axes, hips.offset)
+        skeleton = Skeleton("synthetic-biped-bvh", tuple(joints))
+        offset = rng.uniform(-180, 180)
+        theta = np.radians(offset)
+        c, s_ = np.cos(theta), np.sin(theta)
+        root = np.column_stack([c * pelvis[:, 0] + s_ * pelvis[:, 2], pelvis[:, 1],
+                                -s_ * pelvis[:, 0] + c * pelvis[:, 2]]) + rng.uniform(-500, 500, 3) * [1, 0, 1]
+        clip = Clip(skeleton=skeleton, frame_time_s=1.0 / fps, rotations_deg=np.column_stack([offset + own, angles]),
+                    root_positions=root, name=motion.name)
+        path = folder / f"synthetic_{motion.label}_{motion.name}.bvh"
+        write_bvh(clip, path)
+        paths.append(path)
+    return paths
+
+
 def _data_folder(config: AccuracyConfig) -> tuple[Path, str]:
     """The folder to read and its display name (rendering ``synthetic:N`` first)."""
-    if config.data.startswith(SYNTHETIC_PREFIX):
-        text = config.data[len(SYNTHETIC_PREFIX):]
+    # issue 13: synthetic-travel:N renders the travel set the same way
+    for prefix, render, name in ((TRAVEL_PREFIX, render_travel, "synthetic-travel"),
+                                 (SYNTHETIC_PREFIX, render_synthetic, "synthetic")):
+        if not config.data.startswith(prefix):
+            continue
+        text = config.data[len(prefix):]
         if not text.isdigit() or int(text) < 2:
-            raise ConfigError(f"--data {config.data!r}: expected synthetic:N with N >= 2 (e.g. synthetic:200)")
-        folder = (config.out or Path("results") / f"accuracy-synthetic-{text}") / "data"
+            raise ConfigError(f"--data {config.data!r}: expected {name}:N with N >= 2 (e.g. {name}:200)")
+        folder = (config.out or Path("results") / f"accuracy-{name}-{text}") / "data"
         if not folder.is_dir() or len(list(folder.glob("*.bvh"))) != int(text):
             if folder.is_dir():
                 for old in folder.glob("synthetic_*.bvh"):
                     old.unlink()
-            render_synthetic(folder, int(text))
-        return folder, f"synthetic-{text}"
+            render(folder, int(text))
+        return folder, f"{name}-{text}"
     folder = Path(config.data)
     if not folder.is_dir():
         raise ConfigError(f"--data {config.data}: not a folder")
@@ -260,12 +311,48 @@ def retrieval_scores(result: MethodResult, labels: np.ndarray, groups: np.ndarra
                 if relevant[keep].any():
                     found.append(average_precision(relevant[keep], int(relevant[keep].sum())))
     mean = lambda values: float(np.mean(values)) if values else float("nan")  # noqa: E731
-    return {"p_at_1": mean(p1), "p_at_5": mean(p5), "p_at_10": mean(p10), "map": mean(ap),
+    content = content_half_scores(result, labels, groups) if groups is not None else (float("nan"), float("nan"))
+    return {"cross_group_map_content_a": content[0], "cross_group_map_content_b": content[1], "p_at_1": mean(p1), "p_at_5": mean(p5), "p_at_10": mean(p10), "map": mean(ap),
             "cross_group_map": mean(cross), "cross_group_map_half_a": mean(cross_half[0]),
             "cross_group_map_half_b": mean(cross_half[1]), "queries": len(ap), "cross_group_queries": len(cross),
             "calibrated_radius": radius, "hits_at_calibrated": mean(hits),
             "precision_at_calibrated": mean(calibrated_p), "recall_at_calibrated": mean(calibrated_r),
             "latency_ms_p50": percentile_ms(result.latency_s, 50), "latency_ms_p95": percentile_ms(result.latency_s, 95)}
+
+
+CONTENT_SPLIT_SEED = 7
+
+
+def content_halves(labels: np.ndarray, seed: int = CONTENT_SPLIT_SEED) -> tuple[np.ndarray, np.ndarray]:
+    """Two halves of the motions by content label (the sorted labels shuffled with ``seed``):
+    a choice made on the contents of one half is confirmed on the others."""
+    names = sorted(set(labels.tolist()))
+    np.random.default_rng(seed).shuffle(names)
+    first = np.isin(labels, names[: len(names) // 2])
+    return first, ~first
+
+
+def content_half_scores(result: MethodResult, labels: np.ndarray, groups: np.ndarray) -> tuple[float, float]:
+    """Cross-group mAP inside each content half: queries and ranked motions of that half only."""
+    out = []
+    for half in content_halves(labels):
+        scores = []
+        for query, order in enumerate(result.orders):
+            if not half[query]:
+                continue
+            keep = order[half[order] & (groups[order] != groups[query])]
+            relevant = labels[keep] == labels[query]
+            if relevant.any():
+                scores.append(average_precision(relevant, int(relevant.sum())))
+        out.append(float(np.mean(scores)) if scores else float("nan"))
+    return out[0], out[1]
+
+
+PROTOCOL = """Protocol against over-fitting (docs/quality.md): a setting is kept only if it helps on the
+synthetic travel set (bench accuracy --data synthetic-travel:N) AND on both halves of two splits
+of the shared set: by style (half A / half B) and by content (content A / content B: choose on
+one half of the contents, confirm on the other). Constants come from reasons (a physical time,
+the body size), not from a grid on the shared clips."""
 
 
 # -- the methods -----------------------------------------------------------------------------
@@ -316,6 +403,9 @@ def run_codebook_variant(variant: Variant, motions: list[Motion]) -> tuple[Metho
         dtw = _sequence_dtw() if variant.rerank else None
         feature = db.feature()
         features_s: list[float] = []
+        product = cascade_active(settings)  # issue 13: the cascade / EMD go through engine.database.cascade
+        if product and n > 1:
+            db.cascade.medians()  # cached per database, like the calibrated radius: not per query
         with progress.progress(n, variant.name) as bar:
             for k, (motion_id, motion) in enumerate(zip(ids, motions)):
                 exclude = frozenset({motion_id})
@@ -324,6 +414,20 @@ def run_codebook_variant(variant: Variant, motions: list[Motion]) -> tuple[Metho
                 features_s.append(time.perf_counter() - begin)
                 begin = time.perf_counter()
                 book = quantize(vectors, settings.quantizer)
+                if product:
+                    weights_q = occupancy(book.assignment, book.size)
+                    db.cascade.search(vectors, book.codewords, weights_q, k=10, radius=None, exclude=exclude)
+                    latency.append(time.perf_counter() - begin)
+                    ranked = db.cascade.search(vectors, book.codewords, weights_q, k=n - 1, radius=None,
+                                               exclude=exclude) if n > 1 else []
+                    order = np.array([position[m.motion_id] for m in ranked], dtype=np.int64)
+                    # the threshold columns measure the final distance (what a radius query returns),
+                    # to every motion, not only the re-ranked head
+                    final = db.cascade.brute_force(vectors, book.codewords, weights_q, exclude)
+                    distances[k, [position[m.motion_id] for m in final]] = [m.distance for m in final]
+                    orders.append(order)
+                    bar.update(1)
+                    continue
                 if variant.distance == WEIGHTED:
                     row = np.array([weighted_modified_hausdorff(book.codewords, books[j].codewords,
                                                                 weights[k], weights[j]) if j != k else np.inf
@@ -377,6 +481,8 @@ def feature_label(spec: FeatureSpec) -> str:
     text = spec.kind
     if params.get("velocity_horizon_s"):
         text += f"+v{params['velocity_horizon_s']:g}"
+    if params.get("trajectory_weight"):  # issue 13
+        text += f"+traj{params['trajectory_horizon_s']:g}"
     if params.get("column_weights"):
         text += "+scaled"
     if spec.kind == "expmap" and params.get("reference") != "identity":
@@ -392,7 +498,7 @@ def run_accuracy(config: AccuracyConfig) -> dict:
     folder, dataset = _data_folder(config)
     label_pattern = config.label_pattern
     if label_pattern is None:
-        if not config.data.startswith(SYNTHETIC_PREFIX):
+        if not config.data.startswith((SYNTHETIC_PREFIX, TRAVEL_PREFIX)):
             raise ConfigError("--label-pattern is required (e.g. 'dataset-1_([^_]+)_')")
         label_pattern = SYNTHETIC_LABEL_PATTERN
     labels_re = compile_pattern(label_pattern, "--label-pattern")
@@ -471,7 +577,8 @@ def run_accuracy(config: AccuracyConfig) -> dict:
 ACCURACY_COLUMNS = [
     ("method", "method", ""), ("feature", "feature", ""), ("p_at_1", "P@1", ".3f"), ("p_at_5", "P@5", ".3f"),
     ("map", "mAP", ".3f"), ("cross_group_map", "cross mAP", ".3f"), ("cross_group_map_half_a", "half A", ".3f"),
-    ("cross_group_map_half_b", "half B", ".3f"), ("hits_at_calibrated", "hits@cal", ".1f"),
+    ("cross_group_map_half_b", "half B", ".3f"), ("cross_group_map_content_a", "content A", ".3f"),
+    ("cross_group_map_content_b", "content B", ".3f"), ("hits_at_calibrated", "hits@cal", ".1f"),
     ("precision_at_calibrated", "P@cal", ".3f"), ("recall_at_calibrated", "R@cal", ".3f"),
     ("latency_ms_p50", "ms/query", ".2f"), ("time_vs_dtw", "time/DTW", ".3f"), ("features_ms_p50", "features ms", ".2f"),
     ("codewords_mean", "codewords", ".1f"),
@@ -557,7 +664,7 @@ def _with_kind(settings: Settings, kind: str, args: argparse.Namespace) -> Setti
     return replace(settings, feature=FeatureSpec(kind, common))
 
 
-def lever_variants(mocap: Settings, paper: Settings) -> list[Variant]:
+def lever_variants(mocap: Settings, paper: Settings, capture: Settings | None = None) -> list[Variant]:
     """The motion-capture preset, then one lever changed at a time, then the paper preset."""
     def feature(**params) -> FeatureSpec:
         return FeatureSpec(mocap.feature.kind, {**mocap.feature.params, **params})
@@ -566,6 +673,7 @@ def lever_variants(mocap: Settings, paper: Settings) -> list[Variant]:
         return replace(mocap, quantizer=replace(mocap.quantizer, **changes))
 
     keep = {"velocity_horizon_s": mocap.feature.params["velocity_horizon_s"]}
+    capture = capture or load_settings(None, preset="capture", env={})
     return [
         Variant("mocap preset", mocap, mocap.distance),
         Variant("feature angles", replace(mocap, feature=FeatureSpec("angles", keep)), mocap.distance),
@@ -585,6 +693,7 @@ def lever_variants(mocap: Settings, paper: Settings) -> list[Variant]:
         Variant("distance hausdorff", mocap, "hausdorff"),
         Variant("distance weighted modified hausdorff", mocap, WEIGHTED),
         Variant("re-rank top 20 by sequence DTW", mocap, mocap.distance, rerank=20),
+        Variant("capture preset", capture, capture.distance),
         Variant("paper preset", paper, paper.distance),
     ]
 
@@ -617,7 +726,9 @@ def variants_from_args(args: argparse.Namespace) -> tuple[list[Variant], list[Fe
     for variant in variants:
         spec = variant.settings.feature
         plain = FeatureSpec(spec.kind, {**spec.params, "velocity_horizon_s": 0.0})
-        for candidate in (plain, spec):
+        bare = FeatureSpec(spec.kind, {**{k: v for k, v in spec.params.items() if not k.startswith("trajectory_")},
+                                       "velocity_horizon_s": 0.0})  # issue 13: the pose alone first
+        for candidate in (bare, plain, spec):
             if candidate.resolved and candidate not in features:
                 features.append(candidate)
     return variants, features
@@ -643,7 +754,7 @@ def command(args: argparse.Namespace) -> int:
     folder = args.out or Path("results") / f"accuracy-{document['dataset']}"
     written = write_results(document, folder)
     if args.json:
-        print(json.dumps(document))
+        print(strict_json(document))
         return 0
     v = document["versions"]
     print(f"dataset {document['dataset']}: {document['motions']} motions, {len(document['labels'])} labels"
@@ -655,6 +766,7 @@ def command(args: argparse.Namespace) -> int:
         halves = document["group_halves"]
         print(f"half A groups: {', '.join(halves['a'])}; half B: {', '.join(halves['b'])}")
     print(format_table(ACCURACY_COLUMNS, document["rows"]))
+    print(PROTOCOL)
     for skip in document["skipped_methods"]:
         print(f"skipped {skip['method']}: {skip['reason']}")
     if document["skipped"]:

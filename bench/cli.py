@@ -4,7 +4,9 @@ Each benchmark module (``bench/compare.py``, ...) provides ``add_arguments(parse
 ``command(args) -> int``. Every benchmark prints a header and a table to stdout, writes JSON,
 CSV and a plot into a results folder and prints its path; ``--json`` prints only the JSON
 document. Exit codes: 0 success, 1 a failed check (an exact back-end that disagreed with brute
-force), 2 bad usage or configuration.
+force), 2 bad usage or configuration. Every benchmark runs on one BLAS thread unless
+``$BIPED_THREADS`` says otherwise (:mod:`engine.threads`; ``scale`` and ``accuracy`` also take
+``--threads``).
 """
 
 from __future__ import annotations
@@ -15,12 +17,14 @@ import sys
 from typing import Sequence
 
 from engine.cli import run_guarded
+from engine.threads import limited
 
 # sub-command -> (module, help)
 BENCHMARKS = {
     "compare": ("bench.compare", "all back-ends side by side on one data set"),
     "accuracy": ("bench.accuracy", "leave-one-out retrieval on a folder of labelled files, with DTW and mean-pose baselines"),
     "scale": ("bench.scale", "the back-ends as the database grows to a million motions"),
+    "cascade": ("bench.cascade", "a preset's cascade against full and lower-bounded DTW scans on synthetic clips"),
 }
 
 
@@ -37,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     module = importlib.import_module(BENCHMARKS[args.command][0])
-    return run_guarded("bench", args.quiet, lambda: module.command(args))
+    return run_guarded("bench", args.quiet, lambda: limited(module.command)(args))
 
 
 if __name__ == "__main__":

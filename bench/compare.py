@@ -11,21 +11,21 @@ percentiles over all queries of all repetitions, measured side by side in one ru
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections import Counter
+from contextlib import closing
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from bench.datasets import load_motions
+from bench.datasets import database_file, load_motions
 from bench.metrics import average_precision, percentile_ms, precision_at, same_ranking
-from bench.report import PLOT_HINT, format_table, library_versions, plot_latency_bars, write_results
+from bench.report import PLOT_HINT, format_table, library_versions, plot_latency_bars, strict_json, write_results
 from engine import progress
 from engine.config import Settings, load_settings
-from engine.database import MotionDatabase
+from engine.database import MotionDatabase, stored_preset
 from engine.database.index_cache import backend, index_errors
 from engine.codebook.distances import get_distance
 from engine.errors import BackendUnavailableError, MotionError
@@ -71,7 +71,11 @@ def versions() -> dict[str, str]:
 
 
 def run_compare(config: CompareConfig) -> dict:
-    """Run the comparison; returns the JSON-ready result document."""
+    """Run the comparison; returns the JSON-ready result document. ``config.dataset`` is a
+    data set name, or the path of a motion database file (:func:`run_compare_database`)."""
+    database = database_file(config.dataset)
+    if database is not None:
+        return run_compare_database(config, database)
     motions = load_motions(config.dataset)
     distance = get_distance(config.distance)
     classes = [backend_class_or_reason(name) for name in config.backends]
@@ -102,7 +106,48 @@ def run_compare(config: CompareConfig) -> dict:
         "k": config.k, "radius": config.radius, "radius_quantile": config.radius_quantile, "distance": config.distance,
         "preset": config.settings.preset, "feature": config.settings.feature.to_dict(),
         "quantizer": config.settings.quantizer.to_dict() | {"seed": "0..repeats-1"},
-        "versions": versions(), "rows": rows, "skipped": skipped,
+        "database": None, "versions": versions(), "rows": rows, "skipped": skipped,
+    }
+
+
+def run_compare_database(config: CompareConfig, path: Path) -> dict:
+    """The comparison on a user's database file: the back-ends are built from its stored
+    codebooks (read, never written: no index file is saved beside it) and every stored motion
+    queries the others, as on a data set. The codebooks are the stored ones, so a repetition
+    repeats the same queries (more latency samples); relevance is label equality, as stored.
+    The calibrated threshold is the ``radius_quantile`` of the pair distances of the stored
+    codebooks."""
+    from engine.database.calibration import check_quantile, pair_distances
+    from engine.store import open_store
+
+    with closing(open_store(path)) as store:
+        stored = store.rows()
+        codebooks = dict(store.codebooks())
+        first = store.get(stored[0].id).record if stored else None
+    ids = [row.id for row in stored if row.id in codebooks]
+    if len(ids) < 2:
+        raise MotionError(f"{path}: bench compare needs at least 2 stored motions, the database has {len(ids)}")
+    label_of = {row.id: row.label for row in stored if row.id in codebooks}
+    distance = get_distance(config.distance)
+    classes = [backend_class_or_reason(name) for name in config.backends]
+    usable = [(name, cls) for name, cls in zip(config.backends, classes) if not isinstance(cls, str)]
+    skipped = [{"backend": name, "reason": cls} for name, cls in zip(config.backends, classes) if isinstance(cls, str)]
+    tallies = {name: _Tally() for name, _ in usable}
+    pairs = pair_distances(ids, codebooks.__getitem__, distance, str(path))
+    auto = float(np.quantile(pairs, check_quantile(config.radius_quantile), method="inverted_cdf"))
+    reference = {q: brute_force(codebooks, codebooks[q], distance, frozenset({q})) for q in ids}
+    with progress.progress(config.repeats * max(len(usable), 1), "compare") as bar:
+        for _ in range(config.repeats):
+            for name, cls in usable:
+                _run_backend(cls, codebooks, ids, label_of, reference, distance, config, auto, tallies[name])
+                bar.update(1)
+    return {
+        "dataset": str(path), "motions": len(ids), "classes": dict(Counter(label_of.values())),
+        "codewords_per_repeat": float(sum(len(c) for c in codebooks.values())),
+        "dof": int(first.skeleton.dof), "queries_per_repeat": len(ids), "repeats": config.repeats,
+        "k": config.k, "radius": config.radius, "radius_quantile": config.radius_quantile, "distance": config.distance,
+        "preset": stored_preset(path) or config.settings.preset, "feature": first.feature, "quantizer": first.quantizer,
+        "database": str(path), "versions": versions(), "rows": _rows(usable, tallies), "skipped": skipped,
     }
 
 
@@ -202,17 +247,23 @@ COMPARE_COLUMNS = [
 
 def add_arguments(compare: argparse.ArgumentParser) -> None:
     """The flags of ``bench compare``."""
-    compare.add_argument("--db", default="30motions", metavar="DATASET", help="data set name (default 30motions)")
-    compare.add_argument("--repeats", type=int, default=100, help="quantizer seeds to repeat over (default 100)")
+    compare.add_argument("--db", default="30motions", metavar="DATASET|FILE",
+                         help="data set name (default 30motions), or the path of a motion database file:"
+                              " the back-ends compared on its stored codebooks")
+    compare.add_argument("--repeats", type=int,
+                         help="quantizer seeds to repeat over (default 100); on a database file, repetitions"
+                              " of the same queries (default 1)")
     compare.add_argument("-k", type=int, default=5, help="k of the top-k query and of P@k (default 5)")
     compare.add_argument("--radius", type=float, help="threshold of the threshold query (default from config: 15)")
     compare.add_argument("--radius-quantile", type=float, metavar="Q",
                          help="share of pairs of stored motions within the calibrated threshold (default from config: 0.05)")
-    compare.add_argument("--preset", choices=PRESETS, help="settings bundle: paper (default) or mocap")
+    compare.add_argument("--preset", choices=PRESETS,
+                         help="settings bundle: paper (default; a database file: the one it was created with) or mocap")
     compare.add_argument("--distance", help="hausdorff or modified_hausdorff (default from config)")
     compare.add_argument("--backends", help=f"comma-separated (default all: {','.join(available_backends())})")
     compare.add_argument("--config", metavar="FILE", help="TOML settings (quantizer parameters and more)")
-    compare.add_argument("--out", type=Path, help="results folder (default results/compare-DATASET)")
+    compare.add_argument("--out", type=Path,
+                         help="results folder (default results/compare-DATASET; a database file: compare-its name without suffix)")
     compare.add_argument("--json", action="store_true", help="print only the JSON document")
 
 
@@ -224,27 +275,31 @@ def _radius_text(document: dict) -> str:
 
 def command(args: argparse.Namespace) -> int:
     """Run ``bench compare`` from parsed flags; returns the exit code."""
-    if args.repeats < 1 or args.k < 1:
+    database = database_file(args.db)
+    repeats = (1 if database is not None else 100) if args.repeats is None else args.repeats
+    if repeats < 1 or args.k < 1:
         raise MotionError("--repeats and -k must be at least 1")
-    settings = load_settings(args.config, distance=args.distance, preset=args.preset,
+    preset = args.preset or (stored_preset(database) if database is not None else None)
+    settings = load_settings(args.config, distance=args.distance, preset=preset,
                              radius_quantile=args.radius_quantile)
     backends = args.backends.split(",") if args.backends else available_backends()
-    config = CompareConfig(dataset=args.db, repeats=args.repeats, k=args.k,
+    config = CompareConfig(dataset=args.db, repeats=repeats, k=args.k,
                            radius=settings.radius if args.radius is None else args.radius,
                            radius_quantile=settings.radius_quantile, distance=settings.distance,
                            backends=backends, settings=settings)
     document = run_compare(config)
-    folder = args.out or Path("results") / f"compare-{args.db}"
+    folder = args.out or Path("results") / f"compare-{database.stem if database is not None else args.db}"
     written = write_results(document, folder)
     plot = plot_latency_bars(document["rows"], folder / "latency.png",
                              f"{args.db}: latency per query ({document['repeats']} repetitions)")
     if plot:
         written.append(plot)
     if args.json:
-        print(json.dumps(document))
+        print(strict_json(document))
     else:
         v = document["versions"]
-        print(f"dataset {document['dataset']}: {document['motions']} motions {document['classes']},"
+        source = "database" if document["database"] else "dataset"
+        print(f"{source} {document['dataset']}: {document['motions']} motions {document['classes']},"
               f" {document['codewords_per_repeat']:.0f} codewords, {document['dof']} DOF,"
               f" {document['queries_per_repeat']} queries x {document['repeats']} repetitions,"
               f" preset {document['preset']}, k={document['k']}, radius={_radius_text(document)}, {document['distance']};"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import numbers
 import platform
 from pathlib import Path
 
@@ -23,11 +24,31 @@ def library_versions(*modules: str) -> dict[str, str]:
     return found
 
 
+def finite_or_null(value):
+    """``value`` with every NaN and infinity (at any depth of dicts, lists and tuples) as
+    ``None``: what strict JSON can hold."""
+    if isinstance(value, dict):
+        return {key: finite_or_null(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_or_null(item) for item in value]
+    if isinstance(value, numbers.Real) and not isinstance(value, bool) and not math.isfinite(value):
+        return None
+    return value
+
+
+def strict_json(document, **options) -> str:
+    """``document`` as strict JSON (RFC 8259: no ``NaN`` or ``Infinity``, which jq and
+    JavaScript reject): a value that is not a finite number is written ``null``. Every
+    benchmark writes its JSON, file or ``--json`` output, through this."""
+    return json.dumps(finite_or_null(document), allow_nan=False, **options)
+
+
 def write_results(document: dict, folder: Path, rows_key: str = "rows") -> list[Path]:
-    """Write ``results.json`` and ``results.csv`` (one line per row) into ``folder``."""
+    """Write ``results.json`` (strict JSON: NaN as ``null``) and ``results.csv`` (one line
+    per row) into ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
     json_path = folder / "results.json"
-    json_path.write_text(json.dumps(document, indent=2, allow_nan=True) + "\n")
+    json_path.write_text(strict_json(document, indent=2) + "\n")
     rows = document.get(rows_key, [])
     csv_path = folder / "results.csv"
     with open(csv_path, "w", newline="") as out:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import os
 import sys
 import time
@@ -26,7 +25,7 @@ import numpy as np
 from bench.codebooks import LATENT, SMALLEST, brute_force_hausdorff, make_codebooks
 from bench.compare import backend_class_or_reason, versions
 from bench.metrics import percentile_ms, same_ranking
-from bench.report import PLOT_HINT, format_table, plot_available, write_results
+from bench.report import PLOT_HINT, format_table, plot_available, strict_json, write_results
 from engine.codebook.distances import get_distance
 from engine.errors import MotionError
 from indexes import available_backends
@@ -277,7 +276,7 @@ def command(args: argparse.Namespace) -> int:
     if plot:
         written.append(plot)
     if args.json:
-        print(json.dumps(document))
+        print(strict_json(document))
     else:
         print(f"bench scale: synthetic codebooks, D={config.dim}, {config.queries} queries per size, top-{config.k}"
               f" and threshold (~{THRESHOLD_HITS} hits), {config.threads} thread(s); "

@@ -18,6 +18,7 @@ from engine.config import load_settings
 from engine.database import MotionDatabase
 from engine.errors import MotionError
 from engine.presets import PRESETS
+from engine.threads import limited
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
@@ -36,6 +37,15 @@ def _features(parser: argparse.ArgumentParser) -> None:
                         help="feature kind (default: the database's own, else from config: angles)")
     parser.add_argument("--keyframes", choices=KEYFRAME_RULES, help="keyframe rule for dense files (default fixed)")
     parser.add_argument("--step", type=float, metavar="SECONDS", help="seconds between keyframes of dense files")
+    _rig_options(parser)
+
+
+def _rig_options(parser: argparse.ArgumentParser) -> None:
+    """--joint-map and --amc-fps: rigs and ASF/AMC files (docs/rigs.md)."""
+    parser.add_argument("--joint-map", metavar="FILE",
+                        help="TOML file mapping body points to joints, for a rig names and topology miss")
+    parser.add_argument("--amc-fps", type=float, metavar="FPS",
+                        help="frame rate of AMC motions, which do not say (default 120, CMU's)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -80,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     how.add_argument("-k", type=int, help="return the k nearest (default from config: 10)")
     how.add_argument("--radius", type=_radius, metavar="R",
                      help="return every motion within this distance, or 'auto' (calibrated to the database)")
-    query.add_argument("--distance", help="hausdorff or modified_hausdorff")
+    query.add_argument("--distance", help="hausdorff, modified_hausdorff, emd or centroid")
     query.add_argument("--include-self", action="store_true", help="with --id, keep the query motion in the hits")
     query.add_argument("--show", metavar="PATH",
                        help="also write a PNG of the query and its hits side by side, with their distances")
@@ -123,6 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
     remove.add_argument("db", metavar="DB")
     remove.add_argument("id", type=int, metavar="ID")
     _common(remove)
+
+    rig = commands.add_parser("rig", help="show how a motion file's joints map onto the canonical body")
+    rig.add_argument("file", metavar="FILE", help="a motion file (BVH, Milkshape 3D ASCII or AMC)")
+    rig.add_argument("--joint-map", metavar="FILE", help="TOML file mapping body points to joints")
+    rig.add_argument("--json", action="store_true", help="print the mapping as JSON")
+    rig.add_argument("--quiet", action="store_true", help="no progress bars")
 
     check = commands.add_parser(
         "check", help="check a database and its index files; --repair fixes what it can",
@@ -174,7 +190,7 @@ def run_guarded(prog: str, quiet: bool, action: Callable[[], int]) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return run_guarded("biped", args.quiet, lambda: _run(args))
+    return run_guarded("biped", args.quiet, limited(lambda: _run(args)))
 
 
 def _check_sources(args: argparse.Namespace) -> None:
@@ -191,6 +207,8 @@ def _check_sources(args: argparse.Namespace) -> None:
 def _run(args: argparse.Namespace) -> int:
     if args.command == "render":
         return _render(args)
+    if args.command == "rig":  # a file only: no database, no settings
+        return _rig(args)
     _check_sources(args)
     settings = load_settings(args.config, backend=args.backend, distance=getattr(args, "distance", None),
                              preset=args.preset, fallback_preset=_stored_preset(args))
@@ -204,6 +222,26 @@ def _run(args: argparse.Namespace) -> int:
     with MotionDatabase.open(args.db, settings) as db:
         _adopt_database_feature(db, args)
         return _COMMANDS[args.command](db, args)
+
+
+def _rig(args: argparse.Namespace) -> int:
+    """``biped rig FILE``: how the file's joints map onto the canonical body, point by point."""
+    from engine.body.canonical import POINTS, describe_rig, load_joint_map
+    from engine.ingest import read_motion_file
+
+    skeleton = read_motion_file(args.file).clip.skeleton
+    found = {"file": str(args.file), **describe_rig(skeleton, load_joint_map(args.joint_map))}
+    if args.json:
+        print(json.dumps(found))
+        return 0
+    print(f"{args.file}: {found['joints']} joints, body size {found['body_size']:.4g} (file units: leg length)")
+    width = max(len(p) for p in POINTS)
+    for point in POINTS:
+        entry = found["points"][point]
+        print(f"  {point:{width}}  {entry['joint']}  ({entry['how']})")
+    if found["passed_through"]:
+        print(f"  passed through: {', '.join(found['passed_through'])}")
+    return 0
 
 
 def _stored_preset(args: argparse.Namespace) -> str | None:
@@ -245,6 +283,8 @@ def _feature_overrides(settings, args: argparse.Namespace):
 
     if getattr(args, "feature", None) and args.feature != settings.feature.kind:
         settings = replace(settings, feature=FeatureSpec(args.feature))
+    if getattr(args, "joint_map", None):
+        settings = replace(settings, joint_map=args.joint_map)
     changes = {}
     if getattr(args, "keyframes", None):
         changes["rule"] = args.keyframes
@@ -307,7 +347,7 @@ def _add_files(db: MotionDatabase, args: argparse.Namespace) -> int:
 
     with progress.progress(len(paths), "adding") as bar:
         report = ingest_files(db, paths, label=args.label, label_pattern=pattern, progress=bar.update,
-                              on_failure=failed)
+                              on_failure=failed, amc_fps=args.amc_fps)
     if args.json:
         print(json.dumps(report.to_dict()))
     else:
@@ -327,7 +367,8 @@ def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
     elif args.file is not None:
         from engine.ingest import load_motion
 
-        motion, _ = load_motion(args.file, keyframes=db.settings.keyframes, feature=db.feature())
+        motion, _ = load_motion(args.file, keyframes=db.settings.keyframes, feature=db.feature(),
+                                amc_fps=args.amc_fps)
         result = db.query(motion, k=args.k, radius=args.radius)
     else:
         from engine.synthetic import generate
@@ -339,7 +380,11 @@ def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
         print(json.dumps(result.to_dict()))
     else:
         rows = [[str(i + 1), str(h.id), h.name, h.label, f"{h.distance:.3f}"] for i, h in enumerate(result.hits)]
-        _table(["rank", "id", "name", "label", "distance"], rows)
+        if any(h.stage for h in result.hits):  # issue 13: which stage of the cascade ranked each hit
+            rows = [row + [h.stage] for row, h in zip(rows, result.hits)]
+            _table(["rank", "id", "name", "label", "distance", "stage"], rows)
+        else:
+            _table(["rank", "id", "name", "label", "distance"], rows)
         within = f" within {_shown_radius(db, args.radius, result.radius)}" if result.radius is not None else ""
         print(f"{len(result.hits)} hit(s){within} in {result.elapsed_ms:.2f} ms ({result.backend}, {db.distance.name})")
     if picture is not None:
@@ -352,7 +397,8 @@ def _query_sheet(db: MotionDatabase, args: argparse.Namespace, motion, result):
     """The --show picture: the query and its first hits (at most 10), each with its distance."""
     from engine.render import SheetRow, StickMotion, save_query_sheet
 
-    query = StickMotion.from_stored(db.get(args.id)) if motion is None else StickMotion.from_motion(motion)
+    spec = db.feature() if db.feature().kind == "canonical" else None  # the query drawn like its hits
+    query = StickMotion.from_stored(db.get(args.id)) if motion is None else StickMotion.from_motion(motion, spec)
     shown = result.hits[:10]
     rows = [SheetRow(rank, hit.id, hit.distance, StickMotion.from_stored(db.get(hit.id)))
             for rank, hit in enumerate(shown, start=1)]

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Sequence
@@ -42,7 +42,7 @@ from typing import Sequence
 import numpy as np
 
 from engine.errors import InvalidMotionError, MissingDependencyError, MotionError
-from engine.body import Skeleton, axis_rotation, body_of, forward_kinematics, rotation_exp
+from engine.body import Skeleton, axis_rotation, body_of, canonical_skeleton, forward_kinematics, rig_sides, rotation_exp
 from engine.features import FeatureSpec, state_vectors
 from engine.motion import Motion
 
@@ -95,8 +95,10 @@ class StickMotion:
 
     def __init__(self, skeleton: Skeleton, feature: FeatureSpec | dict, vectors: np.ndarray,
                  times_s: np.ndarray, name: str = "", label: str = "") -> None:
-        self.skeleton = skeleton
         self.feature = feature if isinstance(feature, FeatureSpec) else FeatureSpec.from_dict(feature)
+        if self.feature.kind == "canonical":  # rig-free vectors are drawn on the canonical body
+            skeleton = canonical_skeleton()
+        self.skeleton = skeleton
         if not self.feature.resolved:
             raise InvalidMotionError("an expmap reference still to be fitted cannot be drawn; draw the stored motion")
         self.vectors = np.asarray(vectors, dtype=np.float64)
@@ -116,9 +118,10 @@ class StickMotion:
             self.vectors = self.vectors[:, : width // 2]  # the pose; the appended velocities are not drawn
 
     @classmethod
-    def from_motion(cls, motion: Motion) -> StickMotion:
-        """A motion from a file or the generator, drawn from its ``angles`` state vectors."""
-        spec = FeatureSpec("angles")
+    def from_motion(cls, motion: Motion, spec: FeatureSpec | None = None) -> StickMotion:
+        """A motion from a file or the generator, drawn from its ``angles`` state vectors
+        (or those of ``spec``: a query sheet draws the query like its hits)."""
+        spec = spec or FeatureSpec("angles")
         return cls(motion.skeleton, spec, state_vectors(motion, spec), motion.times_s, motion.name, motion.label)
 
     @classmethod
@@ -156,7 +159,7 @@ class StickMotion:
         body = body_of(skeleton)
         frames, joints = vectors.shape[0], len(skeleton.joints)
         below = list(body.below)
-        if spec.kind == "positions":
+        if spec.kind in ("positions", "canonical"):
             positions = np.full((frames, joints, 3), np.nan)
             positions[:, body.pelvis] = 0.0
             positions[:, below] = vectors.reshape(frames, len(below), 3) / spec.params["scale"]
@@ -214,7 +217,11 @@ class StickMotion:
         """``"left"``, ``"right"`` or ``"centre"`` per joint. A limb starts at a joint whose
         offset mirrors a sibling's (same parent, the same vector reflected across one axis:
         the two thighs, the two clavicles); of the pair, the one further along X on average is
-        the left (X is the character's left in the view frame). Joints below keep its side."""
+        the left (X is the character's left in the view frame). Joints below keep its side.
+        A rig the canonical body maps onto takes its sides from the mapping instead."""
+        mapped = rig_sides(self.skeleton)
+        if mapped is not None:
+            return mapped
         mean_x = self._mean_position[:, 0]
         joints = self.skeleton.joints
         parents = self.skeleton.parent_indices
@@ -336,11 +343,34 @@ def _draw_poses(ax, stick: StickMotion, poses: np.ndarray, offsets: Sequence[flo
                                 edgecolors=CENTRE_COLOUR, linewidths=linewidth, zorder=3)
         ax.add_collection(heads)
         artists.append(heads)
-    if names:
+    if names:  # left joints named on the left, the others on the right; _spread_names keeps them apart
         for j in [body_of(stick.skeleton).pelvis] + [child for _, child in stick.bones]:
-            artists.append(ax.text(poses[0, j, 2] + shift[0, 0], poses[0, j, 1], " " + stick.skeleton.joints[j].name,
-                                   fontsize=fontsize, color="#555555", zorder=6, va="center"))
+            left = stick.sides[j] == "left"
+            name = stick.skeleton.joints[j].name
+            artists.append(ax.text(poses[0, j, 2] + shift[0, 0], poses[0, j, 1], f"{name} " if left else f" {name}",
+                                   fontsize=fontsize, color="#555555", zorder=6, va="center",
+                                   ha="right" if left else "left", gid=f"joint-name:{'left' if left else 'right'}"))
     return artists
+
+
+def _spread_names(fig, texts: Sequence) -> None:
+    """Move joint names apart vertically so that no two boxes overlap: from the top down, a
+    name whose box reaches into one placed above it moves down just below that one (until
+    nothing placed is in its way)."""
+    placed = []
+    names = [t for t in texts if (t.get_gid() or "").startswith("joint-name:")]
+    for text in sorted(names, key=lambda t: -t.get_position()[1]):
+        for _ in range(len(names)):
+            box = text.get_window_extent()
+            clash = [p for p in placed if p.x0 < box.x1 and box.x0 < p.x1 and p.y0 < box.y1 and box.y0 < p.y1]
+            if not clash:
+                break
+            drop = box.y1 - min(p.y0 for p in clash) + 1.0  # pixels
+            to_data = text.axes.transData.inverted()
+            ydrop = to_data.transform((0, drop))[1] - to_data.transform((0, 0))[1]
+            x, y = text.get_position()
+            text.set_position((x, y - ydrop))
+        placed.append(text.get_window_extent())
 
 
 def _strip_axes(ax, frame: _Frame, count: int) -> None:
@@ -376,6 +406,14 @@ def save_strip(stick: StickMotion, path: str | Path, *, frames: int = DEFAULT_FR
     The picture is ``height_px`` pixels for the poses plus a 28-pixel title band; its width
     follows from the scale.
     """
+    fig, picture = strip_figure(stick, path, frames=frames, names=names, height_px=height_px)
+    _write(fig, Path(path), "png")
+    return picture
+
+
+def strip_figure(stick: StickMotion, path: str | Path = "", *, frames: int = DEFAULT_FRAMES, names: bool = False,
+                 height_px: int = 300):
+    """The figure :func:`save_strip` writes, not yet written, and its :class:`Picture`."""
     figure_class = require_matplotlib()
     frames = _check_frames(frames)
     chosen = pick_keyframes(stick.n_keyframes, frames)
@@ -388,13 +426,14 @@ def save_strip(stick: StickMotion, path: str | Path, *, frames: int = DEFAULT_FR
     fig = figure_class(figsize=(width_px / 100, total_px / 100), dpi=100)
     ax = fig.add_axes((pad_px / width_px, 0, 1 - 2 * pad_px / width_px, height_px / total_px))
     _draw_strip(ax, stick, poses, stick.times_s[chosen], frame, height_px, names)
+    if names:
+        _spread_names(fig, ax.texts)
     what = f"{len(chosen)} of {stick.n_keyframes} keyframes" if len(chosen) < stick.n_keyframes \
         else f"{stick.n_keyframes} keyframes"
     duration = float(stick.times_s[-1] - stick.times_s[0])
     fig.text(pad_px / width_px, 1 - 6 / total_px, _title(stick) + f"  ·  {what}, {duration:.2f} s",
              fontsize=9, va="top", ha="left")
-    _write(fig, Path(path), "png")
-    return Picture(str(path), "png", width_px, total_px, len(chosen))
+    return fig, Picture(str(path), "png", width_px, total_px, len(chosen))
 
 
 def save_gif(stick: StickMotion, path: str | Path, *, fps: float = 15.0, names: bool = False,
@@ -476,19 +515,51 @@ def save_query_sheet(query: StickMotion, hits: Sequence[SheetRow], path: str | P
     (its Figure 8), every row at the same scale. A hit whose label equals the query's is
     marked green, another red. ``total_hits`` (when more hits were found than are shown)
     adds a line saying how many."""
+    fig, picture = query_sheet_figure(query, hits, path, frames=frames, row_px=row_px, caption=caption,
+                                      total_hits=total_hits, query_id=query_id)
+    _write(fig, Path(path), "png")
+    return picture
+
+
+SHEET_COLUMNS = ("rank", "id", "name", "label", "distance")
+NAME_LIMIT = 64
+"""Characters of a motion's name the query sheet shows (a longer one ends in an ellipsis)."""
+
+
+def query_sheet_figure(query: StickMotion, hits: Sequence[SheetRow], path: str | Path = "", *,
+                       frames: int = 6, row_px: int = 150, caption: str = "", total_hits: int | None = None,
+                       query_id: int | None = None):
+    """The figure :func:`save_query_sheet` writes, not yet written, and its :class:`Picture`.
+    Every column of the table is as wide as its widest cell (measured as drawn) plus a gap,
+    so no label runs into the distance and no name is cut short of :data:`NAME_LIMIT`; each
+    table cell's text has the gid ``cell:ROW:COLUMN``."""
     figure_class = require_matplotlib()
+    from engine.store import shown_text
+
     frames = _check_frames(frames)
     rows = [(None, query_id, None, query)] + [(h.rank, h.id, h.distance, h.stick) for h in hits]
     chosen = [pick_keyframes(stick.n_keyframes, frames) for *_, stick in rows]
     poses = [stick.grounded()[c] for (*_, stick), c in zip(rows, chosen)]
     frame = _Frame.around([(stick, p) for (*_, stick), p in zip(rows, poses)])
+    frame = replace(frame, slot=max(frame.slot, 0.5 * frame.tall))  # a pose is never narrower than half its height
     scale = row_px / frame.tall
-    table_px, pad_px, header_px = 440, 10, 52
+    pad_px, header_px, gap_px = 10, 52, 18
     footer_px = 22 if total_hits is not None and total_hits > len(hits) else 0
     strip_px = int(round(frames * frame.slot * scale))
-    width_px = table_px + strip_px + 2 * pad_px
+    table = [["query" if rank is None else f"#{rank}", "" if motion_id is None else str(motion_id),
+              _shorten(shown_text(stick.name or "-"), NAME_LIMIT), shown_text(stick.label or "-"),
+              "" if distance is None else f"{distance:.2f}"] for rank, motion_id, distance, stick in rows]
+    fig = figure_class(figsize=(1, 1), dpi=100)
+    widths = [max(_text_px(fig, title, fontsize=8),
+                  *(_text_px(fig, cells[c], fontsize=9, weight=_cell_weight(rank is None, title))
+                    for cells, (rank, *_) in zip(table, rows)))
+              for c, title in enumerate(SHEET_COLUMNS)]
+    lefts = np.concatenate([[0.0], np.cumsum([w + gap_px for w in widths])])
+    table_px = int(math.ceil(lefts[-1]))
+    caption = shown_text(caption or f"query {query.name}")
+    width_px = max(table_px + strip_px + 2 * pad_px, int(math.ceil(_text_px(fig, caption, fontsize=10, weight="bold"))) + 2 * pad_px)
     height_px = header_px + len(rows) * row_px + footer_px
-    fig = figure_class(figsize=(width_px / 100, height_px / 100), dpi=100)
+    fig.set_size_inches(width_px / 100, height_px / 100)
 
     def fx(px: float) -> float:
         return px / width_px
@@ -496,34 +567,44 @@ def save_query_sheet(query: StickMotion, hits: Sequence[SheetRow], path: str | P
     def fy(px_from_top: float) -> float:
         return 1 - px_from_top / height_px
 
-    from engine.store import shown_text
-
-    fig.text(fx(pad_px), fy(8), shown_text(caption or f"query {query.name}"), fontsize=10, va="top", ha="left", weight="bold")
-    columns = [("rank", 0, "left"), ("id", 54, "left"), ("name", 100, "left"), ("label", 315, "left"),
-               ("distance", table_px - 16, "right")]
+    fig.text(fx(pad_px), fy(8), caption, fontsize=10, va="top", ha="left", weight="bold")
+    # the distance column is right-aligned at its right edge, the others left-aligned
+    columns = [(title, (lefts[c] + widths[c]) if title == "distance" else lefts[c], "right" if title == "distance" else "left")
+               for c, title in enumerate(SHEET_COLUMNS)]
     for title, x, align in columns:
         fig.text(fx(pad_px + x), fy(header_px - 10), title, fontsize=8, color="#555555", va="center", ha=align)
-    for number, ((rank, motion_id, distance, stick), picked, pose) in enumerate(zip(rows, chosen, poses)):
+    for number, ((rank, motion_id, distance, stick), picked, pose, cells) in enumerate(zip(rows, chosen, poses, table)):
         top = header_px + number * row_px
         middle = fy(top + row_px / 2)
         if number:
             fig.add_artist(_hline(fig, fy(top), fx(pad_px), fx(width_px - pad_px)))
-        cells = ["query" if rank is None else f"#{rank}", "" if motion_id is None else str(motion_id),
-                 _shorten(shown_text(stick.name or "-"), 31), shown_text(stick.label or "-"),
-                 "" if distance is None else f"{distance:.2f}"]
-        for (title, x, align), cell in zip(columns, cells):
-            weight = "bold" if rank is None or title == "distance" else "normal"
+        for column, ((title, x, align), cell) in enumerate(zip(columns, cells)):
             colour = "black"
             if title == "label" and rank is not None and query.label and stick.label:
                 colour = "#2e7d32" if stick.label == query.label else "#c62828"
-            fig.text(fx(pad_px + x), middle, cell, fontsize=9, va="center", ha=align, weight=weight, color=colour)
+            fig.text(fx(pad_px + x), middle, cell, fontsize=9, va="center", ha=align, color=colour,
+                     weight=_cell_weight(rank is None, title), gid=f"cell:{number}:{column}")
         ax = fig.add_axes((fx(pad_px + table_px), fy(top + row_px), fx(strip_px), row_px / height_px))
         _draw_strip(ax, stick, pose, stick.times_s[picked] - stick.times_s[0], frame, row_px, False)
     if footer_px:
         fig.text(fx(pad_px), fy(height_px - footer_px / 2), f"showing {len(hits)} of {total_hits} hits",
                  fontsize=8, color="#555555", va="center", ha="left")
-    _write(fig, Path(path), "png")
-    return Picture(str(path), "png", width_px, height_px, len(rows))
+    return fig, Picture(str(path), "png", width_px, height_px, len(rows))
+
+
+def _cell_weight(query_row: bool, column: str) -> str:
+    return "bold" if query_row or column == "distance" else "normal"
+
+
+def _text_px(fig, text: str, *, fontsize: float, weight: str = "normal") -> float:
+    """The width in pixels of ``text`` as ``fig`` draws it."""
+    if not text:
+        return 0.0
+    artist = fig.text(0, 0, text, fontsize=fontsize, weight=weight)
+    try:
+        return float(artist.get_window_extent().width)
+    finally:
+        artist.remove()
 
 
 def _hline(fig, y: float, x0: float, x1: float):

@@ -29,8 +29,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from support import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SHARED = ROOT.parent / "shared"
 FENCE = re.compile(r"^```([^\n]*)\n(.*?)^```[ \t]*$", flags=re.M | re.S)
@@ -301,3 +301,16 @@ def test_relative_links_resolve(page):
             continue
         path = (page.parent / target.split("#", 1)[0]).resolve()
         assert path.exists(), f"{page.name}: link to {target}, which does not exist"
+
+
+def test_getting_started_runs_from_a_fresh_clone():
+    """The tour works with the clone alone (issue 15, item 18): no block it runs needs
+    ``../shared``, and section 4 (a database from a folder of files) runs one; the shared
+    data may only appear in blocks marked skip."""
+    page = ROOT / "docs" / "getting-started.md"
+    text = page.read_text()
+    section = text[text.index("## 4."):text.index("## 5.")]
+    run = [body for lang, flags, body, _ in fenced_blocks(page) if lang in ("sh", "console") and "skip" not in flags]
+    assert not [body for body in run if "../shared" in body]
+    assert any(lang == "sh" and "skip" not in flags and "biped add" in body
+               for lang, flags, body, _ in fenced_blocks(page) if body in section)

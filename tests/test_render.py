@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import BANDAI, ROOT
 
 from engine import synthetic
 from engine.cli import main
@@ -21,7 +22,6 @@ PIL = pytest.importorskip("PIL.Image", reason="pictures need matplotlib (which b
 pytest.importorskip("matplotlib")
 
 FEET = ("l_foot", "l_toe", "r_foot", "r_toe")
-BANDAI = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "bandai-namco-1" / "data"
 
 
 def bone_lengths(stick: StickMotion, positions: np.ndarray) -> np.ndarray:
@@ -194,7 +194,7 @@ def test_render_errors_are_one_line(tmp_path, capsys, monkeypatch, argv, message
 
 
 def test_without_matplotlib_the_commands_say_how_to_install_it(tmp_path, capsys, monkeypatch):
-    pyproject = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text())
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
     extra = next(name for name, deps in pyproject["project"]["optional-dependencies"].items()
                  if any(d.startswith("matplotlib") for d in deps))
     assert f"pip install '{pyproject['project']['name']}[{extra}]'" in INSTALL_HINT
