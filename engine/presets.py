@@ -22,6 +22,12 @@
     first 10 candidates (the hits a query returns by default) by DTW within a 0.5 s window
     (+) mean pose, each over its median (engine/database/cascade.py).
 
+``mixed-rigs``
+    ``capture`` on the canonical body (the ``canonical`` kind: 19 body points found in any
+    humanoid rig, in percent of leg length), for a library that mixes rigs, units and naming
+    conventions; on the one-rig shared set it costs about 0.04 cross-style mAP against
+    ``capture`` (docs/quality.md).
+
 A preset is a partial config document; keys given in the config file or by flags override
 its values, key by key.
 """
@@ -59,6 +65,11 @@ PRESETS: dict[str, dict[str, dict]] = {
         "cascade": {"candidates": 10, "alignment": "dtw", "window_s": 0.5, "fusion": ["dtw", "mean_pose"]},
     },
 }
+
+# ``mixed-rigs``: ``capture`` on the canonical body (engine/body/canonical.py), for a library
+# that mixes rigs, units and naming conventions: the one change is the feature kind.
+PRESETS["mixed-rigs"] = {**PRESETS["capture"],
+                         "features": {**PRESETS["capture"]["features"], "kind": "canonical"}}
 
 #: The sub-tables merged key by key rather than replaced.
 _NESTED = {("features", "params"), ("features", "keyframes"), ("index", "options")}

@@ -1,6 +1,7 @@
 """Presets (paper, mocap), the calibrated radius, and a database that remembers its preset."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -45,7 +46,7 @@ def test_layering_merges_nested_tables_key_by_key():
 
 
 @pytest.mark.parametrize("document, message", [
-    ({"preset": "fast"}, "unknown preset 'fast'; valid: paper, mocap, capture"),
+    ({"preset": "fast"}, "unknown preset 'fast'; valid: paper, mocap, capture, mixed-rigs"),
     ({"preset": 3}, "unknown preset 3"),
     ({"search": {"radius": "sometimes"}}, "radius must be a number >= 0 or \"auto\""),
     ({"search": {"radius_quantile": 1.5}}, "radius_quantile must be a number between 0 and 1"),
@@ -55,7 +56,7 @@ def test_layering_merges_nested_tables_key_by_key():
 def test_bad_preset_values_are_clear_errors(document, message):
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
         settings_from_mapping(document)
-    assert set(PRESETS) == {"paper", "mocap", "capture"}
+    assert set(PRESETS) == {"paper", "mocap", "capture", "mixed-rigs"}
 
 
 def test_the_calibrated_radius_is_the_quantile_of_all_pair_distances():
@@ -105,9 +106,12 @@ def test_a_database_remembers_its_preset(tmp_path, capsys):
     # the library opens it the same way when given no settings
     with MotionDatabase.open(path) as db:
         assert db.settings.preset == "mocap" and db.distance.name == "modified_hausdorff"
-    # an explicit preset wins
-    assert biped(["query", path, "--id", "1", "-k", "2", "--preset", "paper"]) == 0
-    assert "hausdorff)" in capsys.readouterr().out
+    # an explicit preset that asks for another codebook recipe is refused (issue 15: one recipe a database)
+    before = Path(path).read_bytes()
+    assert biped(["query", path, "--id", "1", "-k", "2", "--preset", "paper"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds codebooks made with" in err and "method=lbg" in err
+    assert Path(path).read_bytes() == before
 
 
 def test_a_bad_radius_on_the_command_line_is_one_line(tmp_path, capsys):
