@@ -16,7 +16,7 @@ import importlib
 import sys
 from typing import Sequence
 
-from engine.cli import run_guarded
+from engine.cli import Parser, run_guarded
 from engine.threads import limited
 
 # sub-command -> (module, help)
@@ -29,7 +29,7 @@ BENCHMARKS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="bench", description="Benchmarks of the motion retrieval engine.")
+    parser = Parser(prog="bench", description="Benchmarks of the motion retrieval engine.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module, help_text) in BENCHMARKS.items():
         sub = commands.add_parser(name, help=help_text)

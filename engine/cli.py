@@ -21,6 +21,27 @@ from engine.presets import PRESETS
 from engine.threads import limited
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with our error line: ``PROG: error: ...`` and exit code 2, no usage block
+    (issue 15). ``PROG`` is the command's first word (``biped``), for every sub-command."""
+
+    def error(self, message: str):  # type: ignore[override]
+        prog = (self.prog or "biped").split()[0]
+        sys.stderr.write(f"{prog}: error: {message}\n")
+        sys.exit(2)
+
+
+def _positive_int(text: str) -> int:
+    """A -k: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help="TOML settings file (default: $BIPED_CONFIG)")
     parser.add_argument("--backend", metavar="NAME", help="codeword search back-end (default: fastscan)")
@@ -51,7 +72,8 @@ def _rig_options(parser: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from engine.synthetic import KINDS
 
-    parser = argparse.ArgumentParser(prog="biped", description="Retrieve biped motion clips by example.")
+    parser = Parser(prog="biped", description="Retrieve biped motion clips by example.")
+    parser.add_argument("--version", action="version", version=f"biped {_version()}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     init = commands.add_parser("init", help="create an empty motion database")
@@ -81,13 +103,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     query = commands.add_parser("query", help="find the motions nearest to a query motion")
     query.add_argument("db", metavar="DB")
-    query.add_argument("file", nargs="?", metavar="FILE", help="query with a motion file (BVH or Milkshape 3D ASCII)")
+    query.add_argument("file", nargs="*", metavar="FILE",
+                       help="query with a motion file (BVH, Milkshape 3D ASCII, AMC); several files, a folder or a"
+                            " quoted glob pattern: one query each, one table")
     source = query.add_mutually_exclusive_group()
     source.add_argument("--id", type=int, help="query with a stored motion")
     source.add_argument("--synthetic", metavar="KIND", choices=KINDS, help="query with a generated clip")
     query.add_argument("--seed", type=int, default=0, help="seed of the generated query clip")
     how = query.add_mutually_exclusive_group()
-    how.add_argument("-k", type=int, help="return the k nearest (default from config: 10)")
+    how.add_argument("-k", type=_positive_int, help="return the k nearest (default from config: 10)")
     how.add_argument("--radius", type=_radius, metavar="R",
                      help="return every motion within this distance, or 'auto' (calibrated to the database)")
     query.add_argument("--distance", help="hausdorff, modified_hausdorff, emd or centroid")
@@ -95,7 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     query.add_argument("--show", metavar="PATH",
                        help="also write a PNG of the query and its hits side by side, with their distances")
     _features(query)
-    query.add_argument("--json", action="store_true", help="print the result as JSON")
+    output = query.add_mutually_exclusive_group()
+    output.add_argument("--json", action="store_true", help="print the hits as JSON")
+    output.add_argument("--csv", action="store_true", help="print the hits as CSV (a header row, then one row a hit)")
     _common(query)
 
     render = commands.add_parser("render", help="draw a motion as a stick figure (PNG strip of keyframes, or GIF)",
@@ -121,7 +147,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     listing = commands.add_parser("list", help="list the stored motions")
     listing.add_argument("db", metavar="DB")
-    listing.add_argument("--json", action="store_true")
+    listing.add_argument("--label", help="only the motions with this label")
+    shown = listing.add_mutually_exclusive_group()
+    shown.add_argument("--json", action="store_true")
+    shown.add_argument("--csv", action="store_true", help="CSV: a header row, then one row a motion")
     _common(listing)
 
     info = commands.add_parser("info", help="counts, layout and settings of a database")
@@ -155,6 +184,15 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--json", action="store_true", help="print the report as JSON")
     _common(check)
     return parser
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("biped-retrieval")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 def show_warnings(prog: str) -> None:
@@ -193,15 +231,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run_guarded("biped", args.quiet, limited(lambda: _run(args)))
 
 
+_FILE_FLAGS = (("keyframes", "--keyframes"), ("step", "--step"), ("amc_fps", "--amc-fps"), ("joint_map", "--joint-map"))
+
+
+def _file_flags_only(args: argparse.Namespace, files: bool, what: str) -> None:
+    """Flags that change how a motion file is read mean nothing without one: refused (issue 15)."""
+    given = [flag for dest, flag in _FILE_FLAGS if getattr(args, dest, None) is not None]
+    if given and not files:
+        raise _usage(f"{', '.join(given)} {'is' if len(given) == 1 else 'are'} for motion files; {what}")
+
+
 def _check_sources(args: argparse.Namespace) -> None:
     if args.command == "query":
-        given = [args.file is not None, args.id is not None, args.synthetic is not None]
+        given = [bool(args.file), args.id is not None, args.synthetic is not None]
         if not any(given):
             raise _usage("one of the arguments --id --synthetic is required (or give a motion FILE)")
         if sum(given) > 1:
             raise _usage("give one query: a motion FILE, --id or --synthetic")
     if args.command == "add" and bool(args.files) == bool(args.synthetic):
         raise _usage("give motion FILEs or --synthetic KIND" + (", not both" if args.files else ""))
+    if args.command == "add":
+        _file_flags_only(args, bool(args.files), "generated clips come with their keyframes")
+    if args.command == "query":
+        _file_flags_only(args, bool(args.file), "--id and --synthetic query with motions already keyframed")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -210,17 +262,19 @@ def _run(args: argparse.Namespace) -> int:
     if args.command == "rig":  # a file only: no database, no settings
         return _rig(args)
     _check_sources(args)
-    settings = load_settings(args.config, backend=args.backend, distance=getattr(args, "distance", None),
-                             preset=args.preset, fallback_preset=_stored_preset(args))
-    settings = _feature_overrides(settings, args)
+    settings = load_settings(args.config, backend=args.backend, preset=args.preset,
+                             fallback_preset=_stored_preset(args))
     if args.command == "init":
-        MotionDatabase.open(args.db, settings, create=True).close()
+        MotionDatabase.open(args.db, _feature_overrides(settings, args), create=True).close()
         print(f"created {args.db}")
         return 0
     if args.command == "check":  # works on the file itself: no session, no index built first
-        return _check(args, settings)
-    with MotionDatabase.open(args.db, settings) as db:
+        return _check(args, _feature_overrides(settings, args))
+    with MotionDatabase.open(args.db, settings) as db:  # adopts the database's recipe (issue 15)
         _adopt_database_feature(db, args)
+        # flags are asked for explicitly: one that differs from the recipe is refused (issue 15)
+        db.settings = _feature_overrides(db.settings, args)
+        db.check_recipe()
         return _COMMANDS[args.command](db, args)
 
 
@@ -263,6 +317,11 @@ def _shown_radius(db: MotionDatabase, asked: float | str, used: float) -> str:
     return f"{used:g}"
 
 
+def _asked_radius(db: MotionDatabase, args: argparse.Namespace) -> float | str | None:
+    """The radius of a query: --radius, else the config's (``search.radius`` given in a file)."""
+    return args.radius if args.radius is not None else db.settings.radius
+
+
 def _radius(text: str) -> float | str:
     """A --radius: a distance >= 0 or 'auto'."""
     if text == "auto":
@@ -283,6 +342,8 @@ def _feature_overrides(settings, args: argparse.Namespace):
 
     if getattr(args, "feature", None) and args.feature != settings.feature.kind:
         settings = replace(settings, feature=FeatureSpec(args.feature))
+    if getattr(args, "distance", None):
+        settings = settings.with_overrides(distance=args.distance)
     if getattr(args, "joint_map", None):
         settings = replace(settings, joint_map=args.joint_map)
     changes = {}
@@ -335,10 +396,11 @@ def _add(db: MotionDatabase, args: argparse.Namespace) -> int:
 
 
 def _add_files(db: MotionDatabase, args: argparse.Namespace) -> int:
-    from engine.ingest import compile_pattern, expand_paths, ingest_files
+    from engine.ingest import compile_pattern, expand_paths_found, ingest_files
 
     pattern = compile_pattern(args.label_pattern) if args.label_pattern is not None else None
-    paths = expand_paths(args.files)
+    found = expand_paths_found(args.files)
+    paths = [p for p, _ in found]
     if not paths:
         raise _usage("no motion files found in " + " ".join(args.files))
 
@@ -347,7 +409,9 @@ def _add_files(db: MotionDatabase, args: argparse.Namespace) -> int:
 
     with progress.progress(len(paths), "adding") as bar:
         report = ingest_files(db, paths, label=args.label, label_pattern=pattern, progress=bar.update,
-                              on_failure=failed, amc_fps=args.amc_fps)
+                              on_failure=failed, amc_fps=args.amc_fps, found_in_folder=[p for p, f in found if f])
+    for line in report.notes():  # issue 15: each duplicate named, non-motion files of a folder counted
+        print(f"biped: note: {line}", file=sys.stderr)
     if args.json:
         print(json.dumps(report.to_dict()))
     else:
@@ -356,7 +420,55 @@ def _add_files(db: MotionDatabase, args: argparse.Namespace) -> int:
     return 1 if report.failed else 0
 
 
+def _query_files(args: argparse.Namespace) -> list | None:
+    """The files of a batch query (several files, a folder or a glob pattern), else None."""
+    from glob import has_magic
+    from pathlib import Path
+
+    from engine.ingest import expand_paths
+
+    if not args.file or (len(args.file) == 1 and not Path(args.file[0]).is_dir()
+                         and (Path(args.file[0]).exists() or not has_magic(args.file[0]))):
+        return None
+    paths = expand_paths(args.file)
+    if not paths:
+        raise _usage("no motion files found in " + " ".join(args.file))
+    return paths
+
+
+def _batch_query(db: MotionDatabase, args: argparse.Namespace, paths: list) -> int:
+    """``biped query DB FOLDER_OR_GLOB``: one query a file, one table with the query file as a column."""
+    from engine.store import shown_text
+
+    if args.show:
+        raise _usage("--show draws one query: give one motion FILE")
+    results = []
+    with progress.progress(len(paths), "querying") as bar:
+        for path in paths:
+            results.append((shown_text(str(path)), db.query_file(path, k=args.k, radius=args.radius,
+                                                                 amc_fps=args.amc_fps)))
+            bar.update(1)
+    if args.json:
+        print(json.dumps({"queries": [{"file": f, **r.to_dict()} for f, r in results], "backend": db.settings.backend}))
+        return 0
+    rows = [[f, str(i + 1), str(h.id), h.name, h.label, f"{h.distance:.3f}"]
+            for f, r in results for i, h in enumerate(r.hits)]
+    header = ["query", "rank", "id", "name", "label", "distance"]
+    if args.csv:
+        _csv(header, [[f, i + 1, h.id, h.name, h.label, repr(h.distance)] for f, r in results
+                      for i, h in enumerate(r.hits)])
+        return 0
+    _table(header, rows)
+    total = sum(r.elapsed_ms for _, r in results)
+    print(f"{sum(len(r.hits) for _, r in results)} hit(s) for {len(results)} query file(s) in {total:.2f} ms"
+          f" ({db.settings.backend}, {_ranked_by(db)})")
+    return 0
+
+
 def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
+    batch = _query_files(args)
+    if batch is not None:
+        return _batch_query(db, args, batch)
     if args.show:
         from engine.render import require_matplotlib
 
@@ -364,11 +476,8 @@ def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
     motion = None
     if args.id is not None:
         result = db.query_id(args.id, k=args.k, radius=args.radius, include_self=args.include_self)
-    elif args.file is not None:
-        from engine.ingest import load_motion
-
-        motion, _ = load_motion(args.file, keyframes=db.settings.keyframes, feature=db.feature(),
-                                amc_fps=args.amc_fps)
+    elif args.file:
+        motion, _ = db.load_file(args.file[0], amc_fps=args.amc_fps)  # the database's recipe (issue 15)
         result = db.query(motion, k=args.k, radius=args.radius)
     else:
         from engine.synthetic import generate
@@ -378,6 +487,10 @@ def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
     picture = _query_sheet(db, args, motion, result) if args.show else None
     if args.json:
         print(json.dumps(result.to_dict()))
+    elif args.csv:
+        _csv(["rank", "id", "name", "label", "distance"] + (["stage"] if any(h.stage for h in result.hits) else []),
+             [[i + 1, h.id, h.name, h.label, repr(h.distance)] + ([h.stage] if h.stage else [])
+              for i, h in enumerate(result.hits)])
     else:
         rows = [[str(i + 1), str(h.id), h.name, h.label, f"{h.distance:.3f}"] for i, h in enumerate(result.hits)]
         if any(h.stage for h in result.hits):  # issue 13: which stage of the cascade ranked each hit
@@ -385,8 +498,8 @@ def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
             _table(["rank", "id", "name", "label", "distance", "stage"], rows)
         else:
             _table(["rank", "id", "name", "label", "distance"], rows)
-        within = f" within {_shown_radius(db, args.radius, result.radius)}" if result.radius is not None else ""
-        print(f"{len(result.hits)} hit(s){within} in {result.elapsed_ms:.2f} ms ({result.backend}, {db.distance.name})")
+        within = f" within {_shown_radius(db, _asked_radius(db, args), result.radius)}" if result.radius is not None else ""
+        print(f"{len(result.hits)} hit(s){within} in {result.elapsed_ms:.2f} ms ({result.backend}, {_ranked_by(db)})")
     if picture is not None:
         print(f"wrote {picture.path} ({picture.width_px}x{picture.height_px} px)",
               file=sys.stderr if args.json else sys.stdout)
@@ -402,7 +515,7 @@ def _query_sheet(db: MotionDatabase, args: argparse.Namespace, motion, result):
     shown = result.hits[:10]
     rows = [SheetRow(rank, hit.id, hit.distance, StickMotion.from_stored(db.get(hit.id)))
             for rank, hit in enumerate(shown, start=1)]
-    how = f"within {_shown_radius(db, args.radius, result.radius)}" if result.radius is not None else f"top {len(result.hits)}"
+    how = f"within {_shown_radius(db, _asked_radius(db, args), result.radius)}" if result.radius is not None else f"top {len(result.hits)}"
     from engine.store import shown_text
 
     caption = f"query {shown_text(query.name or 'motion')}: {how} by {db.distance.name} distance ({result.backend})"
@@ -420,7 +533,10 @@ def _render(args: argparse.Namespace) -> int:
         raise _usage("give one motion: DB ID, a motion FILE or --synthetic KIND")
     if args.synthetic is None and args.source is None:
         raise _usage("give the motion to draw: DB ID, a motion FILE or --synthetic KIND")
+    _file_flags_only(args, args.synthetic is None and args.id is None, "a stored or generated motion is drawn at its"
+                     " own keyframes")
     require_matplotlib()
+    settings = _feature_overrides(load_settings(args.config), args)  # a bad config is refused whatever is drawn
     if args.synthetic is not None:
         from engine.synthetic import generate
 
@@ -435,7 +551,6 @@ def _render(args: argparse.Namespace) -> int:
         source = Path(args.source)
         if source.is_file() and source.open("rb").read(16) == b"SQLite format 3\x00":
             raise _usage(f"{source} is a database: give the ID of the motion to draw (biped list {source})")
-        settings = _feature_overrides(load_settings(args.config), args)
         stick = StickMotion.from_motion(load_motion(source, keyframes=settings.keyframes)[0])
     if args.gif or Path(args.out).suffix.lower() == ".gif":
         picture = save_gif(stick, args.out, fps=args.fps, names=args.names)
@@ -456,6 +571,12 @@ def _list(db: MotionDatabase, args: argparse.Namespace) -> int:
     from engine.store import shown_text
 
     rows = db.list()
+    if args.label is not None:
+        rows = [r for r in rows if r.label == args.label]
+    if args.csv:
+        _csv(["id", "name", "label", "keyframes", "codewords", "file", "added_at"],
+             [[r.id, r.name, r.label, r.n_keyframes, r.n_codewords, shown_text(r.file), r.added_at] for r in rows])
+        return 0
     if args.json:  # a file name that is not UTF-8 is shown with \xNN escapes, as in the table
         print(json.dumps([{**r.__dict__, "file": shown_text(r.file)} for r in rows]))
         return 0
@@ -513,6 +634,14 @@ def _check(args: argparse.Namespace, settings) -> int:
 _COMMANDS = {"add": _add, "query": _query, "list": _list, "info": _info, "remove": _remove}
 
 
+def _ranked_by(db: MotionDatabase) -> str:
+    """What ranked the hits, in words: the configured distance, and the re-rank when on."""
+    cascade = db.settings.cascade
+    if cascade.candidates > 0:
+        return f"{db.settings.distance}, first {cascade.candidates} re-ranked by {' + '.join(cascade.fusion)}"
+    return db.settings.distance
+
+
 def _relabel(motion, label: str):
     from dataclasses import replace
 
@@ -521,6 +650,14 @@ def _relabel(motion, label: str):
 
 def _usage(message: str) -> MotionError:
     return MotionError(message)
+
+
+def _csv(header: list[str], rows: list[list]) -> None:
+    import csv
+
+    writer = csv.writer(sys.stdout, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
 
 
 def _table(header: list[str], rows: list[list[str]]) -> None:

@@ -135,6 +135,9 @@ class Settings:
     joint_map: str | None = None
     """A TOML file mapping body points to joints, for rigs the names and topology miss (docs/rigs.md)."""
     cascade: CascadeSpec = field(default_factory=CascadeSpec)  # issue 13: the re-rank stage
+    threshold: bool = False
+    """Issue 15: a query given neither k nor a radius is a threshold query by ``radius`` (a
+    config file's ``search.radius``, or ``with_overrides(radius=...)``), not a top-k one."""
 
     def __post_init__(self) -> None:
         if self.distance not in DISTANCES and self.distance not in TRANSPORT_DISTANCES:  # issue 13: emd
@@ -147,10 +150,19 @@ class Settings:
         quantile = self.radius_quantile
         if isinstance(quantile, bool) or not isinstance(quantile, (int, float)) or not 0 < quantile < 1:
             raise ConfigError(f"radius_quantile must be a number between 0 and 1 (exclusive), got {quantile!r}")
+        if not isinstance(self.threshold, bool):
+            raise ConfigError(f"setting threshold must be true or false, got {self.threshold!r}")
         if self.preset not in PRESETS:
             raise ConfigError(f"unknown preset {self.preset!r}; valid: {', '.join(PRESETS)}")
         if not isinstance(self.backend, str) or not self.backend:
             raise ConfigError(f"backend must be a back-end name, got {self.backend!r}")
+        # issue 15: every part of its own type, so a wrong one is named here and not deep inside a query
+        for name, kind in (("feature", FeatureSpec), ("keyframes", KeyframeSpec), ("quantizer", QuantizerParams),
+                           ("cascade", CascadeSpec), ("backend_options", dict)):
+            if not isinstance(getattr(self, name), kind):
+                raise ConfigError(f"setting {name} must be a {kind.__name__}, got {getattr(self, name)!r}")
+        if self.joint_map is not None and not isinstance(self.joint_map, (str, os.PathLike)):
+            raise ConfigError(f"setting joint_map must be a file path, got {self.joint_map!r}")
 
     def with_preset(self) -> Settings:
         """The settings of preset ``self.preset`` alone (no file, no flags)."""
@@ -164,6 +176,14 @@ class Settings:
         unknown = set(top) - {f.name for f in fields(Settings)}
         if unknown:
             raise ConfigError(f"unknown settings {sorted(unknown)}")
+        if "radius" in top and "threshold" not in top:  # a radius asked for is the default query (issue 15)
+            top["threshold"] = True
+        if isinstance(top.get("feature"), str):  # a kind name is that kind with its default parameters
+            top["feature"] = FeatureSpec(top["feature"])
+        if isinstance(top.get("keyframes"), Mapping):
+            top["keyframes"] = KeyframeSpec.from_mapping(dict(top["keyframes"]))
+        for key, value in quantizer.items():
+            _check_type("settings", f"quantizer {key}", value, type(getattr(QuantizerParams, key)))
         settings = replace(self, **top)
         if quantizer:
             settings = replace(settings, quantizer=replace(settings.quantizer, **quantizer))
@@ -196,6 +216,7 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
         bad = set(values) - keys
         if bad:
             raise ConfigError(f"{source}: unknown key(s) {sorted(bad)} in [{section}]; valid: {', '.join(sorted(keys))}")
+    user_search = dict(data.get("search", {}))
     data = layered(preset_document(preset), data)
     index = data.get("index", {})
     search = data.get("search", {})
@@ -222,6 +243,7 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
             keyframes=KeyframeSpec.from_mapping(dict(features.get("keyframes", {}))),
             joint_map=_joint_map_path(features.get("joint_map")),
             cascade=CascadeSpec.from_mapping(dict(data.get("cascade", {}))),  # issue 13
+            threshold="radius" in user_search,  # issue 15: the file's radius makes threshold queries
         )
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None

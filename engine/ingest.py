@@ -95,6 +95,11 @@ def read_motion_file(path: str | os.PathLike, *, max_bytes: int = DEFAULT_MAX_BY
     return LoadedFile(clip, kind, digest)
 
 
+def read_limited_digest(path: str | os.PathLike, max_bytes: int = DEFAULT_MAX_BYTES) -> str:
+    """The SHA-256 of a file's bytes (read within the size limit)."""
+    return hashlib.sha256(read_limited(path, max_bytes)).hexdigest()
+
+
 # -- clip -> motion ------------------------------------------------------------------------------
 
 def layout_name(skeleton: Skeleton) -> str:
@@ -183,31 +188,46 @@ def expand_paths(arguments: Iterable[str | os.PathLike]) -> list[Path]:
     """Files named by the arguments: a file as it is, a folder as its ``.bvh``, ``.txt`` and
     ``.amc`` files (recursively, sorted), a glob pattern that names no file (quoted, so the shell did
     not expand it) as its matches. Order is kept; repeats are dropped."""
+    return [path for path, _ in expand_paths_found(arguments)]
+
+
+def expand_paths_found(arguments: Iterable[str | os.PathLike]) -> list[tuple[Path, bool]]:
+    """:func:`expand_paths` with, for each file, whether it was found in a folder (or by a
+    glob pattern) rather than named: such a file that is no motion file is skipped, not failed."""
     import glob
 
     seen: set[str] = set()
-    out: list[Path] = []
+    out: list[tuple[Path, bool]] = []
 
-    def take(path: Path) -> None:
+    def take(path: Path, found: bool = False) -> None:
         key = os.path.abspath(path)
         if key not in seen:
             seen.add(key)
-            out.append(path)
+            out.append((path, found))
 
     for argument in arguments:
         path = Path(argument)
         if path.is_dir():
             for found in sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in MOTION_SUFFIXES):
-                take(found)
+                take(found, True)
         elif not path.exists() and glob.has_magic(str(argument)):
             matches = sorted(glob.glob(str(argument), recursive=True))
             if not matches:
                 take(path)  # reported as missing
             for match in matches:
-                take(Path(match))
+                take(Path(match), True)
         else:
             take(path)
     return out
+
+
+def _is_motion(data: bytes, path: str | os.PathLike) -> bool:
+    """Whether the content is one of the motion formats (an ASF skeleton counts: it is named)."""
+    try:
+        detect_format(data, Path(path).name)
+    except FormatError:
+        return False
+    return True
 
 
 # -- many files into a database --------------------------------------------------------------------
@@ -220,6 +240,8 @@ class IngestReport:
     added: list[tuple[str, int]] = field(default_factory=list)
     duplicates: list[tuple[str, int]] = field(default_factory=list)
     failed: list[tuple[str, str]] = field(default_factory=list)
+    not_motion: list[str] = field(default_factory=list)
+    """Files found in a folder (or by a pattern) whose content is no motion format: skipped."""
 
     @property
     def ids(self) -> list[int]:
@@ -228,8 +250,20 @@ class IngestReport:
     def summary(self) -> str:
         return f"added {len(self.added)}, skipped {len(self.duplicates)} duplicates, failed {len(self.failed)}"
 
+    def notes(self) -> list[str]:
+        """One line per duplicate (naming the file and the stored motion), and one for the
+        files that are no motion files."""
+        lines = [f"{file}: same bytes as stored motion {motion_id}; skipped as a duplicate"
+                 for file, motion_id in self.duplicates]
+        if self.not_motion:
+            shown = ", ".join(self.not_motion[:5]) + (", ..." if len(self.not_motion) > 5 else "")
+            lines.append(f"skipped {len(self.not_motion)} file(s) that are not motion files ({shown})")
+        return lines
+
     def to_dict(self) -> dict:
         return {"added": len(self.added), "skipped_duplicates": len(self.duplicates),
+                "duplicates": [{"file": f, "id": i} for f, i in self.duplicates],
+                "skipped_not_motion": list(self.not_motion),
                 "failed": [{"file": f, "error": e} for f, e in self.failed], "ids": self.ids}
 
 
@@ -253,7 +287,7 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
                  label_pattern: str | re.Pattern | None = None, keyframes: KeyframeSpec | None = None,
                  progress: Callable[[int], None] | None = None,
                  on_failure: Callable[[str], None] | None = None,
-                 amc_fps: float | None = None) -> IngestReport:
+                 amc_fps: float | None = None, found_in_folder: Iterable[str | os.PathLike] = ()) -> IngestReport:
     """Add motion files to ``db`` (a :class:`~engine.database.MotionDatabase`).
 
     Each file is its own transaction: read the bytes, skip it if a motion with the same
@@ -273,12 +307,16 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
         Keyframe rule for dense files (default: ``db.settings.keyframes``).
     amc_fps
         Frame rate of AMC motions, which do not carry one (default 120, CMU's).
+    found_in_folder
+        Paths that were found in a folder or by a pattern, not named: one whose content is no
+        motion format (a README) is skipped (:attr:`IngestReport.not_motion`), not failed.
     """
     if label is not None and label_pattern is not None:
         raise MotionError("give a label or a label pattern, not both")
     pattern = compile_pattern(label_pattern) if isinstance(label_pattern, str) else label_pattern
     keyframes = keyframes or db.settings.keyframes
     report = IngestReport()
+    found = {os.path.abspath(p) for p in found_in_folder}
     from engine.store import shown_text
 
     for path in paths:
@@ -289,6 +327,8 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
             existing = db.find(content_hash=digest)
             if existing is not None:
                 report.duplicates.append((shown, existing))
+            elif os.path.abspath(path) in found and not _is_motion(data, path):
+                report.not_motion.append(shown)
             else:
                 motion_label = label_from_name(path, pattern) if pattern is not None else (label or "")
                 loaded = read_motion_file(path, data=data, amc_fps=amc_fps)

@@ -16,6 +16,7 @@ the index only once it is committed.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,11 +29,11 @@ from engine.codebook.distances import get_distance, occupancy
 from engine.codebook.quantize import Codebook, quantize
 from engine.body.canonical import with_joint_map
 from engine.config import Settings
-from engine.errors import CorruptDatabaseError, InvalidMotionError, SkeletonMismatchError, UnknownMotionError
+from engine.errors import MotionError, CorruptDatabaseError, InvalidMotionError, SkeletonMismatchError, UnknownMotionError
 from engine.features import FeatureSpec, state_vectors
 from engine.motion import Motion
 from engine.store import Layout, MotionRow, MotionStore, StoredMotion, open_store
-from engine.database import calibration, cascade, encoding
+from engine.database import calibration, cascade, encoding, recipe
 from engine.database.index_cache import IndexCache
 from indexes import CodewordIndex
 from indexes.search import Match, SearchStats
@@ -74,13 +75,17 @@ class QueryResult:
         return found
 
 
+RADIUS_KEY = "calibrated_radius"
+"""Issue 15: the ``meta`` key of the calibrated radii of one database state (generation and
+codebook digest), by distance and quantile; a change of the database makes them stale."""
+
+
 class MotionDatabase:
     """A motion database on one store, searched through a codeword index."""
 
     def __init__(self, store: MotionStore, settings: Settings | None = None) -> None:
         self.store = store
         self.settings = settings or Settings()
-        self.distance = get_distance(cascade.index_distance_name(self.settings.distance))  # issue 13
         self.cascade = cascade.Cascade(self)  # issue 13: EMD first stage and re-rank (engine/database/cascade.py)
         self._calibration = calibration.Calibration()
         self.index_cache = IndexCache(store, lambda: self.settings)
@@ -89,12 +94,19 @@ class MotionDatabase:
     @classmethod
     def open(cls, path: str | Path, settings: Settings | None = None, *, create: bool = False) -> MotionDatabase:
         """Open (or with ``create``, create) the database at ``path``; ``":memory:"`` works.
-        Without ``settings``, those of the preset the database was created with. A new
-        database records the preset of its settings."""
+        Without ``settings``, those of the preset the database was created with, and the
+        database's recorded codebook recipe (feature, keyframe rule, quantizer, distance). With
+        ``settings``, every part of the recipe they leave at the database preset's values is
+        the recorded one; a part they change is refused at the first add or query
+        (:mod:`.recipe`). A new database records the preset of its settings."""
         store = open_store(path, create=create)
         try:
-            if settings is None:
-                settings = Settings(preset=store.meta("preset") or "paper").with_preset()
+            baseline = Settings(preset=store.meta("preset") or "paper").with_preset()
+            if store.count() > 0:  # issue 15: the database's one codebook recipe
+                settings = recipe.adopt(settings or baseline, recipe.parse(store.meta(recipe.RECIPE_KEY)),
+                                        None if settings is None else baseline)
+            elif settings is None:
+                settings = baseline
             if create and not store.read_only and store.meta("preset") is None and store.count() == 0:
                 store.set_meta("preset", settings.preset)
             return cls(store, settings)
@@ -117,6 +129,28 @@ class MotionDatabase:
             self.store.close()  # write nothing beside a damaged database, not even its index
             return
         self.close()
+
+    @property
+    def settings(self) -> Settings:
+        return self._settings
+
+    @settings.setter
+    def settings(self, settings: Settings) -> None:
+        if not isinstance(settings, Settings):
+            raise InvalidMotionError(f"settings must be an engine.Settings, got {type(settings).__name__}")
+        self._settings = settings
+        self.distance = get_distance(cascade.index_distance_name(settings.distance))  # issue 13
+
+    # -- the recipe (issue 15) ------------------------------------------------------------
+    def recipe(self) -> dict | None:
+        """The recorded codebook recipe (None while the database is empty or has none)."""
+        if self.store.count() == 0:
+            return None
+        return recipe.parse(self.store.meta(recipe.RECIPE_KEY))
+
+    def check_recipe(self) -> None:
+        """ConfigError when the settings ask for another recipe than the database's."""
+        recipe.check(self.settings, self.recipe(), str(self.store.path))
 
     # -- the index ----------------------------------------------------------------------
     @property
@@ -189,7 +223,10 @@ class MotionDatabase:
         if len(digests) != len(motions):
             raise InvalidMotionError(f"{len(digests)} content hashes for {len(motions)} motions")
         first = motions[0]
+        empty = self.store.count() == 0
         self._check_layout(first, f"motion {first.name!r}" if isinstance(first, Motion) else "motion")
+        if not empty:
+            self.check_recipe()
         feature = self.feature(first)
         layout = self.store.layout() or encoding.layout_of(first, feature)
         records = []
@@ -204,6 +241,8 @@ class MotionDatabase:
         cache = self.index_cache
         cache.check_fresh()
         previous = cache.generation
+        if empty and not self.store.read_only:  # the first motion fixes the recipe (issue 15)
+            self.store.set_meta(recipe.RECIPE_KEY, json.dumps(recipe.recipe_of(self.settings, feature), sort_keys=True))
         ids = self.store.add_many(records, layout=layout)
 
         def change() -> None:
@@ -212,6 +251,43 @@ class MotionDatabase:
 
         cache.committed(previous, change, f"motion(s) {', '.join(map(str, ids))} stored")
         return ids
+
+    # -- files (issue 15: what the command line does) --------------------------------------
+    def load_file(self, path: str | Path, *, label: str = "", amc_fps: float | None = None) -> tuple[Motion, str]:
+        """The motion of a BVH, Milkshape 3D ASCII or AMC file as this database cuts and
+        compares it (its keyframe rule and feature), and the SHA-256 of the file's bytes."""
+        from engine.ingest import load_motion
+
+        return load_motion(path, keyframes=self.settings.keyframes, feature=self.feature(), label=label,
+                           amc_fps=amc_fps)
+
+    def add_file(self, path: str | Path, *, label: str | None = None, amc_fps: float | None = None) -> int:
+        """Store one motion file (read, keyframes, features by the database's recipe) and
+        return its id; a file whose bytes are already stored is not stored again: the id of
+        the stored one is returned. A file that cannot be read raises its error."""
+        from engine.ingest import read_limited_digest
+
+        existing = self.find(content_hash=read_limited_digest(path))
+        if existing is not None:
+            return existing
+        motion, digest = self.load_file(path, label=label or "", amc_fps=amc_fps)
+        return self.add(motion, content_hash=digest)
+
+    def add_files(self, paths: Iterable[str | Path], *, label: str | None = None, label_pattern: str | None = None,
+                  amc_fps: float | None = None):
+        """Store many files, folders or glob patterns as ``biped add`` does, one transaction
+        per file; returns the :class:`~engine.ingest.IngestReport` (added, duplicates,
+        failed, skipped: files of a folder that are no motion files)."""
+        from engine.ingest import expand_paths_found, ingest_files
+
+        found = expand_paths_found([paths] if isinstance(paths, (str, Path)) else paths)
+        return ingest_files(self, [p for p, _ in found], label=label, label_pattern=label_pattern, amc_fps=amc_fps,
+                            found_in_folder=[p for p, f in found if f])
+
+    def query_file(self, path: str | Path, *, k: int | None = None, radius: float | str | None = None,
+                   amc_fps: float | None = None) -> QueryResult:
+        """:meth:`query` with the motion of a file, cut and compared by the database's recipe."""
+        return self.query(self.load_file(path, amc_fps=amc_fps)[0], k=k, radius=radius)
 
     def remove(self, motion_id: int) -> None:
         """Delete one motion (its codebook and codewords go with it)."""
@@ -248,6 +324,7 @@ class MotionDatabase:
         or "auto" for :meth:`calibrated_radius`; default: top-k with the configured k)."""
         motion = self.with_joint_map(motion)
         self._check_layout(motion, "query")
+        self.check_recipe()
         self.index_cache.check_fresh()
         started = time.perf_counter()
         if cascade.active(self.settings):  # issue 13
@@ -264,6 +341,7 @@ class MotionDatabase:
         """Query with a stored motion's own codebook; the motion itself is left out of the
         hits unless ``include_self``."""
         motion_id = int(motion_id)
+        self.check_recipe()
         cache = self.index_cache
         cache.check_fresh()
         if not cache.holds(motion_id):
@@ -294,7 +372,40 @@ class MotionDatabase:
 
         if cascade.active(self.settings):  # issue 13: the quantile of the cascade's final distance
             return self._calibration.radius(quantile, ("cascade",) + self.cascade.key(), self.cascade.pair_values)
-        return self._calibration.radius(quantile, (cache.generation, self.distance.name), measure)
+        state = {"generation": cache.generation, "digest": cache.content}
+        name = f"{self.distance.name}:{float(quantile)!r}"
+        saved = self._saved_radii(state)
+        if name in saved:  # issue 15: measured once per database state, kept in the file
+            return float(saved[name])
+        radius = self._calibration.radius(quantile, (cache.generation, self.distance.name), measure)
+        if not self.store.read_only:  # a read-only database keeps it in memory only
+            try:
+                self.store.set_meta(RADIUS_KEY, json.dumps({**state, "radii": {**saved, name: radius}}))
+            except MotionError:  # busy: the next command measures it again
+                pass
+        return radius
+
+    def _saved_radii(self, state: dict) -> dict:
+        """The calibrated radii stored for this database state (``distance:quantile`` -> radius)."""
+        try:
+            saved = json.loads(self.store.meta(RADIUS_KEY) or "{}")
+        except ValueError:
+            return {}
+        if not isinstance(saved, dict) or any(saved.get(k) != v for k, v in state.items()):
+            return {}
+        radii = saved.get("radii")
+        return {k: v for k, v in radii.items() if isinstance(v, (int, float))} if isinstance(radii, dict) else {}
+
+    def _asked(self, k: int | None, radius: float | str | None) -> tuple[int | None, float | str | None]:
+        """The query asked for: ``k`` or ``radius`` (not both; k an integer >= 1), else the
+        settings' default (a threshold query by ``settings.radius`` when ``settings.threshold``)."""
+        if k is not None and radius is not None:
+            raise InvalidMotionError("give k or radius, not both")
+        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1):
+            raise InvalidMotionError(f"k must be an integer >= 1, got {k!r}")
+        if k is None and radius is None and self.settings.threshold:
+            return None, self.settings.radius
+        return k, radius
 
     def _radius(self, radius: float | str | None) -> float | None:
         """A radius given as a number, or "auto" (the calibrated one)."""
@@ -316,8 +427,7 @@ class MotionDatabase:
 
     def _search(self, codewords: np.ndarray, k: int | None, radius: float | str | None,
                 exclude: frozenset[int], started: float) -> QueryResult:
-        if k is not None and radius is not None:
-            raise InvalidMotionError("give k or radius, not both")
+        k, radius = self._asked(k, radius)
         radius = self._radius(radius)
         matches, stats, rows = self.index_cache.answer(codewords, k or self.settings.k, radius, self.distance,
                                                        exclude)
@@ -328,8 +438,7 @@ class MotionDatabase:
     def _cascade(self, vectors: np.ndarray, codewords: np.ndarray, weights: np.ndarray, k: int | None,
                  radius: float | str | None, exclude: frozenset[int], started: float) -> QueryResult:
         """A query through the cascade (issue 13): its stages rank, the rows name the hits."""
-        if k is not None and radius is not None:
-            raise InvalidMotionError("give k or radius, not both")
+        k, radius = self._asked(k, radius)
         radius = self._radius(radius)
         matches = self.cascade.search(vectors, codewords, weights, k=None if radius is not None else (k or self.settings.k),
                                       radius=radius, exclude=exclude)

@@ -150,6 +150,7 @@ class _Scan:
     orphan_codewords: list[int] = field(default_factory=list)
     orphan_rigs: list[int] = field(default_factory=list)
     codebooks: dict[int, np.ndarray] = field(default_factory=dict)  # what an index built now would hold
+    recipe: QuantizerParams | None = None      # issue 15: the quantizer of the database's recorded recipe
 
     def problem(self, kind: str, message: str, motion_id: int | None = None) -> None:
         self.findings.append(Finding(PROBLEM, kind, message, motion_id))
@@ -217,6 +218,7 @@ def _scan(db: Snapshot) -> _Scan:
             scan.problem("integrity", f"SQLite integrity check: {len(scan.integrity) - shown} more message(s)")
     try:
         _scan_meta(db, scan)
+        scan.recipe = _recipe_quantizer(db, scan)
         _scan_motions(db, scan)
         _scan_orphans(db, scan)
     except SnapshotReadError as exc:
@@ -408,6 +410,25 @@ def _decide_layout(scan: _Scan, parsed: list) -> tuple[str, str] | None:
     return chosen
 
 
+def _recipe_quantizer(db: Snapshot, scan: _Scan) -> QuantizerParams | None:
+    """The quantizer of the recorded recipe (issue 15; None when none is recorded). A recipe
+    that cannot be read is a problem: the codebooks cannot be checked against it."""
+    from engine.database.recipe import RECIPE_KEY, parse
+
+    text = db.meta().get(RECIPE_KEY)
+    if text is None:
+        return None
+    found = parse(text if isinstance(text, str) else None)
+    try:
+        return QuantizerParams.from_dict(dict(found["quantizer"])) if found else None
+    except (TypeError, ValueError, MotionError):
+        found = None
+    finally:
+        if found is None:
+            scan.problem("meta", f"the recorded codebook recipe is not readable ({str(text)[:60]!r})")
+    return None
+
+
 def _scan_codebook(db: Snapshot, scan: _Scan, motion_id: int, what: str, state: np.ndarray) -> None:
     row = db.codebook(motion_id)
     blobs = db.codeword_blobs(motion_id)
@@ -433,6 +454,12 @@ def _scan_codebook(db: Snapshot, scan: _Scan, motion_id: int, what: str, state: 
         if not isinstance(distortion, (int, float)) or not np.isfinite(distortion) or distortion < 0:
             raise _Broken(f"its distortion is {distortion!r}")
         _check_quantization(state, codewords, assignment, float(distortion), params)
+        if scan.recipe is not None and params.to_dict() != scan.recipe.to_dict():  # issue 15
+            shown = {k: v for k, v in params.to_dict().items() if scan.recipe.to_dict()[k] != v}
+            wanted = {k: scan.recipe.to_dict()[k] for k in shown}
+            params = scan.recipe  # quantized again by the recipe
+            raise _Broken(f"its codebook was made with quantizer {json.dumps(shown)}, not the database's"
+                          f" recipe {json.dumps(wanted)}")
     except _Broken as broken:
         if blobs or row is not None:
             scan.problem("codebook", f"{what}: {broken}; --repair quantizes its state vectors again", motion_id)

@@ -79,10 +79,30 @@ def backend(name: str) -> type[CodewordIndex]:
         return backend_class(name)
 
 
+def backend_options(name: str) -> list[str]:
+    """The options back-end ``name``'s constructor takes (``[index.options]``), sorted."""
+    import inspect
+
+    parameters = inspect.signature(backend(name).__init__).parameters
+    return sorted(p.name for p in parameters.values() if p.name not in ("self", "dim")
+                  and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+
+
+def check_backend_options(name: str, options: dict) -> None:
+    """ConfigError for an option back-end ``name`` does not have, listing the valid ones
+    (issue 15: before any index file is read, so no misleading note comes first)."""
+    valid = backend_options(name)
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise ConfigError(f"back-end {name!r} has no option(s) {unknown} in [index.options]; valid:"
+                          f" {', '.join(valid) or 'none'}")
+
+
 def new_index(name: str, options: dict, dim: int) -> CodewordIndex:
     """An empty index of back-end ``name``; options it cannot take are a ConfigError (a config
     file can name any option: it must not end in a traceback)."""
     cls = backend(name)
+    check_backend_options(name, options)
     try:
         with index_errors():
             return cls(dim, **options)
@@ -199,6 +219,8 @@ class IndexCache:
     def sync(self) -> None:
         """Make the in-memory index match the store: load the saved index file if it is
         current and sound, otherwise rebuild it from the store (saying why)."""
+        settings = self._settings()
+        check_backend_options(settings.backend, settings.backend_options)
         generation, content = self.store.state()
         layout = self.store.layout()
         self._rows.clear()

@@ -315,7 +315,10 @@ def test_outside_sql_that_keeps_the_generation_is_found_by_content_and_repaired(
         db.execute("UPDATE codebook SET n_codewords = ?, distortion = ?, index_sequence = ?, quantizer = ?"
                    " WHERE number_animation = 3", (len(book.codewords), book.distortion,
                                                     pack_array(np.asarray(book.assignment, dtype=np.int32)),
-                                                    json.dumps(book.params.to_dict(), sort_keys=True)))
+                                                    # the recipe's parameters, so that only the index
+                                                    # content tells (a codebook made by another recipe
+                                                    # is a finding of its own: issue 15)
+                                                    json.dumps(QuantizerParams().to_dict(), sort_keys=True)))
     with MotionDatabase.open(filled) as db:
         assert db.index_status == "loaded"  # the gap: the token looks current
         assert not np.array_equal(db.index.codewords(3), book.codewords)
