@@ -69,6 +69,21 @@ def _rig_options(parser: argparse.ArgumentParser) -> None:
                         help="frame rate of AMC motions, which do not say (default 120, CMU's)")
 
 
+def _time_range(parser: argparse.ArgumentParser, what: str) -> None:
+    """--from and --to: a stretch of a motion, in seconds on its own clock (issue 16)."""
+    parser.add_argument("--from", dest="from_s", type=float, metavar="S", help=f"{what} from this time (seconds)")
+    parser.add_argument("--to", dest="to_s", type=float, metavar="S", help=f"{what} up to this time (seconds)")
+
+
+def _segment_options(parser: argparse.ArgumentParser) -> None:
+    """The flags of a segment query (issue 16, docs/segments.md)."""
+    parser.add_argument("--segments", action="store_true",
+                        help="search inside the stored motions: hits are windows with a time range")
+    _time_range(parser, "with --segments: query with the keyframes")
+    parser.add_argument("--per-motion", type=_positive_int, metavar="N",
+                        help="with --segments: hits one motion may give, none overlapping (default 1)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from engine.synthetic import KINDS
 
@@ -118,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     query.add_argument("--include-self", action="store_true", help="with --id, keep the query motion in the hits")
     query.add_argument("--show", metavar="PATH",
                        help="also write a PNG of the query and its hits side by side, with their distances")
+    _segment_options(query)
     _features(query)
     output = query.add_mutually_exclusive_group()
     output.add_argument("--json", action="store_true", help="print the hits as JSON")
@@ -142,8 +158,21 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--keyframes", choices=KEYFRAME_RULES, help="keyframe rule for a dense FILE (default fixed)")
     render.add_argument("--step", type=float, metavar="SECONDS", help="seconds between keyframes of a dense FILE")
     render.add_argument("--json", action="store_true", help="print what was written as JSON")
+    _time_range(render, "draw")
     render.add_argument("--config", metavar="FILE", help="TOML settings file (default: $BIPED_CONFIG)")
     render.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    windows = commands.add_parser(
+        "windows", help="cut the windows of segment search for every stored motion that has none",
+        description="Turn on segment search (docs/segments.md): every stored motion that has no windows is"
+        " cut into overlapping windows, each with its own codebook, in one transaction; later adds window"
+        " their motions too. The window spec comes from --window/--hop, else [segments] in the config, else"
+        " the defaults (2 s windows every 0.5 s); a database that has windows keeps its spec.")
+    windows.add_argument("db", metavar="DB")
+    windows.add_argument("--window", type=float, metavar="SECONDS", help="window length (default 2.0)")
+    windows.add_argument("--hop", type=float, metavar="SECONDS", help="seconds between window starts (default 0.5)")
+    windows.add_argument("--json", action="store_true", help="print the result as JSON")
+    _common(windows)
 
     listing = commands.add_parser("list", help="list the stored motions")
     listing.add_argument("db", metavar="DB")
@@ -466,6 +495,12 @@ def _batch_query(db: MotionDatabase, args: argparse.Namespace, paths: list) -> i
 
 
 def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
+    if args.segments:
+        return _segment_query(db, args)
+    given = [flag for dest, flag in (("from_s", "--from"), ("to_s", "--to"), ("per_motion", "--per-motion"))
+             if getattr(args, dest) is not None]
+    if given:
+        raise _usage(f"{', '.join(given)} {'goes' if len(given) == 1 else 'go'} with --segments")
     batch = _query_files(args)
     if batch is not None:
         return _batch_query(db, args, batch)
@@ -506,6 +541,64 @@ def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
     return 0
 
 
+def _segment_query(db: MotionDatabase, args: argparse.Namespace) -> int:
+    """``biped query DB FILE --segments``: windows of stored motions, each hit with its time range."""
+    if _query_files(args) is not None:
+        raise _usage("--segments queries with one motion: give one FILE, --id or --synthetic")
+    if args.show:
+        from engine.render import require_matplotlib
+
+        require_matplotlib()
+    asked = dict(k=args.k, radius=args.radius, start_s=args.from_s, end_s=args.to_s, per_motion=args.per_motion)
+    motion = None
+    if args.id is not None:
+        result = db.query_segments_id(args.id, include_self=args.include_self, **asked)
+    else:
+        if args.file:
+            motion, _ = db.load_file(args.file[0], amc_fps=args.amc_fps)
+        else:
+            from engine.synthetic import generate
+
+            motion = generate(args.synthetic, args.seed)
+        result = db.query_segments(motion, **asked)
+    picture = _query_sheet(db, args, motion, result) if args.show else None
+    if args.json:
+        print(json.dumps(result.to_dict()))
+    elif args.csv:
+        _csv(["rank", "id", "name", "label", "start_s", "end_s", "distance"],
+             [[i + 1, h.id, h.name, h.label, repr(h.start_s), repr(h.end_s), repr(h.distance)]
+              for i, h in enumerate(result.hits)])
+    else:
+        _table(["rank", "id", "name", "label", "from s", "to s", "distance"],
+               [[str(i + 1), str(h.id), h.name, h.label, f"{h.start_s:.2f}", f"{h.end_s:.2f}", f"{h.distance:.3f}"]
+                for i, h in enumerate(result.hits)])
+        within = f" within {result.radius:g}" if result.radius is not None else ""
+        print(f"{len(result.hits)} segment hit(s){within} for {result.query_start_s:.2f}-{result.query_end_s:.2f} s"
+              f" of the query in {result.elapsed_ms:.2f} ms ({result.backend}, {_ranked_by(db)})")
+    if picture is not None:
+        print(f"wrote {picture.path} ({picture.width_px}x{picture.height_px} px)",
+              file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def _windows(db: MotionDatabase, args: argparse.Namespace) -> int:
+    """``biped windows DB``: cut the windows of every stored motion that has none."""
+    from dataclasses import replace
+
+    overrides = {key: value for key, value in (("window_s", args.window), ("hop_s", args.hop)) if value is not None}
+    db.settings = replace(db.settings, segments=replace(db.settings.segments, windows=True, **overrides))
+    made = db.make_windows()
+    spec = db.segments.recorded()
+    result = {"windows_made": made, "windows": db.store.window_count(), "window_s": spec.window_s if spec else None,
+              "hop_s": spec.hop_s if spec else None}
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"made {made} window(s); {result['windows']} in all, {spec.window_s:g} s every {spec.hop_s:g} s"
+              if spec else "no motions to window")
+    return 0
+
+
 def _query_sheet(db: MotionDatabase, args: argparse.Namespace, motion, result):
     """The --show picture: the query and its first hits (at most 10), each with its distance."""
     from engine.render import SheetRow, StickMotion, save_query_sheet
@@ -513,9 +606,17 @@ def _query_sheet(db: MotionDatabase, args: argparse.Namespace, motion, result):
     spec = db.feature() if db.feature().kind == "canonical" else None  # the query drawn like its hits
     query = StickMotion.from_stored(db.get(args.id)) if motion is None else StickMotion.from_motion(motion, spec)
     shown = result.hits[:10]
-    rows = [SheetRow(rank, hit.id, hit.distance, StickMotion.from_stored(db.get(hit.id)))
-            for rank, hit in enumerate(shown, start=1)]
+    if getattr(args, "segments", False):  # issue 16: each hit drawn over its segment, with its time range
+        query = query.between(result.query_start_s, result.query_end_s)
+        rows = [SheetRow(rank, hit.id, hit.distance, StickMotion.from_stored(db.get(hit.id)).between(hit.start_s, hit.end_s),
+                         (hit.start_s, hit.end_s)) for rank, hit in enumerate(shown, start=1)]
+    else:
+        rows = [SheetRow(rank, hit.id, hit.distance, StickMotion.from_stored(db.get(hit.id)))
+                for rank, hit in enumerate(shown, start=1)]
     how = f"within {_shown_radius(db, _asked_radius(db, args), result.radius)}" if result.radius is not None else f"top {len(result.hits)}"
+    if getattr(args, "segments", False):
+        how = (f"segments {result.query_start_s:.2f}-{result.query_end_s:.2f} s, "
+               + (f"within {result.radius:g}" if result.radius is not None else f"top {len(result.hits)}"))
     from engine.store import shown_text
 
     caption = f"query {shown_text(query.name or 'motion')}: {how} by {db.distance.name} distance ({result.backend})"
@@ -552,6 +653,7 @@ def _render(args: argparse.Namespace) -> int:
         if source.is_file() and source.open("rb").read(16) == b"SQLite format 3\x00":
             raise _usage(f"{source} is a database: give the ID of the motion to draw (biped list {source})")
         stick = StickMotion.from_motion(load_motion(source, keyframes=settings.keyframes)[0])
+    stick = stick.between(args.from_s, args.to_s)  # issue 16: a stretch of the motion
     if args.gif or Path(args.out).suffix.lower() == ".gif":
         picture = save_gif(stick, args.out, fps=args.fps, names=args.names)
     else:
@@ -631,7 +733,7 @@ def _check(args: argparse.Namespace, settings) -> int:
     return 0 if report.healthy else 1
 
 
-_COMMANDS = {"add": _add, "query": _query, "list": _list, "info": _info, "remove": _remove}
+_COMMANDS = {"add": _add, "query": _query, "list": _list, "info": _info, "remove": _remove, "windows": _windows}
 
 
 def _ranked_by(db: MotionDatabase) -> str:

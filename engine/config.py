@@ -32,6 +32,12 @@ Precedence is flag > environment > config file > preset > defaults. A config fil
     step_s = 0.1667             # seconds between keyframes (fixed; the budget of adaptive)
     max_keyframes = 1000
 
+    [segments]                  # issue 16: windows for segment search (docs/segments.md)
+    windows = true              # keep windows (default: what the database does; off for a new one)
+    window_s = 2.0              # window length, about two gait cycles
+    hop_s = 0.5                 # a window start every half second
+    per_motion = 1              # hits one motion may give
+
 Environment: ``BIPED_CONFIG`` (a config file path), ``BIPED_PRESET`` and ``BIPED_BACKEND``. Unknown sections,
 keys and values are errors that list the valid ones (docs/configuration.md has them all).
 """
@@ -55,6 +61,7 @@ from engine.features.keyframes import KeyframeSpec
 from engine.limits import MAX_CONFIG_DEPTH, MAX_K, MAX_RADIUS, bounded, nesting_depth
 from engine.presets import PRESETS, layered, preset_document
 from engine.codebook.quantize import QuantizerParams
+from engine.segments.windows import SEGMENT_KEYS, SegmentSettings  # issue 16
 
 # -- issue 13: [cascade], the re-rank stage (engine/database/cascade.py) -------------------------
 COMPONENTS = ("dtw", "mean_pose", "first", "emd")
@@ -138,6 +145,7 @@ class Settings:
     threshold: bool = False
     """Issue 15: a query given neither k nor a radius is a threshold query by ``radius`` (a
     config file's ``search.radius``, or ``with_overrides(radius=...)``), not a top-k one."""
+    segments: SegmentSettings = field(default_factory=SegmentSettings)  # issue 16: windows
 
     def __post_init__(self) -> None:
         if self.distance not in DISTANCES and self.distance not in TRANSPORT_DISTANCES:  # issue 13: emd
@@ -158,7 +166,7 @@ class Settings:
             raise ConfigError(f"backend must be a back-end name, got {self.backend!r}")
         # issue 15: every part of its own type, so a wrong one is named here and not deep inside a query
         for name, kind in (("feature", FeatureSpec), ("keyframes", KeyframeSpec), ("quantizer", QuantizerParams),
-                           ("cascade", CascadeSpec), ("backend_options", dict)):
+                           ("cascade", CascadeSpec), ("backend_options", dict), ("segments", SegmentSettings)):
             if not isinstance(getattr(self, name), kind):
                 raise ConfigError(f"setting {name} must be a {kind.__name__}, got {getattr(self, name)!r}")
         if self.joint_map is not None and not isinstance(self.joint_map, (str, os.PathLike)):
@@ -196,6 +204,7 @@ _SECTIONS = {
     "search": {"distance", "k", "radius", "radius_quantile"},
     "features": {"kind", "params", "keyframes", "joint_map"},
     "cascade": set(CASCADE_KEYS),  # issue 13
+    "segments": set(SEGMENT_KEYS),  # issue 16
 }
 
 
@@ -244,6 +253,7 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
             joint_map=_joint_map_path(features.get("joint_map")),
             cascade=CascadeSpec.from_mapping(dict(data.get("cascade", {}))),  # issue 13
             threshold="radius" in user_search,  # issue 15: the file's radius makes threshold queries
+            segments=SegmentSettings.from_mapping(dict(data.get("segments", {}))),  # issue 16
         )
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None

@@ -134,6 +134,20 @@ class StickMotion:
     def n_keyframes(self) -> int:
         return int(self.vectors.shape[0])
 
+    def between(self, start_s: float | None, end_s: float | None) -> StickMotion:
+        """The keyframes from ``start_s`` to ``end_s`` (issue 16: ``biped render --from --to``,
+        a segment hit on the query sheet); a range that is reversed, outside the motion or holds
+        no keyframe is an InvalidMotionError."""
+        from engine.segments.windows import keyframe_range
+
+        if start_s is None and end_s is None:
+            return self
+        rows = keyframe_range(self.times_s, start_s, end_s, f"motion {self.name!r}")
+        part = object.__new__(StickMotion)
+        part.__dict__.update(self.__dict__)
+        part.vectors, part.times_s = self.vectors[rows], self.times_s[rows]
+        return part
+
     # -- geometry -------------------------------------------------------------------------------
     def positions(self, times_s: np.ndarray | None = None) -> np.ndarray:
         """Joint positions (frames, joints, 3) in the view frame, at the keyframes or, with
@@ -505,6 +519,8 @@ class SheetRow:
     id: int
     distance: float
     stick: StickMotion
+    segment: tuple[float, float] | None = None
+    """Issue 16: the time range of a segment hit (its stick is that stretch); None for a whole motion."""
 
 
 def save_query_sheet(query: StickMotion, hits: Sequence[SheetRow], path: str | Path, *,
@@ -538,6 +554,9 @@ def query_sheet_figure(query: StickMotion, hits: Sequence[SheetRow], path: str |
 
     frames = _check_frames(frames)
     rows = [(None, query_id, None, query)] + [(h.rank, h.id, h.distance, h.stick) for h in hits]
+    segments = any(h.segment is not None for h in hits)  # issue 16: a column of time ranges
+    titles = SHEET_COLUMNS + (("segment",) if segments else ())
+    ranges = [""] + [f"{h.segment[0]:.2f}-{h.segment[1]:.2f} s" if h.segment is not None else "" for h in hits]
     chosen = [pick_keyframes(stick.n_keyframes, frames) for *_, stick in rows]
     poses = [stick.grounded()[c] for (*_, stick), c in zip(rows, chosen)]
     frame = _Frame.around([(stick, p) for (*_, stick), p in zip(rows, poses)])
@@ -548,12 +567,13 @@ def query_sheet_figure(query: StickMotion, hits: Sequence[SheetRow], path: str |
     strip_px = int(round(frames * frame.slot * scale))
     table = [["query" if rank is None else f"#{rank}", "" if motion_id is None else str(motion_id),
               _shorten(shown_text(stick.name or "-"), NAME_LIMIT), shown_text(stick.label or "-"),
-              "" if distance is None else f"{distance:.2f}"] for rank, motion_id, distance, stick in rows]
+              "" if distance is None else f"{distance:.2f}"] + ([shown] if segments else [])
+             for (rank, motion_id, distance, stick), shown in zip(rows, ranges)]
     fig = figure_class(figsize=(1, 1), dpi=100)
     widths = [max(_text_px(fig, title, fontsize=8),
                   *(_text_px(fig, cells[c], fontsize=9, weight=_cell_weight(rank is None, title))
                     for cells, (rank, *_) in zip(table, rows)))
-              for c, title in enumerate(SHEET_COLUMNS)]
+              for c, title in enumerate(titles)]
     lefts = np.concatenate([[0.0], np.cumsum([w + gap_px for w in widths])])
     table_px = int(math.ceil(lefts[-1]))
     caption = shown_text(caption or f"query {query.name}")
@@ -570,7 +590,7 @@ def query_sheet_figure(query: StickMotion, hits: Sequence[SheetRow], path: str |
     fig.text(fx(pad_px), fy(8), caption, fontsize=10, va="top", ha="left", weight="bold")
     # the distance column is right-aligned at its right edge, the others left-aligned
     columns = [(title, (lefts[c] + widths[c]) if title == "distance" else lefts[c], "right" if title == "distance" else "left")
-               for c, title in enumerate(SHEET_COLUMNS)]
+               for c, title in enumerate(titles)]
     for title, x, align in columns:
         fig.text(fx(pad_px + x), fy(header_px - 10), title, fontsize=8, color="#555555", va="center", ha=align)
     for number, ((rank, motion_id, distance, stick), picked, pose, cells) in enumerate(zip(rows, chosen, poses, table)):

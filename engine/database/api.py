@@ -35,6 +35,8 @@ from engine.motion import Motion
 from engine.store import Layout, MotionRow, MotionStore, StoredMotion, open_store
 from engine.database import calibration, cascade, encoding, recipe
 from engine.database.index_cache import IndexCache
+from engine.segments.hits import SegmentResult
+from engine.segments.session import Segments
 from indexes import CodewordIndex
 from indexes.search import Match, SearchStats
 
@@ -90,6 +92,7 @@ class MotionDatabase:
         self._calibration = calibration.Calibration()
         self.index_cache = IndexCache(store, lambda: self.settings)
         self.index_cache.sync()
+        self.segments = Segments(self)  # issue 16: windows and segment search (engine/segments/)
 
     @classmethod
     def open(cls, path: str | Path, settings: Settings | None = None, *, create: bool = False) -> MotionDatabase:
@@ -118,6 +121,7 @@ class MotionDatabase:
         """Save the index beside the database if it changed, then close the file."""
         try:
             self.save_index()
+            self.segments.save()
         finally:
             self.store.close()
 
@@ -238,18 +242,22 @@ class MotionDatabase:
             records.append(encoding.record_of(motion, digest, feature, self.settings))
             if progress:
                 progress(1)
+        records, window_spec = self.segments.with_windows(records)  # issue 16
+        windows_before = self.segments.before_write()
         cache = self.index_cache
         cache.check_fresh()
         previous = cache.generation
         if empty and not self.store.read_only:  # the first motion fixes the recipe (issue 15)
             self.store.set_meta(recipe.RECIPE_KEY, json.dumps(recipe.recipe_of(self.settings, feature), sort_keys=True))
-        ids = self.store.add_many(records, layout=layout)
+        ids = self.store.add_many(records, layout=layout, window_spec=window_spec)
 
         def change() -> None:
             for motion_id, record in zip(ids, records):
                 cache.add(motion_id, record.codewords)
 
         cache.committed(previous, change, f"motion(s) {', '.join(map(str, ids))} stored")
+        if window_spec is not None:
+            self.segments.after_add(windows_before, ids)
         return ids
 
     # -- files (issue 15: what the command line does) --------------------------------------
@@ -292,10 +300,13 @@ class MotionDatabase:
     def remove(self, motion_id: int) -> None:
         """Delete one motion (its codebook and codewords go with it)."""
         cache = self.index_cache
+        windows_before = self.segments.before_write()  # issue 16: its windows go in the same transaction
+        window_ids = self.segments.window_ids(int(motion_id)) if windows_before is not None else []
         cache.check_fresh()
         previous = cache.generation
         self.store.remove(int(motion_id))
         cache.committed(previous, lambda: cache.discard(int(motion_id)), f"motion {int(motion_id)} removed")
+        self.segments.after_remove(windows_before, window_ids, int(motion_id))
 
     # -- reads --------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -353,6 +364,38 @@ class MotionDatabase:
             return self._cascade(state.vectors[motion_id], np.array(cache.codewords(motion_id)),
                                  state.weights[motion_id], k, radius, exclude, started)
         return self._search(np.array(cache.codewords(motion_id)), k, radius, exclude, started)
+
+    # -- segment search (issue 16: engine/segments/, docs/segments.md) --------------------------
+    @limited
+    def query_segments(self, motion: Motion, *, k: int | None = None, radius: float | None = None,
+                       start_s: float | None = None, end_s: float | None = None,
+                       per_motion: int | None = None) -> SegmentResult:
+        """The windows of stored motions nearest to ``motion`` (or to its keyframes from
+        ``start_s`` to ``end_s``): the top ``k`` hits or all within ``radius``, overlapping
+        windows of one motion merged into the best one (``per_motion``: how many
+        non-overlapping hits a motion may give; default ``[segments] per_motion``). Exact: the
+        windows a brute force over every window codebook ranks first, suppressed the same way."""
+        return self.segments.query_motion(motion, k=k, radius=radius, start_s=start_s, end_s=end_s,
+                                          per_motion=per_motion)
+
+    def query_segments_file(self, path: str | Path, *, k: int | None = None, radius: float | None = None,
+                            start_s: float | None = None, end_s: float | None = None, per_motion: int | None = None,
+                            amc_fps: float | None = None) -> SegmentResult:
+        """:meth:`query_segments` with the motion of a file, cut by the database's recipe."""
+        return self.query_segments(self.load_file(path, amc_fps=amc_fps)[0], k=k, radius=radius, start_s=start_s,
+                                   end_s=end_s, per_motion=per_motion)
+
+    @limited
+    def query_segments_id(self, motion_id: int, *, k: int | None = None, radius: float | None = None,
+                          start_s: float | None = None, end_s: float | None = None, per_motion: int | None = None,
+                          include_self: bool = False) -> SegmentResult:
+        """:meth:`query_segments` with a stored motion (its windows left out unless ``include_self``)."""
+        return self.segments.query_id(int(motion_id), k=k, radius=radius, start_s=start_s, end_s=end_s,
+                                      per_motion=per_motion, include_self=include_self)
+
+    def make_windows(self) -> int:
+        """Cut windows of every stored motion that has none (``[segments] windows = true``); returns how many."""
+        return self.segments.make_windows()
 
     @limited
     def calibrated_radius(self, quantile: float | None = None) -> float:

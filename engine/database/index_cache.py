@@ -22,7 +22,7 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -163,6 +163,8 @@ class SavedIndex:
     """The back-end options of the session that saved it (what a rebuild should use)."""
     vectors: np.ndarray | None
     ids: np.ndarray | None
+    content: str = ""
+    """The content digest it was saved for (issue 16: what ``biped check`` compares a window index with)."""
 
 
 def read_saved(file: Path) -> SavedIndex:
@@ -178,16 +180,40 @@ def read_saved(file: Path) -> SavedIndex:
     except ValueError:
         options = {}
     return SavedIndex(header.get("backend"), database_id, generation, options, arrays.get("vectors"),
-                      arrays.get("ids"))
+                      arrays.get("ids"), str(header.get("content", "")))
+
+
+# -- what an index holds ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class IndexSource:
+    """What an index of a store holds and how to read it: the whole motions (:data:`MOTIONS`),
+    or issue 16's windows (:data:`engine.segments.index.WINDOWS`), each with its own file
+    (``DB.<backend><suffix>``), its own committed state (generation and content digest) and
+    its own rows (what names a hit). The lifecycle rules are the same for both."""
+
+    name: str
+    suffix: str
+    state: Callable[[MotionStore], tuple[int, str]]
+    count: Callable[[MotionStore], int]
+    codebooks: Callable[[MotionStore], Iterable[tuple[int, np.ndarray]]]
+    written_digest: Callable[[MotionStore], str | None]
+    rows: Callable[[MotionStore], dict]
+
+
+MOTIONS = IndexSource("motions", _INDEX_SUFFIX, lambda store: store.state(), lambda store: store.count(),
+                      lambda store: store.codebooks(), lambda store: store.written_digest,
+                      lambda store: {row.id: row for row in store.rows()})
+"""The whole motions: the index every query uses."""
 
 
 # -- the in-memory index -------------------------------------------------------------------------
 class IndexCache:
     """The in-memory index of one store under the settings ``settings()`` gives, kept current."""
 
-    def __init__(self, store: MotionStore, settings: Callable[[], Settings]) -> None:
+    def __init__(self, store: MotionStore, settings: Callable[[], Settings], source: IndexSource = MOTIONS) -> None:
         self.store = store
         self._settings = settings
+        self.source = source
         self.index: CodewordIndex | None = None
         self.status = ""
         """How the index came to be: "empty", "loaded", "built" or "rebuilt"."""
@@ -206,7 +232,7 @@ class IndexCache:
     @property
     def path(self) -> Path | None:
         """Where this back-end's index is saved (None when the store keeps no files)."""
-        return index_file(self.store, self.backend)
+        return self.store.sidecar_path(f"{self.backend}{self.source.suffix}")
 
     def token(self, generation: int) -> str:
         return _token(self.store.database_id, generation, self._settings().backend_options)
@@ -221,7 +247,7 @@ class IndexCache:
         current and sound, otherwise rebuild it from the store (saying why)."""
         settings = self._settings()
         check_backend_options(settings.backend, settings.backend_options)
-        generation, content = self.store.state()
+        generation, content = self.source.state(self.store)
         layout = self.store.layout()
         self._rows.clear()
         self.content = content
@@ -236,7 +262,7 @@ class IndexCache:
             try:
                 with index_errors():
                     index = cls.load(path, token=self.token(generation), content=content)
-                if index.dim != dimension or index.n_motions != self.store.count():
+                if index.dim != dimension or index.n_motions != self.source.count(self.store):
                     raise IndexFileError(f"index file {path} does not match the database")
                 self.index, self.generation, self.status = index, generation, "loaded"
                 self.dirty = False
@@ -249,13 +275,14 @@ class IndexCache:
         started = time.perf_counter()
         index = self.new_index(dimension)
         codebooks = []
-        with progress.progress(self.store.count(), f"reading codebooks for the {name} index") as bar:
-            for item in self.store.codebooks():
+        what = self.source.name
+        with progress.progress(self.source.count(self.store), f"reading codebooks for the {name} index of {what}") as bar:
+            for item in self.source.codebooks(self.store):
                 codebooks.append(item)
                 bar.update(1)
-        with progress.progress(None, f"building the {name} index of {len(codebooks)} motions"), index_errors():
+        with progress.progress(None, f"building the {name} index of {len(codebooks)} {what}"), index_errors():
             index.build(codebooks)
-        log.debug("built %s index over %d motions in %.1f ms", name, index.n_motions,
+        log.debug("built %s index over %d %s in %.1f ms", name, index.n_motions, what,
                   1e3 * (time.perf_counter() - started))
         self.index, self.generation = index, generation
         self.dirty = True
@@ -312,7 +339,7 @@ class IndexCache:
         self._rows.clear()
         if self.store.written_generation == previous_generation + 1:
             self.generation = self.store.written_generation
-            self.content = self.store.written_digest or ""
+            self.content = self.source.written_digest(self.store) or ""
         else:
             self.sync()
 
@@ -330,7 +357,7 @@ class IndexCache:
     def rows(self) -> dict[int, MotionRow]:
         """The summary rows of the stored motions (read once per state)."""
         if not self._rows:
-            self._rows = {row.id: row for row in self.store.rows()}
+            self._rows = self.source.rows(self.store)
         return self._rows
 
     def search(self, codewords: np.ndarray, k: int | None, radius: float | None, distance: SetDistance,

@@ -91,6 +91,21 @@ class MotionRecord:
     """The clip's rig and its canonical mapping (:meth:`Rig.to_dict
     <engine.body.canonical.Rig.to_dict>`; rig-free features only, schema 2); :meth:`MotionStore.get`
     leaves it None (read it with :meth:`MotionStore.rig_of`)."""
+    windows: tuple | None = None
+    """Issue 16: the motion's windows (:class:`engine.segments.windows.WindowRecord` s), stored
+    with it when the database keeps windows; :meth:`MotionStore.get` leaves it None."""
+
+
+@dataclass(frozen=True)
+class WindowRow:
+    """One stored window (issue 16): its id, its motion, its time range and its keyframes."""
+
+    id: int
+    motion_id: int
+    start_s: float
+    end_s: float
+    first_keyframe: int
+    n_keyframes: int
 
 
 @dataclass(frozen=True)
@@ -180,6 +195,10 @@ class Snapshot(Protocol):
         """Motions that have a ``rig`` row but no ``animation`` row."""
         ...
 
+    def orphan_windows(self) -> list[tuple[int, int]]:
+        """``(motion id, window rows)`` of motions that have windows but no ``animation`` row."""
+        ...
+
 
 # -- the contract ------------------------------------------------------------------------------
 @runtime_checkable
@@ -195,6 +214,8 @@ class MotionStore(Protocol):
     """The generation this store's last write committed (None before any write)."""
     written_digest: str | None
     """The codebook digest this store's last write committed (None before any write)."""
+    written_window_digest: str | None
+    """The window digest this store's last write committed (None before any write; issue 16)."""
 
     # -- lifetime, transactions, meta --
     def close(self) -> None: ...
@@ -226,7 +247,11 @@ class MotionStore(Protocol):
     # -- motions --
     def add(self, record: MotionRecord, *, layout: Layout | None = None) -> int: ...
 
-    def add_many(self, records: list[MotionRecord], *, layout: Layout | None = None) -> list[int]: ...
+    def add_many(self, records: list[MotionRecord], *, layout: Layout | None = None,
+                 window_spec: str | None = None) -> list[int]:
+        """All or none; records carrying windows have them stored in the same transaction, and
+        ``window_spec`` (JSON) is recorded when the store has none (issue 16)."""
+        ...
 
     def remove(self, motion_id: int) -> None: ...
 
@@ -253,6 +278,36 @@ class MotionStore(Protocol):
     def sequences(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """Every motion's ``(id, state vectors, index sequence)``, in id order (issue 13: the
         cascade's alignment and the occupancy weights of EMD)."""
+        ...
+
+    # -- windows (issue 16: segment search) --
+    def add_windows(self, windows: dict, window_spec: str) -> None:
+        """Store windows of motions already stored (motion id -> window records) and record
+        ``window_spec``, in one transaction."""
+        ...
+
+    def window_spec(self) -> str | None:
+        """The recorded window spec (JSON), or None: the store keeps no windows."""
+        ...
+
+    def window_state(self) -> tuple[int, str]:
+        """``(generation, window digest)`` of one committed state."""
+        ...
+
+    def window_count(self) -> int: ...
+
+    def motions_without_windows(self) -> list[int]: ...
+
+    def window_rows(self) -> list[WindowRow]:
+        """Every window of a stored motion, in id order."""
+        ...
+
+    def windows_of(self, motion_ids: list[int]) -> list[tuple[int, np.ndarray]]:
+        """``(window id, codewords)`` of the windows of the given motions, in id order."""
+        ...
+
+    def window_codebooks(self) -> Iterator[tuple[int, np.ndarray]]:
+        """Every window's codewords, in id order."""
         ...
 
     # -- files kept beside the store (index files, backups) --
@@ -289,7 +344,7 @@ class MotionStore(Protocol):
     def repair_remove_motion(self, motion_id: int) -> None: ...
 
     def repair_remove_orphans(self, motion_id: int) -> None:
-        """Delete every row (codebook, codewords, rig) of a motion that does not exist."""
+        """Delete every row (codebook, codewords, rig, windows) of a motion that does not exist."""
         ...
 
     def repair_bump_generation(self) -> None: ...

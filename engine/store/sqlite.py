@@ -13,6 +13,9 @@ Tables (docs/architecture.md draws them):
 * ``rig`` (schema 2) — per motion stored with the rig-free ``canonical`` feature: its rig's
   name and how its joints map onto the canonical body (JSON, :meth:`Rig.to_dict
   <engine.body.canonical.Rig.to_dict>`), gone with its ``animation`` row;
+* ``motion_window`` (schema 3, issue 16) — the windows of segment search: per window its
+  motion, time range, keyframes and codebook (one BLOB), gone with its ``animation`` row; the
+  ``meta`` keys ``windows`` (the window spec) and ``window_digest`` (as ``codebook_digest``);
 * ``meta`` — the database's id, its write generation (bumped by every write transaction, so an index file
   can tell it is stale), the layout every motion must share, and ``codebook_digest``
   (:mod:`engine.store.digest`), updated in the transaction of every add and remove.
@@ -48,11 +51,12 @@ from engine.body.skeleton import Skeleton
 from engine.store.arrays import pack_array, unpack_array
 from engine.store.digest import DIGEST_KEY, DIGEST_MODULUS, digest_text, digest_value, motion_digest
 from engine.store.protocol import (Layout, MotionRecord, MotionRow, RawCodebook, RawMotion, SnapshotReadError,
-                                   StoredMotion)
+                                   StoredMotion, WindowRow)
 from engine.store.text import shown_text
 
-SCHEMA_VERSION = 2
-"""1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping, issue 14)."""
+SCHEMA_VERSION = 3
+"""1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping, issue 14);
+3: adds ``motion_window`` (the windows of segment search, issue 16)."""
 APPLICATION_ID = 0x42495044  # "BIPD": marks the file as a motion database
 BUSY_TIMEOUT_MS = 5000
 
@@ -99,6 +103,16 @@ CREATE TABLE rig (
     name             TEXT NOT NULL,
     mapping          TEXT NOT NULL
 );
+CREATE TABLE motion_window (
+    number_window    INTEGER PRIMARY KEY AUTOINCREMENT,
+    number_animation INTEGER NOT NULL REFERENCES animation(number_animation) ON DELETE CASCADE,
+    start_s          REAL NOT NULL,
+    end_s            REAL NOT NULL CHECK (end_s >= start_s),
+    first_keyframe   INTEGER NOT NULL CHECK (first_keyframe >= 0),
+    n_keyframes      INTEGER NOT NULL CHECK (n_keyframes > 0),
+    codewords        BLOB NOT NULL
+);
+CREATE INDEX motion_window_by_motion ON motion_window(number_animation);
 """
 
 #: What schema 1 -> 2 adds (run on open, once, in one transaction: :meth:`SQLiteStore._migrate_1_to_2`).
@@ -109,6 +123,14 @@ CREATE TABLE IF NOT EXISTS rig (
     mapping          TEXT NOT NULL
 )
 """
+
+#: What schema 2 -> 3 adds (issue 16: :meth:`SQLiteStore._migrate`): the windows of segment search.
+_MIGRATE_2_TO_3 = [statement for statement in _SCHEMA.split(";") if "motion_window" in statement]
+
+WINDOWS_KEY = "windows"
+"""The ``meta`` key of the window spec (JSON ``{"window_s", "hop_s"}``) a database's windows were cut by."""
+WINDOW_DIGEST_KEY = "window_digest"
+"""The ``meta`` key of the running digest of the window codebooks (as ``codebook_digest``)."""
 
 
 
@@ -188,6 +210,8 @@ class SQLiteStore:
         """The codebook digest this connection's last write committed (None before any write)."""
         self.read_only = False
         """True when this process may only read the database (writes raise DatabaseReadOnlyError)."""
+        self.written_window_digest: str | None = None
+        """The window digest this connection's last write committed (None before any write)."""
 
     # -- opening ----------------------------------------------------------------------------
     @classmethod
@@ -277,18 +301,23 @@ class SQLiteStore:
                 f"{self.path} has schema version {version}, newer than this program's {SCHEMA_VERSION}; upgrade the program")
         if version < 1:
             raise NotADatabaseError(f"{self.path} has no schema version; it is not a complete motion database")
-        if version == 1:
-            self._migrate_1_to_2()
+        if version < SCHEMA_VERSION:
+            self._migrate()
 
-    def _migrate_1_to_2(self) -> None:
-        """Schema 1 -> 2: add the ``rig`` table. A database this process cannot write stays
-        at version 1 and is read as it is (it has no rigs recorded)."""
+    def _migrate(self) -> None:
+        """Schema 1 -> 2 (the ``rig`` table) -> 3 (the ``motion_window`` table), once, in one
+        transaction. A database this process cannot write stays at its version and is read as
+        it is (it has no rigs and no windows recorded)."""
         try:
             self._db.execute("BEGIN IMMEDIATE")
             try:
-                if self._db.execute("PRAGMA user_version").fetchone()[0] == 1:
+                version = self._db.execute("PRAGMA user_version").fetchone()[0]
+                if version == 1:
                     self._db.execute(_MIGRATE_1_TO_2)
-                    self._db.execute("PRAGMA user_version = 2")
+                if version in (1, 2):
+                    for statement in _MIGRATE_2_TO_3:
+                        self._db.execute(statement)
+                    self._db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
                 self._db.execute("COMMIT")
             except BaseException:
                 self._rollback()
@@ -410,6 +439,10 @@ class SQLiteStore:
         if digest is None:  # a writer that does not keep the running digest (repair): recompute it
             digest = self._computed_digest(db)
         self.written_digest = self._store_digest(db, digest)
+        if _has_table(db, "motion_window"):  # issue 16: what a window index of this state must match
+            row = db.execute("SELECT value FROM meta WHERE key = ?", (WINDOW_DIGEST_KEY,)).fetchone()
+            value = None if row is None else digest_value(row[0])
+            self.written_window_digest = digest_text(self._computed_window_digest(db) if value is None else value)
 
     # -- the codebook digest ------------------------------------------------------------
     @staticmethod
@@ -481,17 +514,129 @@ class SQLiteStore:
         ``layout`` (skeleton layout hash, DOF and feature) is recorded on the first add."""
         return self.add_many([record], layout=layout)[0]
 
-    def add_many(self, records: list[MotionRecord], *, layout: Layout | None = None) -> list[int]:
-        """Store several motions in one transaction: all or none."""
+    def add_many(self, records: list[MotionRecord], *, layout: Layout | None = None,
+                 window_spec: str | None = None) -> list[int]:
+        """Store several motions in one transaction: all or none. Records that carry windows
+        (issue 16) have them stored in the same transaction; ``window_spec`` (JSON) is recorded
+        as the database's window spec when it has none yet."""
         with self.transaction() as db:
             digest = self._digest_in(db)
             ids = []
+            windows = {}
             for record in records:
                 motion_id, blobs = self._insert(db, record, layout)
                 ids.append(motion_id)
                 digest += motion_digest(motion_id, blobs)
+                if record.windows is not None:
+                    windows[motion_id] = record.windows
+            if windows or window_spec is not None:
+                self._insert_windows(db, windows, window_spec)
             self._bump(db, digest)
             return ids
+
+    # -- windows (issue 16) -------------------------------------------------------------
+    def add_windows(self, windows: dict, window_spec: str) -> None:
+        """Store the windows of motions already stored (motion id -> window records) and record
+        ``window_spec``, in one transaction (a database that starts keeping windows)."""
+        with self.transaction() as db:
+            missing = [m for m in windows if db.execute("SELECT 1 FROM animation WHERE number_animation = ?",
+                                                        (int(m),)).fetchone() is None]
+            if missing:
+                raise UnknownMotionError(f"no motion with id {missing[0]} in {self.path}")
+            self._insert_windows(db, windows, window_spec)
+            self._bump(db, self._digest_in(db))
+
+    def _insert_windows(self, db: sqlite3.Connection, windows: dict, window_spec: str | None) -> None:
+        if window_spec is not None:
+            row = db.execute("SELECT value FROM meta WHERE key = ?", (WINDOWS_KEY,)).fetchone()
+            if row is None:
+                db.execute("INSERT INTO meta(key, value) VALUES (?, ?)", (WINDOWS_KEY, window_spec))
+            elif row[0] != window_spec:
+                raise DatabaseError(f"database {self.path} keeps windows cut by {row[0]}, not {window_spec}")
+        total = self._window_digest_in(db)
+        for motion_id, records in windows.items():
+            for window in records:
+                blob = pack_array(np.asarray(window.codewords, dtype=np.float32))
+                cursor = db.execute(
+                    "INSERT INTO motion_window(number_animation, start_s, end_s, first_keyframe, n_keyframes, codewords)"
+                    " VALUES (?, ?, ?, ?, ?, ?)", (int(motion_id), float(window.start_s), float(window.end_s),
+                                                   int(window.first), int(window.count), blob))
+                total += motion_digest(int(cursor.lastrowid), [blob])
+        self._store_window_digest(db, total)
+
+    @staticmethod
+    def _computed_window_digest(db: sqlite3.Connection) -> int:
+        """The window digest as stored now: every window's :func:`motion_digest` of its id and blob."""
+        total = 0
+        for window_id, blob in db.execute("SELECT number_window, codewords FROM motion_window WHERE number_animation"
+                                          " IN (SELECT number_animation FROM animation)"):
+            total += motion_digest(int(window_id), [blob])
+        return total % DIGEST_MODULUS
+
+    def _window_digest_in(self, db: sqlite3.Connection) -> int:
+        row = db.execute("SELECT value FROM meta WHERE key = ?", (WINDOW_DIGEST_KEY,)).fetchone()
+        value = None if row is None else digest_value(row[0])
+        return self._computed_window_digest(db) if value is None else value
+
+    def _store_window_digest(self, db: sqlite3.Connection, digest: int) -> None:
+        text = digest_text(digest)
+        db.execute("INSERT INTO meta(key, value) VALUES (?, ?) ON CONFLICT(key) DO UPDATE SET value = excluded.value",
+                   (WINDOW_DIGEST_KEY, text))
+        self.written_window_digest = text
+
+    def window_spec(self) -> str | None:
+        """The recorded window spec (JSON), or None: the database keeps no windows."""
+        return self.meta(WINDOWS_KEY)
+
+    def window_state(self) -> tuple[int, str]:
+        """``(generation, window digest)`` of one committed state (what a window index file must match)."""
+        rows = dict(self._fetch("SELECT key, value FROM meta WHERE key IN ('generation', ?)", (WINDOW_DIGEST_KEY,)))
+        digest = rows.get(WINDOW_DIGEST_KEY)
+        if digest_value(digest) is None:
+            try:
+                digest = digest_text(self._computed_window_digest(self._db))
+            except sqlite3.Error as exc:
+                raise self._translate(exc) from None
+        return self._generation_of(rows.get("generation")), digest
+
+    def window_count(self) -> int:
+        return int(self._fetch_one("SELECT count(*) FROM motion_window WHERE number_animation IN"
+                                   " (SELECT number_animation FROM animation)")[0])
+
+    def motions_without_windows(self) -> list[int]:
+        """Motions that have no window (stored before the database kept windows)."""
+        return [int(m) for (m,) in self._fetch(
+            "SELECT number_animation FROM animation WHERE number_animation NOT IN"
+            " (SELECT number_animation FROM motion_window) ORDER BY 1")]
+
+    def window_rows(self) -> list[WindowRow]:
+        """Every window's id, motion, time range and keyframes, in id order."""
+        return [WindowRow(int(w), int(m), float(a), float(b), int(f), int(n)) for w, m, a, b, f, n in self._fetch(
+            "SELECT number_window, number_animation, start_s, end_s, first_keyframe, n_keyframes FROM motion_window"
+            " WHERE number_animation IN (SELECT number_animation FROM animation) ORDER BY number_window")]
+
+    def windows_of(self, motion_ids: list[int]) -> list[tuple[int, np.ndarray]]:
+        """``(window id, codewords)`` of the windows of the given motions, in id order."""
+        found = []
+        for motion_id in motion_ids:
+            found.extend((int(w), unpack_array(b)) for w, b in self._fetch(
+                "SELECT number_window, codewords FROM motion_window WHERE number_animation = ? ORDER BY 1",
+                (int(motion_id),)))
+        return sorted(found, key=lambda item: item[0])
+
+    def window_codebooks(self) -> Iterator[tuple[int, np.ndarray]]:
+        """Every window's codewords, in id order, read in one pass."""
+        cursor = self._execute("SELECT number_window, codewords FROM motion_window WHERE number_animation IN"
+                               " (SELECT number_animation FROM animation) ORDER BY number_window")
+        while True:
+            try:
+                rows = cursor.fetchmany(4096)
+            except sqlite3.Error as exc:
+                raise self._translate(exc) from None
+            if not rows:
+                break
+            for window_id, blob in rows:
+                yield int(window_id), unpack_array(blob)
 
     def _insert(self, db: sqlite3.Connection, record: MotionRecord, layout: Layout | None) -> tuple[int, list[bytes]]:
         if layout is not None and self._layout(db) is None:
@@ -532,6 +677,11 @@ class SQLiteStore:
                 blobs = [b for (b,) in db.execute("SELECT codeword FROM representation WHERE number_animation = ?"
                                                   " ORDER BY number_representation", (int(motion_id),))]
                 digest -= motion_digest(int(motion_id), blobs)
+            windows = db.execute("SELECT number_window, codewords FROM motion_window WHERE number_animation = ?",
+                                 (int(motion_id),)).fetchall()
+            if windows:  # issue 16: the motion's windows go by cascade; the digest follows
+                self._store_window_digest(db, self._window_digest_in(db)
+                                          - sum(motion_digest(int(w), [b]) for w, b in windows))
             deleted = db.execute("DELETE FROM animation WHERE number_animation = ?", (int(motion_id),)).rowcount
             if not deleted:
                 raise UnknownMotionError(f"no motion with id {motion_id} in {self.path}")
@@ -738,6 +888,8 @@ class SQLiteStore:
         for statement in ("DELETE FROM representation WHERE number_animation = ?",
                           "DELETE FROM codebook WHERE number_animation = ?",
                           *(("DELETE FROM rig WHERE number_animation = ?",) if _has_rig_table(self._db) else ()),
+                          *(("DELETE FROM motion_window WHERE number_animation = ?",)
+                            if _has_table(self._db, "motion_window") else ()),
                           "DELETE FROM animation WHERE number_animation = ?"):
             self._db.execute(statement, (int(motion_id),))
 
@@ -747,10 +899,15 @@ class SQLiteStore:
         self._db.execute("DELETE FROM representation WHERE number_animation = ?", (int(motion_id),))
         if _has_rig_table(self._db):
             self._db.execute("DELETE FROM rig WHERE number_animation = ?", (int(motion_id),))
+        if _has_table(self._db, "motion_window"):
+            self._db.execute("DELETE FROM motion_window WHERE number_animation = ?", (int(motion_id),))
 
     def repair_bump_generation(self) -> None:
-        """The repair is a write like any other: saved indexes become stale."""
+        """The repair is a write like any other: saved indexes become stale (the window digest
+        is recomputed too: the repair may have deleted windows)."""
         self._bump(self._db)
+        if _has_table(self._db, "motion_window"):
+            self._store_window_digest(self._db, self._computed_window_digest(self._db))
 
 
 _RIG_TABLE = "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'rig'"
@@ -759,6 +916,11 @@ _RIG_TABLE = "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'rig'"
 def _has_rig_table(db: sqlite3.Connection) -> bool:
     """Whether the ``rig`` table exists (schema 2; a read-only schema-1 file has none)."""
     return db.execute(_RIG_TABLE).fetchone() is not None
+
+
+def _has_table(db: sqlite3.Connection, name: str) -> bool:
+    """Whether table ``name`` exists (a read-only file of an older schema may lack it)."""
+    return db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)).fetchone() is not None
 
 
 class SQLiteSnapshot:
@@ -804,6 +966,15 @@ class SQLiteSnapshot:
     def orphan_codewords(self) -> list[tuple[int, int]]:
         return [(int(m), int(n)) for m, n in self._rows(
             "SELECT number_animation, count(*) FROM representation WHERE"
+            " number_animation NOT IN (SELECT number_animation FROM animation)"
+            " GROUP BY number_animation ORDER BY 1")]
+
+    def orphan_windows(self) -> list[tuple[int, int]]:
+        """``(motion id, window rows)`` of motions that have windows but no ``animation`` row (issue 16)."""
+        if not self._rows("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'motion_window'"):
+            return []  # an older schema, read as it is
+        return [(int(m), int(n)) for m, n in self._rows(
+            "SELECT number_animation, count(*) FROM motion_window WHERE"
             " number_animation NOT IN (SELECT number_animation FROM animation)"
             " GROUP BY number_animation ORDER BY 1")]
 

@@ -1,0 +1,15 @@
+"""Segment search inside long takes (issue 16): windows, their codebooks and index, hits with
+time ranges. docs/segments.md says how windows are made and what a hit means.
+
+* :mod:`.windows` — cutting a motion into overlapping windows and quantizing each; the
+  ``[segments]`` settings and the query range (``--from``/``--to``);
+* :mod:`.index` — the window index's source for :class:`~engine.database.index_cache.IndexCache`;
+* :mod:`.search` — the exact window search with non-maximum suppression;
+* :mod:`.hits` — :class:`SegmentHit`, :class:`SegmentResult`.
+"""
+
+from engine.segments.hits import SegmentHit, SegmentResult
+from engine.segments.windows import SegmentSettings, Window, WindowRecord, WindowSpec, spans, window_records
+
+__all__ = ["SegmentHit", "SegmentResult", "SegmentSettings", "Window", "WindowRecord", "WindowSpec", "spans",
+           "window_records"]
