@@ -67,13 +67,18 @@ CONFIG_CASES = {
     "cascade.fusion": '[cascade]\ncandidates = 3\nfusion = ["mean_pose"]',
     "cascade.pairs": '[cascade]\ncandidates = 3\npairs = 1\n[search]\nradius = "auto"',
     "cascade.seed": '[cascade]\ncandidates = 3\npairs = 2\nseed = 9\n[search]\nradius = "auto"',
+    "segments.windows": "[segments]\nwindows = true",  # issue 16
+    "segments.window_s": "[segments]\nwindows = true\nwindow_s = 1.0",
+    "segments.hop_s": "[segments]\nwindows = true\nhop_s = 0.25",
+    "segments.per_motion": "[segments]\nper_motion = 3",
 }
 #: A key whose documented value in the table is the only valid one (nothing else to set it to):
 #: its case sets it to that value together with the key it belongs to, and the comparison is
 #: against that key alone.
 SAME_AS = {"cascade.alignment": "[cascade]\ncandidates = 3"}
 #: A key that refines another: compared with that one set alone.
-WITH_BASELINE = {"quantizer.max_iterations": '[quantizer]\nmethod = "lbg"\nsize = 12',
+WITH_BASELINE = {"segments.window_s": "[segments]\nwindows = true", "segments.hop_s": "[segments]\nwindows = true",
+                 "quantizer.max_iterations": '[quantizer]\nmethod = "lbg"\nsize = 12',
                  "quantizer.improvement_threshold": "[quantizer]\ntarget_distortion = 20.0\n[features.keyframes]\nstep_s = 0.0"}
 
 
@@ -209,8 +214,16 @@ FLAG_CASES = {
         "--keyframes": ["--keyframes", "adaptive"], "--step": ["--step", "0.05"],
         "--joint-map": ["--joint-map", "MISSING"], "--amc-fps": ["--amc-fps", "30"], "--json": None, "--csv": ["--csv"],
         "--config": ["--config", "CONFIG_MOCAP"], "--backend": ["--backend", "kdtree"],
-        "--preset": ["--preset", "mocap"], "--quiet": None}),
+        "--preset": ["--preset", "mocap"], "--quiet": None,
+        # issue 16: without windows in the database a segment query is refused, and the range and
+        # per-motion flags without --segments (tests/segments/test_cli.py shows their effects)
+        "--segments": ["--segments"], "--from": ["--from", "0.1"], "--to": ["--to", "0.5"],
+        "--per-motion": ["--per-motion", "2"]}),
+    "biped windows": (["DB", "--json"], {"--window": ["--window", "0.5"], "--hop": ["--hop", "0.1"], "--json": None,
+                                         "--config": ["--config", "CONFIG_KDTREE"], "--backend": ["--backend", "kdtree"],
+                                         "--preset": ["--preset", "mocap"], "--quiet": None}),
     "biped render": (["DB", "1", "--out", "PIC", "--json"], {
+        "--from": ["--from", "0.3"], "--to": ["--to", "0.5"],
         "--out": ["--out", "PIC2"], "--gif": ["--gif"], "--frames": ["--frames", "3"], "--fps": ["--gif", "--fps", "5"],
         "--names": ["--names"], "--synthetic": ["--synthetic", "run"], "--seed": None,
         "--keyframes": ["--keyframes", "adaptive"], "--step": ["--step", "0.05"], "--json": None,

@@ -507,7 +507,16 @@ class MotionDatabase:
             "preset": self.store.meta("preset"), "backend": self.settings.backend,
             "index": index.describe() if index is not None else f"{self.settings.backend}: empty",
             "index_file": str(path) if path else None, "index_status": self.index_status,
+            "segments": self._segments_info(),  # issue 16
         }
+
+    def _segments_info(self) -> dict:
+        """Windows kept (count and spec) and the segment-query settings, for :meth:`info`."""
+        spec = self.segments.recorded()
+        asked = self.settings.segments
+        return {"windows": self.store.window_count(), "window_spec": None if spec is None else spec.to_dict(),
+                "asked": {"windows": asked.windows, "window_s": asked.window_s, "hop_s": asked.hop_s,
+                          "per_motion": asked.per_motion}}
 
 
 def stored_preset(path: str | Path) -> str | None:

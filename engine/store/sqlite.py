@@ -317,7 +317,7 @@ class SQLiteStore:
                 if version in (1, 2):
                     for statement in _MIGRATE_2_TO_3:
                         self._db.execute(statement)
-                    self._db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                    self._db.execute("PRAGMA user_version = 3")  # SCHEMA_VERSION
                 self._db.execute("COMMIT")
             except BaseException:
                 self._rollback()
