@@ -31,9 +31,11 @@ def percentile_ms(samples_s: Sequence[float], q: float) -> float:
 
 
 def same_ranking(distances_a: Sequence[float], ids_a: Sequence[int], distances_b: Sequence[float],
-                 ids_b: Sequence[int], rtol: float = 1e-9) -> bool:
+                 ids_b: Sequence[int], rtol: float = 1e-9, tied_after: Sequence[int] = ()) -> bool:
     """Whether two rankings agree: equal lengths, distances equal to ``rtol``, and within each
-    run of equal distances the same set of ids (equal distances make the order ambiguous)."""
+    run of equal distances the same set of ids (equal distances make the order ambiguous).
+    ``tied_after``: ids ranked after ``ids_b`` at the distance of its last one (a run that a
+    top-k cut in two): any of them may stand in the last run."""
     da, db = np.asarray(distances_a, dtype=np.float64), np.asarray(distances_b, dtype=np.float64)
     if da.shape != db.shape:
         return False
@@ -45,7 +47,8 @@ def same_ranking(distances_a: Sequence[float], ids_a: Sequence[int], distances_b
         stop = start + 1
         while stop < len(da) and np.isclose(da[stop], da[start], rtol=rtol, atol=1e-12):
             stop += 1
-        if set(ia[start:stop]) != set(ib[start:stop]):
+        pool = set(ib[start:stop]) | (set(tied_after) if stop == len(da) else set())
+        if len(set(ia[start:stop])) != stop - start or not set(ia[start:stop]) <= pool:
             return False
         start = stop
     return True

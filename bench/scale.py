@@ -156,6 +156,18 @@ def _too_slow(previous: dict | None, n: int, config: ScaleConfig) -> str | None:
     return None
 
 
+def threshold_radius(exact: np.ndarray, order: np.ndarray) -> float:
+    """The radius of the threshold query: halfway between the 30th distance and the next one
+    that differs from it (to a relative 1e-6), so no motion sits on the boundary even where
+    distances tie (overlapping windows often share the pair of codewords that decides it)."""
+    if len(order) <= THRESHOLD_HITS:
+        return float(exact.max()) * 1.01
+    boundary = float(exact[order[THRESHOLD_HITS - 1]])
+    later = exact[order[THRESHOLD_HITS:]]
+    beyond = later[later > boundary * (1 + 1e-6)]
+    return (boundary + float(beyond[0])) / 2 if len(beyond) else float(exact.max()) * 1.01
+
+
 def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute_p50: float) -> dict:
     gc.collect()
     rss_before = _rss_bytes()
@@ -174,17 +186,17 @@ def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute
         best = index.top_k(q, config.k, distance, stats=stats)
         topk_s.append(time.perf_counter() - t)
         work.append((stats.candidates, stats.refined))
-        # halfway between the 30th and 31st distances, so no motion sits on the boundary
-        if len(order) > THRESHOLD_HITS:
-            radius = float(exact[order[THRESHOLD_HITS - 1]] + exact[order[THRESHOLD_HITS]]) / 2
-        else:
-            radius = float(exact.max()) * 1.01
+        radius = threshold_radius(exact, order)
         t = time.perf_counter()
         near = index.within(q, radius, distance)
         radius_s.append(time.perf_counter() - t)
         want_top = order[: config.k]
         want_near = order[exact[order] <= radius]
-        ok_top = same_ranking([m.distance for m in best], [m.motion_id for m in best], exact[want_top], want_top + 1, rtol=1e-6)
+        following = order[config.k: config.k + 64]  # a run of equal distances the cut at k may split
+        tied = following[np.isclose(exact[following], exact[want_top[-1]], rtol=1e-6, atol=0)] if len(want_top) \
+            else following[:0]
+        ok_top = same_ranking([m.distance for m in best], [m.motion_id for m in best], exact[want_top], want_top + 1,
+                              rtol=1e-6, tied_after=tied + 1)
         ok_near = same_ranking([m.distance for m in near], [m.motion_id for m in near], exact[want_near], want_near + 1, rtol=1e-6)
         agree += ok_top and ok_near
         found += len({m.motion_id for m in best} & set((want_top + 1).tolist()))

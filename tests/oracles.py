@@ -42,3 +42,21 @@ def assert_same(got, want) -> None:
         start = stop
     ids = [m.motion_id for m in got]
     assert all((a.distance, a.motion_id) <= (b.distance, b.motion_id) for a, b in zip(got, got[1:])), ids
+
+
+def suppressed(ranked: list[tuple[float, int]], windows: dict, per_motion: int | None) -> list[tuple[float, int]]:
+    """Issue 16: greedy non-maximum suppression of a ranking of windows, written out plainly:
+    walking the ranking, keep a window unless its motion (``windows[id] = (motion, start_s,
+    end_s)``) already gave ``per_motion`` kept windows or one of them shares more than an
+    instant with it. ``per_motion=None`` keeps everything."""
+    if per_motion is None:
+        return list(ranked)
+    kept, found = {}, []
+    for distance, window in ranked:
+        motion, start, end = windows[window]
+        mine = kept.setdefault(motion, [])
+        if len(mine) == per_motion or any(start < e and s < end for s, e in mine):
+            continue
+        mine.append((start, end))
+        found.append((distance, window))
+    return found

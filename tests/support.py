@@ -50,3 +50,22 @@ def memory_cap():
         yield
     finally:
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
+def long_take(kinds: list[str], seed: int, name: str = ""):
+    """Issue 16: one long motion made of generated clips of ``kinds`` played one after another
+    (each clip's keyframes shifted to follow the previous one by its mean keyframe gap)."""
+    import numpy as np
+
+    from engine.motion import Motion
+    from engine.synthetic import generate
+
+    clips = [generate(kind, seed * 100 + number) for number, kind in enumerate(kinds)]
+    times, angles, start = [], [], 0.0
+    for clip in clips:
+        local = clip.times_s - clip.times_s[0]
+        times.append(start + local)
+        angles.append(clip.angles_deg)
+        start += float(local[-1]) + float(np.mean(np.diff(local)))
+    return Motion(skeleton=clips[0].skeleton, times_s=np.concatenate(times), angles_deg=np.vstack(angles),
+                  name=name or f"take-{seed}", label="+".join(kinds))

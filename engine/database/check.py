@@ -62,7 +62,8 @@ from engine.database.index_cache import (index_file, index_files, leftover_files
                                          saved_leftovers)
 from engine.errors import ConfigError, IndexFileError, MotionError, NotADatabaseError
 from engine.features import FeatureSpec
-from engine.store import MotionStore, Snapshot, SnapshotReadError, open_store, pack_array, unpack_array
+from engine.store import (WINDOW_DIGEST_KEY, MotionStore, Snapshot, SnapshotReadError, open_store, pack_array,
+                          unpack_array)
 
 __all__ = ["CheckReport", "Finding", "check_database", "index_files", "leftover_files"]
 
@@ -149,6 +150,8 @@ class _Scan:
     orphan_codebooks: list[int] = field(default_factory=list)
     orphan_codewords: list[int] = field(default_factory=list)
     orphan_rigs: list[int] = field(default_factory=list)
+    orphan_windows: list[int] = field(default_factory=list)  # issue 16: windows of missing motions
+    window_digest: object = None               # issue 16: what a current window index file was saved for
     codebooks: dict[int, np.ndarray] = field(default_factory=dict)  # what an index built now would hold
     recipe: QuantizerParams | None = None      # issue 15: the quantizer of the database's recorded recipe
 
@@ -502,6 +505,10 @@ def _scan_orphans(db: Snapshot, scan: _Scan) -> None:
     for motion_id in db.orphan_rigs():
         scan.orphan_rigs.append(int(motion_id))
         scan.problem("orphan", f"a rig row belongs to motion {motion_id}, which does not exist", motion_id)
+    for motion_id, count in db.orphan_windows():  # issue 16
+        scan.orphan_windows.append(int(motion_id))
+        scan.problem("orphan", f"{count} window row(s) belong to motion {motion_id}, which does not exist", motion_id)
+    scan.window_digest = db.meta().get(WINDOW_DIGEST_KEY)
 
 
 # -- index files ------------------------------------------------------------------------------
@@ -543,6 +550,30 @@ def _check_index(backend: str, file: Path, scan: _Scan) -> _IndexState:
         return state(PROBLEM, f"{shown} looks current (generation {saved_generation}) but {mismatch}: the"
                               " database was edited outside this program; --repair rebuilds it", options)
     return state(None, options=options)
+
+
+def _window_indexes(store: MotionStore) -> list[Path]:
+    """The saved window index files (issue 16: ``DB.<backend>.window-index``)."""
+    from engine.segments.index import WINDOW_INDEX_SUFFIX
+
+    return [f for f in store.sidecar_files(f"*{WINDOW_INDEX_SUFFIX}").values() if f.is_file()]
+
+
+def _check_window_index(file: Path, scan: _Scan) -> Finding | None:
+    """What is wrong with a window index file (None: current). Stale or unreadable is a note
+    (the next segment query rebuilds it); current by token but not by content is a problem."""
+    try:
+        saved = read_saved(file)
+    except IndexFileError as exc:
+        return Finding(NOTE, "index", f"{exc}; it is rebuilt at the next segment query", path=str(file))
+    if saved.database_id != scan.database_id or saved.generation != str(scan.generation):
+        return Finding(NOTE, "index", f"{file.name} is stale (saved at generation {saved.generation or '?'}, the database"
+                                      f" is at {scan.generation}); it is rebuilt at the next segment query", path=str(file))
+    if saved.content != scan.window_digest:
+        return Finding(PROBLEM, "index", f"{file.name} looks current (generation {saved.generation}) but was saved for"
+                                         " other windows: the database was edited outside this program; --repair"
+                                         " removes it", path=str(file))
+    return None
 
 
 def _compare_index(vectors: np.ndarray | None, ids: np.ndarray | None, codebooks: dict[int, np.ndarray]) -> str:
@@ -656,6 +687,10 @@ def _fill(report: CheckReport, scan: _Scan, store: MotionStore) -> None:
         finding = _check_index(backend, file, scan).finding
         if finding is not None:
             report.findings.append(finding)
+    for file in _window_indexes(store):  # issue 16
+        finding = _check_window_index(file, scan)
+        if finding is not None:
+            report.findings.append(finding)
     now = time.time()
     for file in saved_leftovers(store):
         young = now - file.stat().st_mtime < LEFTOVER_AGE_S
@@ -716,7 +751,7 @@ def _repair_database(store: MotionStore, scan: _Scan, settings: Settings, report
         report.actions.append(f"nothing was removed or changed: cannot decide the database layout ({scan.refuse})")
         return
     changed = False
-    if scan.remove or scan.orphan_codebooks or scan.orphan_codewords or scan.orphan_rigs:
+    if scan.remove or scan.orphan_codebooks or scan.orphan_codewords or scan.orphan_rigs or scan.orphan_windows:
         # before anything is deleted: a copy of the state the repair acts on
         target = _write_backup(store) if write else _backup_path(store)
         report.backup = str(target)
@@ -763,7 +798,8 @@ def _repair_database(store: MotionStore, scan: _Scan, settings: Settings, report
         report.actions.append(f"quantized {what} again ({len(book.codewords)} codewords, "
                               + ("its stored parameters)" if params else "the configured parameters: its own were lost)"))
         changed = True
-    for motion_id in sorted(set(scan.orphan_codebooks) | set(scan.orphan_codewords) | set(scan.orphan_rigs)):
+    for motion_id in sorted(set(scan.orphan_codebooks) | set(scan.orphan_codewords) | set(scan.orphan_rigs)
+                            | set(scan.orphan_windows)):
         if write:
             store.repair_remove_orphans(motion_id)
         report.actions.append(f"deleted the orphan rows of missing motion {motion_id}")
@@ -818,6 +854,11 @@ def _repair_files(store: MotionStore, path: Path, settings: Settings, backends: 
             file.unlink(missing_ok=True)
             report.actions.append(f"removed {file.name}, left from an interrupted index save")
     scan = _snapshot_scan(store)
+    for file in _window_indexes(store):  # issue 16: a window index not current is rebuilt at its first use
+        if _check_window_index(file, scan) is not None or report.database_changed:
+            file.unlink(missing_ok=True)
+            report.actions.append(f"removed {file.name}; the window index is rebuilt from the database at the next"
+                                  " segment query")
     if any(f.severity == PROBLEM for f in scan.findings):
         report.actions.append("no index rebuilt: the database still has problems")
         return

@@ -75,6 +75,12 @@ class Segments:
             self._cache.sync()
         return self._cache
 
+    def rebuild(self) -> None:
+        """Build the window index from the store now (the database has just started keeping
+        windows); it is saved beside the database at close."""
+        self._cache = None
+        _ = self.cache
+
     def save(self) -> None:
         if self._cache is not None:
             self._cache.save()
@@ -103,9 +109,9 @@ class Segments:
 
     def after_add(self, previous: int | None, motion_ids: list[int]) -> None:
         """A committed add: its windows reach the window index (held at ``previous``), or the
-        index is built at first use when the database had no windows before."""
+        index is built now from the store when the database had no windows before."""
         if previous is None:
-            self._cache = None
+            self.rebuild()
             return
         cache = self.cache
         windows = self.db.store.windows_of(motion_ids)
@@ -153,7 +159,7 @@ class Segments:
         store.add_windows(windows, json.dumps(spec.to_dict(), sort_keys=True))
         main.committed(before, lambda: None, "windows stored")
         if previous is None:
-            self._cache = None  # built from the store at first use
+            self.rebuild()
         else:
             made = store.windows_of(list(windows))
             self.cache.committed(previous, lambda: [self.cache.add(w, c) for w, c in made], "windows stored")

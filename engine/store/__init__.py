@@ -11,14 +11,14 @@ import os
 from pathlib import Path
 
 from engine.store.arrays import pack_array, unpack_array
-from engine.store.digest import DIGEST_KEY, motion_digest
+from engine.store.digest import DIGEST_KEY, WINDOW_DIGEST_KEY, motion_digest
 from engine.store.protocol import (Layout, MotionRecord, MotionRow, MotionStore, RawCodebook, RawMotion, Snapshot,
                                    SnapshotReadError, StoredMotion, WindowRow)
 from engine.store import sqlite
 from engine.store.sqlite import SQLiteStore
 from engine.store.text import shown_text
 
-__all__ = ["DIGEST_KEY", "Layout", "MotionRecord", "MotionRow", "MotionStore", "RawCodebook", "RawMotion",
+__all__ = ["DIGEST_KEY", "WINDOW_DIGEST_KEY", "Layout", "MotionRecord", "MotionRow", "MotionStore", "RawCodebook", "RawMotion",
            "SQLiteStore", "Snapshot", "SnapshotReadError", "StoredMotion", "motion_digest", "open_store",
            "pack_array", "shown_text", "sidecar_files", "unpack_array", "WindowRow"]
 

@@ -49,7 +49,7 @@ from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseErro
                            DatabaseReadOnlyError, NotADatabaseError, SchemaVersionError, UnknownMotionError)
 from engine.body.skeleton import Skeleton
 from engine.store.arrays import pack_array, unpack_array
-from engine.store.digest import DIGEST_KEY, DIGEST_MODULUS, digest_text, digest_value, motion_digest
+from engine.store.digest import DIGEST_KEY, DIGEST_MODULUS, WINDOW_DIGEST_KEY, digest_text, digest_value, motion_digest
 from engine.store.protocol import (Layout, MotionRecord, MotionRow, RawCodebook, RawMotion, SnapshotReadError,
                                    StoredMotion, WindowRow)
 from engine.store.text import shown_text
@@ -129,8 +129,6 @@ _MIGRATE_2_TO_3 = [statement for statement in _SCHEMA.split(";") if "motion_wind
 
 WINDOWS_KEY = "windows"
 """The ``meta`` key of the window spec (JSON ``{"window_s", "hop_s"}``) a database's windows were cut by."""
-WINDOW_DIGEST_KEY = "window_digest"
-"""The ``meta`` key of the running digest of the window codebooks (as ``codebook_digest``)."""
 
 
 
@@ -592,31 +590,48 @@ class SQLiteStore:
         """``(generation, window digest)`` of one committed state (what a window index file must match)."""
         rows = dict(self._fetch("SELECT key, value FROM meta WHERE key IN ('generation', ?)", (WINDOW_DIGEST_KEY,)))
         digest = rows.get(WINDOW_DIGEST_KEY)
-        if digest_value(digest) is None:
+        if digest_value(digest) is None and not self._windowed():
+            digest = digest_text(0)
+        elif digest_value(digest) is None:
             try:
                 digest = digest_text(self._computed_window_digest(self._db))
             except sqlite3.Error as exc:
                 raise self._translate(exc) from None
         return self._generation_of(rows.get("generation")), digest
 
+    def _windowed(self) -> bool:
+        """Whether the ``motion_window`` table exists (a read-only file of schema 2 has none)."""
+        try:
+            return _has_table(self._db, "motion_window")
+        except sqlite3.Error as exc:
+            raise self._translate(exc) from None
+
     def window_count(self) -> int:
+        if not self._windowed():
+            return 0
         return int(self._fetch_one("SELECT count(*) FROM motion_window WHERE number_animation IN"
                                    " (SELECT number_animation FROM animation)")[0])
 
     def motions_without_windows(self) -> list[int]:
         """Motions that have no window (stored before the database kept windows)."""
+        if not self._windowed():
+            return [int(m) for (m,) in self._fetch("SELECT number_animation FROM animation ORDER BY 1")]
         return [int(m) for (m,) in self._fetch(
             "SELECT number_animation FROM animation WHERE number_animation NOT IN"
             " (SELECT number_animation FROM motion_window) ORDER BY 1")]
 
     def window_rows(self) -> list[WindowRow]:
         """Every window's id, motion, time range and keyframes, in id order."""
+        if not self._windowed():
+            return []
         return [WindowRow(int(w), int(m), float(a), float(b), int(f), int(n)) for w, m, a, b, f, n in self._fetch(
             "SELECT number_window, number_animation, start_s, end_s, first_keyframe, n_keyframes FROM motion_window"
             " WHERE number_animation IN (SELECT number_animation FROM animation) ORDER BY number_window")]
 
     def windows_of(self, motion_ids: list[int]) -> list[tuple[int, np.ndarray]]:
         """``(window id, codewords)`` of the windows of the given motions, in id order."""
+        if not self._windowed():
+            return []
         found = []
         for motion_id in motion_ids:
             found.extend((int(w), unpack_array(b)) for w, b in self._fetch(
@@ -626,6 +641,8 @@ class SQLiteStore:
 
     def window_codebooks(self) -> Iterator[tuple[int, np.ndarray]]:
         """Every window's codewords, in id order, read in one pass."""
+        if not self._windowed():
+            return
         cursor = self._execute("SELECT number_window, codewords FROM motion_window WHERE number_animation IN"
                                " (SELECT number_animation FROM animation) ORDER BY number_window")
         while True:
