@@ -302,6 +302,35 @@ def window_codebooks(n_windows: int, dim: int, seed: int, stream: int = 0) -> Co
     return CodebookSet(np.ascontiguousarray(books.vectors[rows]), offsets, takes)
 
 
+def backend_variant(spec: str):
+    """The class of back-end ``spec`` (``NAME`` or ``NAME:option=value:...``, e.g.
+    ``fastscan:group_size=128``: the back-end with other options, measured as its own row), or
+    the reason it cannot be used (a string)."""
+    name, *options = spec.split(":")
+    cls = backend_class_or_reason(name)
+    if isinstance(cls, str) or not options:
+        return cls
+    values = {}
+    for option in options:
+        key, _, text = option.partition("=")
+        try:
+            values[key] = int(text)
+        except ValueError:
+            try:
+                values[key] = float(text)
+            except ValueError:
+                raise MotionError(f"--backends {spec!r}: option {option!r} is not KEY=NUMBER") from None
+    try:
+        cls(2, **values)
+    except (TypeError, ValueError) as exc:
+        raise MotionError(f"--backends {spec!r}: {exc}") from None
+
+    def __init__(self, dim: int, **given) -> None:
+        cls.__init__(self, dim, **{**values, **given})
+
+    return type(cls.__name__, (cls,), {"__init__": __init__, "name": spec})
+
+
 @dataclass
 class SegmentScaleConfig:
     """What the scale part runs (the measuring is :func:`bench.scale._measure`'s)."""
@@ -325,7 +354,7 @@ def run_scale(config: SegmentScaleConfig, log=print, after_size=None) -> list[di
     measure = ScaleConfig(sizes=config.sizes, dim=config.dim, queries=config.queries, k=config.k,
                           backends=config.backends, budget_s=config.budget_s, threads=1, seed=config.seed)
     rows, last = [], {}
-    classes = {name: backend_class_or_reason(name) for name in config.backends}
+    classes = {name: backend_variant(name) for name in config.backends}
     with threadpool_limits(limits=1):
         for n in config.sizes:
             started = time.perf_counter()
@@ -447,7 +476,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sizes", default="",
                         help="comma-separated window counts of the scale part (default: no scale part;"
                              " the full run: 10000,100000,1000000)")
-    parser.add_argument("--backends", help=f"scale part back-ends, comma-separated (default all: {','.join(available_backends())})")
+    parser.add_argument("--backends", help="scale part back-ends, comma-separated, each NAME or NAME:OPTION=VALUE:..."
+                                           f" (default all: {','.join(available_backends())})")
     parser.add_argument("--queries", type=int, default=20, help="queries per size in the scale part (default 20)")
     parser.add_argument("--out", type=Path, default=Path("results") / "segments", help="results folder")
     parser.add_argument("--json", action="store_true", help="print only the JSON document")
@@ -463,6 +493,10 @@ def command(args: argparse.Namespace) -> int:
         raise MotionError("--sizes, --takes, -k and --queries must be positive")
     if args.data is not None and not args.data.is_dir():
         raise MotionError(f"--data {args.data} is not a folder")
+    backends = args.backends.split(",") if args.backends else available_backends()
+    if sizes:
+        for spec in backends:  # a bad option is refused before anything runs
+            backend_variant(spec)
     log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
     config = PlantedConfig(takes=args.takes, window_s=args.window, hop_s=args.hop, k=args.k, preset=args.preset)
     planted = [run_planted("synthetic", *synthetic_sources(config.takes, config.seed), config, log)]
@@ -479,7 +513,6 @@ def command(args: argparse.Namespace) -> int:
     scale_config = None
     rows: list[dict] = []
     if sizes:
-        backends = args.backends.split(",") if args.backends else available_backends()
         scale_config = SegmentScaleConfig(sizes=sizes, queries=args.queries, k=2 * args.k, backends=backends)
         rows = run_scale(scale_config, log,
                          after_size=lambda partial: write_results(document(planted, partial, config, scale_config), args.out))
@@ -499,7 +532,7 @@ def command(args: argparse.Namespace) -> int:
             print(format_table(SCALE_COLUMNS, [r for r in rows if "topk_ms_p50" in r]))
         if sizes and not picture:
             print(PLOT_HINT)
-        print(f"results written to {args.out}/ ({', '.join(p.name for p in written)})")
+        print(f"results written to {args.out}/ ({', '.join(str(p.relative_to(args.out)) for p in written)})")
     failed = sorted({r["backend"] for r in rows if r.get("exact") and r.get("agreement", 1.0) < 1.0})
     if failed:
         print(f"bench: error: exact back-end(s) {', '.join(failed)} disagreed with brute force", flush=True)
