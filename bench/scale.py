@@ -80,6 +80,22 @@ def _brute_force(query: np.ndarray, data, squared_norms: np.ndarray, dtype, chun
     return out
 
 
+def references(data, queries) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[float]]:
+    """Per query: the float64 brute-force distance to every stored codebook and their order
+    (by distance, then id), and the time the float32 brute force took (what speed-ups are
+    measured against)."""
+    norms = _squared_norms(data.vectors)
+    reference, brute_s = [], []
+    for i in range(queries.n_motions):
+        q = queries.codebook(i)
+        t = time.perf_counter()
+        _brute_force(q, data, norms, np.float32)
+        brute_s.append(time.perf_counter() - t)
+        exact = _brute_force(q, data, norms, np.float64)
+        reference.append((exact, np.lexsort((np.arange(data.n_motions), exact))))
+    return reference, brute_s
+
+
 def run_scale(config: ScaleConfig, log=print, after_size=None) -> dict:
     """Run the scaling benchmark; returns the JSON-ready document. ``after_size(document)`` is
     called with the results so far after every size, so a long run that is stopped keeps them."""
@@ -100,17 +116,8 @@ def run_scale(config: ScaleConfig, log=print, after_size=None) -> dict:
             world = dict(seed=config.seed, latent=config.latent, smallest=config.smallest)
             data = make_codebooks(n, config.dim, **world)
             queries = make_codebooks(config.queries, config.dim, stream=1, **world)
-            norms = _squared_norms(data.vectors)
             log(f"N={n}: {len(data.vectors)} codewords of {config.dim} dims generated in {time.perf_counter() - started:.1f} s")
-            reference, brute_s = [], []
-            for i in range(queries.n_motions):
-                q = queries.codebook(i)
-                t = time.perf_counter()
-                _brute_force(q, data, norms, np.float32)
-                brute_s.append(time.perf_counter() - t)
-                exact = _brute_force(q, data, norms, np.float64)
-                order = np.lexsort((np.arange(n), exact))
-                reference.append((exact, order))
+            reference, brute_s = references(data, queries)
             brute_p50 = percentile_ms(brute_s, 50)
             rows.append({"n": n, "backend": "numpy-brute-force", "exact": True, "build_s": 0.0,
                          "memory_mb": data.vectors.nbytes / 2**20, "memory_ratio": 1.0,
@@ -130,7 +137,7 @@ def run_scale(config: ScaleConfig, log=print, after_size=None) -> dict:
                 last[name] = row
                 log(f"N={n}: {name} built in {row['build_s']:.2f} s, top-{config.k} p50 {row['topk_ms_p50']:.2f} ms"
                     f" ({row['speedup_topk']:.1f}x brute force), agreement {row['agreement']:.3f}")
-            del data, norms, reference
+            del data, reference
             gc.collect()
             if after_size is not None:
                 after_size(_document(config, rows, skipped))

@@ -23,7 +23,8 @@ consecutive codewords starting every 2, so neighbouring windows share most of th
 codewords, as overlapping windows of one take do. Every back-end builds its index from them
 and answers the same top-k and threshold queries (fresh windows of other takes), checked
 against a float64 numpy brute force over all window codebooks, with the float32 numpy brute
-force timed in the same run: the measuring of ``bench scale`` (:mod:`bench.scale`), reused.
+force timed in the same run: the measuring of ``bench scale`` (:mod:`bench.scale`), reused
+(its ``_measure`` and ``_too_slow``, whose rows and skip rule are the same here).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from bench.codebooks import CodebookSet, make_codebooks
 from bench.compare import backend_class_or_reason, versions
 from bench.metrics import percentile_ms
 from bench.report import PLOT_HINT, format_table, plot_available, strict_json, write_results
-from bench.scale import THRESHOLD_HITS, ScaleConfig, _brute_force, _measure, _squared_norms
+from bench.scale import THRESHOLD_HITS, ScaleConfig, _measure, _too_slow, references
 from engine import progress
 from engine.codebook.distances import get_distance
 from engine.errors import MotionError
@@ -62,6 +63,8 @@ WINDOW_HOP_CODEWORDS = 2
 shares three quarters of its keyframes with the next)."""
 SEGMENTS_PER_SCALE_TAKE = 16
 """Synthetic codebooks chained into one scale take."""
+SCALE_BUDGET_S = 900.0
+"""Time a back-end may take at one size (estimated from the size before) before it is skipped."""
 
 
 # -- takes ------------------------------------------------------------------------------------
@@ -331,28 +334,11 @@ def backend_variant(spec: str):
     return type(cls.__name__, (cls,), {"__init__": __init__, "name": spec})
 
 
-@dataclass
-class SegmentScaleConfig:
-    """What the scale part runs (the measuring is :func:`bench.scale._measure`'s)."""
-
-    sizes: tuple[int, ...] = DEFAULT_SIZES
-    dim: int = 48
-    queries: int = 20
-    k: int = 10
-    backends: list[str] = field(default_factory=available_backends)
-    budget_s: float = 900.0
-    seed: int = 0
-
-
-def run_scale(config: SegmentScaleConfig, log=print, after_size=None) -> list[dict]:
-    """Every back-end on ``config.sizes`` windows; rows as ``bench scale`` makes them."""
+def run_scale(config: ScaleConfig, log=print, after_size=None) -> list[dict]:
+    """Every back-end on ``config.sizes`` windows (one thread); rows as ``bench scale`` makes them."""
     from threadpoolctl import threadpool_limits
 
-    from bench.scale import _too_slow
-
     distance = get_distance("hausdorff")
-    measure = ScaleConfig(sizes=config.sizes, dim=config.dim, queries=config.queries, k=config.k,
-                          backends=config.backends, budget_s=config.budget_s, threads=1, seed=config.seed)
     rows, last = [], {}
     classes = {name: backend_variant(name) for name in config.backends}
     with threadpool_limits(limits=1):
@@ -363,16 +349,8 @@ def run_scale(config: SegmentScaleConfig, log=print, after_size=None) -> list[di
             pick = np.random.default_rng([config.seed, 19]).permutation(queries.n_motions)[: config.queries]
             queries = CodebookSet(np.concatenate([queries.codebook(int(i)) for i in pick]),
                                   np.r_[0, np.cumsum([len(queries.codebook(int(i))) for i in pick])], queries.labels[pick])
-            norms = _squared_norms(data.vectors)
             log(f"N={n} windows: {len(data.vectors)} codewords generated in {time.perf_counter() - started:.1f} s")
-            reference, brute_s = [], []
-            for i in range(queries.n_motions):
-                q = queries.codebook(i)
-                t = time.perf_counter()
-                _brute_force(q, data, norms, np.float32)
-                brute_s.append(time.perf_counter() - t)
-                exact = _brute_force(q, data, norms, np.float64)
-                reference.append((exact, np.lexsort((np.arange(n), exact))))
+            reference, brute_s = references(data, queries)
             brute_p50 = percentile_ms(brute_s, 50)
             rows.append({"n": n, "backend": "numpy-brute-force", "exact": True, "build_s": 0.0,
                          "memory_ratio": 1.0, "topk_ms_p50": brute_p50, "radius_ms_p50": brute_p50,
@@ -381,12 +359,12 @@ def run_scale(config: SegmentScaleConfig, log=print, after_size=None) -> list[di
                 if isinstance(cls, str):
                     log(f"skipped {name}: {cls}")
                     continue
-                reason = _too_slow(last.get(name), n, measure)
+                reason = _too_slow(last.get(name), n, config)
                 if reason:
                     log(f"N={n}: skipped {name}: {reason}")
                     rows.append({"n": n, "backend": name, "skipped": reason})
                     continue
-                row = _measure(cls, data, queries, reference, distance, measure, brute_p50)
+                row = _measure(cls, data, queries, reference, distance, config, brute_p50)
                 row["raw_codeword_mb"] = data.vectors.nbytes / 2**20
                 row["build_windows_per_s"] = n / row["build_s"] if row["build_s"] else float("nan")
                 rows.append(row)
@@ -394,7 +372,7 @@ def run_scale(config: SegmentScaleConfig, log=print, after_size=None) -> list[di
                 log(f"N={n}: {name} built in {row['build_s']:.1f} s, top-{config.k} p50 {row['topk_ms_p50']:.2f} ms,"
                     f" radius p50 {row['radius_ms_p50']:.2f} ms, memory {row['memory_ratio']:.2f}x raw,"
                     f" agreement {row['agreement']:.3f}")
-            del data, norms, reference
+            del data, reference
             gc.collect()
             if after_size is not None:
                 after_size(rows)
@@ -403,7 +381,7 @@ def run_scale(config: SegmentScaleConfig, log=print, after_size=None) -> list[di
 
 # -- the document and its plot -----------------------------------------------------------------
 def document(planted: list[dict], scale: list[dict], planted_config: PlantedConfig,
-             scale_config: SegmentScaleConfig | None) -> dict:
+             scale_config: ScaleConfig | None) -> dict:
     return {"benchmark": "segments", "window_s": planted_config.window_s, "hop_s": planted_config.hop_s,
             "blend_s": planted_config.blend_s, "k": planted_config.k, "takes": planted_config.takes,
             "segments_per_take": SEGMENTS_PER_TAKE, "threshold_hits": THRESHOLD_HITS,
@@ -513,7 +491,7 @@ def command(args: argparse.Namespace) -> int:
     scale_config = None
     rows: list[dict] = []
     if sizes:
-        scale_config = SegmentScaleConfig(sizes=sizes, queries=args.queries, k=2 * args.k, backends=backends)
+        scale_config = ScaleConfig(sizes=sizes, queries=args.queries, k=2 * args.k, backends=backends, budget_s=SCALE_BUDGET_S)
         rows = run_scale(scale_config, log,
                          after_size=lambda partial: write_results(document(planted, partial, config, scale_config), args.out))
     doc = document(planted, rows, config, scale_config)

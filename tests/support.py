@@ -69,3 +69,15 @@ def long_take(kinds: list[str], seed: int, name: str = ""):
         start += float(local[-1]) + float(np.mean(np.diff(local)))
     return Motion(skeleton=clips[0].skeleton, times_s=np.concatenate(times), angles_deg=np.vstack(angles),
                   name=name or f"take-{seed}", label="+".join(kinds))
+
+
+def run_biped(capsys, *argv) -> tuple[int, str, str]:
+    """``biped ARGV`` in this process: exit code (argparse's included), stdout, stderr."""
+    from engine.cli import main
+
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as stop:
+        code = stop.code
+    out, err = capsys.readouterr()
+    return code, out, err

@@ -5,19 +5,10 @@ import json
 
 import pytest
 
-from engine.cli import main
 from engine.formats.bvh import write_bvh
 from engine.formats.clip import Clip
 from tests.support import files_beside, long_take, snapshot
-
-
-def run(capsys, *argv):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as stop:
-        code = stop.code
-    out, err = capsys.readouterr()
-    return code, out, err
+from tests.support import run_biped as run
 
 
 @pytest.fixture
