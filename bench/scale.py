@@ -277,12 +277,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print only the JSON document")
 
 
+def parse_sizes(text: str) -> tuple[int, ...]:
+    """``--sizes``: comma-separated integers, sorted (MotionError otherwise)."""
+    try:
+        return tuple(sorted(int(s) for s in text.split(",") if s))
+    except ValueError:
+        raise MotionError(f"--sizes must be comma-separated integers, got {text!r}") from None
+
+
 def command(args: argparse.Namespace) -> int:
     """Run ``bench scale`` from parsed flags; returns the exit code."""
-    try:
-        sizes = tuple(sorted(int(s) for s in args.sizes.split(",") if s))
-    except ValueError:
-        raise MotionError(f"--sizes must be comma-separated integers, got {args.sizes!r}") from None
+    sizes = parse_sizes(args.sizes)
     if not sizes or min(sizes) < 1 or args.queries < 1 or args.k < 1 or args.dim < 1 or args.threads < 1:
         raise MotionError("--sizes, --queries, -k, --dim and --threads must be positive")
     backends = args.backends.split(",") if args.backends else available_backends()

@@ -43,7 +43,7 @@ from bench.codebooks import CodebookSet, make_codebooks
 from bench.compare import backend_class_or_reason, versions
 from bench.metrics import percentile_ms
 from bench.report import PLOT_HINT, format_table, plot_available, strict_json, write_results
-from bench.scale import THRESHOLD_HITS, ScaleConfig, _measure, _too_slow, references
+from bench.scale import THRESHOLD_HITS, ScaleConfig, _measure, _too_slow, parse_sizes, references
 from engine import progress
 from engine.codebook.distances import get_distance
 from engine.errors import MotionError
@@ -463,10 +463,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def command(args: argparse.Namespace) -> int:
     """Run ``bench segments`` from parsed flags; returns the exit code."""
-    try:
-        sizes = tuple(sorted(int(s) for s in args.sizes.split(",") if s))
-    except ValueError:
-        raise MotionError(f"--sizes must be comma-separated integers, got {args.sizes!r}") from None
+    sizes = parse_sizes(args.sizes)
     if (sizes and min(sizes) < 1) or args.takes < 1 or args.k < 1 or args.queries < 1:
         raise MotionError("--sizes, --takes, -k and --queries must be positive")
     if args.data is not None and not args.data.is_dir():

@@ -11,15 +11,10 @@ import pytest
 from engine import MotionDatabase, Settings, synthetic
 from engine.cli import main
 from engine.errors import ConfigError
+from tests.support import run_biped
 
 
-def run(capsys, *argv):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as stop:
-        code = stop.code
-    out, err = capsys.readouterr()
-    return code, out, err
+run = run_biped
 
 
 def one_line_error(err: str) -> bool:
