@@ -620,8 +620,9 @@ def _query_sheet(db: MotionDatabase, args: argparse.Namespace, motion, result):
     from engine.store import shown_text
 
     caption = f"query {shown_text(query.name or 'motion')}: {how} by {db.distance.name} distance ({result.backend})"
+    segment = (result.query_start_s, result.query_end_s) if getattr(args, "segments", False) else None
     return save_query_sheet(query, rows, args.show, caption=caption, total_hits=len(result.hits),
-                            query_id=args.id)
+                            query_id=args.id, query_segment=segment)
 
 
 def _render(args: argparse.Namespace) -> int:

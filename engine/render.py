@@ -525,14 +525,14 @@ class SheetRow:
 
 def save_query_sheet(query: StickMotion, hits: Sequence[SheetRow], path: str | Path, *,
                      frames: int = 6, row_px: int = 150, caption: str = "", total_hits: int | None = None,
-                     query_id: int | None = None) -> Picture:
+                     query_id: int | None = None, query_segment: tuple[float, float] | None = None) -> Picture:
     """The query and its hits in one PNG: one row each, a table of rank, id, name, label and
     distance on the left (the paper's Table 1) and ``frames`` poses of the motion on the right
     (its Figure 8), every row at the same scale. A hit whose label equals the query's is
     marked green, another red. ``total_hits`` (when more hits were found than are shown)
     adds a line saying how many."""
     fig, picture = query_sheet_figure(query, hits, path, frames=frames, row_px=row_px, caption=caption,
-                                      total_hits=total_hits, query_id=query_id)
+                                      total_hits=total_hits, query_id=query_id, query_segment=query_segment)
     _write(fig, Path(path), "png")
     return picture
 
@@ -544,7 +544,7 @@ NAME_LIMIT = 64
 
 def query_sheet_figure(query: StickMotion, hits: Sequence[SheetRow], path: str | Path = "", *,
                        frames: int = 6, row_px: int = 150, caption: str = "", total_hits: int | None = None,
-                       query_id: int | None = None):
+                       query_id: int | None = None, query_segment: tuple[float, float] | None = None):
     """The figure :func:`save_query_sheet` writes, not yet written, and its :class:`Picture`.
     Every column of the table is as wide as its widest cell (measured as drawn) plus a gap,
     so no label runs into the distance and no name is cut short of :data:`NAME_LIMIT`; each
@@ -556,7 +556,7 @@ def query_sheet_figure(query: StickMotion, hits: Sequence[SheetRow], path: str |
     rows = [(None, query_id, None, query)] + [(h.rank, h.id, h.distance, h.stick) for h in hits]
     segments = any(h.segment is not None for h in hits)  # issue 16: a column of time ranges
     titles = SHEET_COLUMNS + (("segment",) if segments else ())
-    ranges = [""] + [f"{h.segment[0]:.2f}-{h.segment[1]:.2f} s" if h.segment is not None else "" for h in hits]
+    ranges = [_span(query_segment)] + [_span(h.segment) for h in hits]
     chosen = [pick_keyframes(stick.n_keyframes, frames) for *_, stick in rows]
     poses = [stick.grounded()[c] for (*_, stick), c in zip(rows, chosen)]
     frame = _Frame.around([(stick, p) for (*_, stick), p in zip(rows, poses)])
@@ -610,6 +610,11 @@ def query_sheet_figure(query: StickMotion, hits: Sequence[SheetRow], path: str |
         fig.text(fx(pad_px), fy(height_px - footer_px / 2), f"showing {len(hits)} of {total_hits} hits",
                  fontsize=8, color="#555555", va="center", ha="left")
     return fig, Picture(str(path), "png", width_px, height_px, len(rows))
+
+
+def _span(segment: tuple[float, float] | None) -> str:
+    """A segment's time range as the sheet shows it ("" for a whole motion)."""
+    return "" if segment is None else f"{segment[0]:.2f}-{segment[1]:.2f} s"
 
 
 def _cell_weight(query_row: bool, column: str) -> str:

@@ -9,7 +9,6 @@ from pathlib import Path
 import pytest
 
 from engine import MotionDatabase, Settings, synthetic
-from engine.cli import main
 from engine.errors import ConfigError
 from tests.support import run_biped
 
