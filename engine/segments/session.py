@@ -20,7 +20,7 @@ import numpy as np
 from engine import progress
 from engine.codebook.distances import DISTANCES
 from engine.codebook.quantize import quantize
-from engine.errors import ConfigError, UnknownMotionError
+from engine.errors import ConfigError
 from engine.features import state_vectors
 from engine.segments import search
 from engine.segments.hits import SegmentHit, SegmentResult
@@ -41,6 +41,7 @@ class Segments:
     def __init__(self, db: MotionDatabase) -> None:
         self.db = db
         self._cache: IndexCache | None = None
+        self._longest: tuple[int, float] | None = None
 
     # -- the spec ---------------------------------------------------------------------------
     def recorded(self) -> WindowSpec | None:
@@ -183,11 +184,17 @@ class Segments:
             raise ConfigError(f"segment search ranks windows by {' or '.join(sorted(DISTANCES))}; distance"
                               f" {db.settings.distance!r}" + (" with the cascade" if db.settings.cascade.candidates else "")
                               + " is for whole motions")
-        rows = self.cache.rows()
-        if rows and max(w.end_s - w.start_s for w in rows.values()) < spec.window_s - TIME_SLACK_S:
-            longest = max(w.end_s - w.start_s for w in rows.values())
-            _refuse_long_window(spec, longest, str(db.store.path))
+        _refuse_long_window(spec, self._longest_window(), str(db.store.path))
         return spec
+
+    def _longest_window(self) -> float:
+        """The longest stored window (s), read once per state of the window index: shorter than
+        ``window_s`` means every motion is shorter than a window."""
+        cache = self.cache
+        if self._longest is None or self._longest[0] != cache.generation:
+            rows = cache.rows()
+            self._longest = (cache.generation, max((w.end_s - w.start_s for w in rows.values()), default=np.inf))
+        return self._longest[1]
 
     def query(self, vectors: np.ndarray, times_s: np.ndarray, what: str, *, k: int | None, radius, start_s,
               end_s, per_motion: int | None, exclude_motion: int | None = None) -> SegmentResult:
@@ -226,10 +233,7 @@ class Segments:
 
     def query_id(self, motion_id: int, **asked) -> SegmentResult:
         include_self = asked.pop("include_self", False)
-        try:
-            record = self.db.store.get(int(motion_id)).record
-        except UnknownMotionError:
-            raise
+        record = self.db.store.get(int(motion_id)).record  # UnknownMotionError for an id not stored
         return self.query(record.state_vectors, record.times_s, f"motion {motion_id}",
                           exclude_motion=None if include_self else int(motion_id), **asked)
 
