@@ -124,3 +124,15 @@ def test_check_flags_a_window_index_saved_for_other_windows(windowed):
     assert any("window-index looks current" in f.message for f in report.problems)
     assert check_database(path, repair=True).healthy
     assert not (path.parent / f"{path.name}.fastscan.window-index").exists()
+
+
+def test_a_clean_windowed_database_checks_healthy_and_keeps_its_spec(windowed):
+    path, ids = windowed
+    report = check_database(path)
+    assert report.healthy and not report.findings, [f.message for f in report.findings]
+    for asked in (SegmentSettings(windows=False), SegmentSettings(window_s=3.0)):
+        with MotionDatabase.open(path, Settings(segments=asked)) as db:
+            before = snapshot(path)
+            with pytest.raises(ConfigError, match="keeps windows"):
+                db.add(generate("walk", 42))
+            assert snapshot(path) == before
