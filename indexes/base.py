@@ -28,7 +28,7 @@ from __future__ import annotations
 import os
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import Callable, ClassVar, Iterable, Literal
 
 import numpy as np
 
@@ -41,6 +41,9 @@ from indexes.table import MAX_CODEWORDS_PER_MOTION, MAX_MOTION_ID, CodewordTable
 Aggregate = Literal["max", "mean"]
 """How a directed set distance combines point-to-set distances: ``"max"`` gives the
 Hausdorff distance, ``"mean"`` the modified (mean) Hausdorff distance."""
+
+CodebookSource = Callable[[], Iterable[tuple[int, np.ndarray]]]
+"""Reads every stored ``(motion id, codewords)`` anew (a database's codebooks, in id order)."""
 
 BOUND_SLACK = 1e-9
 """Relative deflation applied to computed lower bounds so rounding never makes one invalid."""
@@ -132,6 +135,47 @@ class CodewordIndex(ABC):
                 self.table.truncate(rows)
                 raise CodebookError("codewords holds NaN or infinite values (or values beyond float32 range)")
         self._rebuild()
+
+    def build_arrays(self, motion_ids: np.ndarray, vectors: np.ndarray, offsets: np.ndarray) -> None:
+        """:meth:`build` from one table of codewords: motion ``motion_ids[i]``'s are rows
+        ``offsets[i]:offsets[i + 1]`` of ``vectors``. An empty index keeps a C-contiguous
+        float32 ``vectors`` as its own table instead of copying it (the caller hands it over),
+        so a collection as large as memory allows is held once, not twice, while it is built."""
+        motion_ids = np.asarray(motion_ids, dtype=np.int64)
+        offsets = np.asarray(offsets, dtype=np.int64)
+        vectors = np.asarray(vectors)
+        counts = np.diff(offsets)
+        if (offsets.shape != (len(motion_ids) + 1,) or offsets[0] != 0 or offsets[-1] != len(vectors)
+                or np.any(counts < 1)):
+            raise CodebookError("offsets must start at 0, rise by at least one codeword a motion and end at the"
+                                " number of codewords")
+        if len(vectors) == 0 or vectors.dtype != np.float32 or not vectors.flags.c_contiguous or len(self.table):
+            self.build([(m, vectors[a:b]) for m, a, b in zip(motion_ids.tolist(), offsets[:-1], offsets[1:])])
+            return
+        if vectors.ndim != 2 or vectors.shape[1] != self.dim:
+            raise CodebookError(f"codewords must have shape (n, {self.dim}), got {vectors.shape}")
+        if motion_ids.min() < 0 or motion_ids.max() > MAX_MOTION_ID or len(np.unique(motion_ids)) != len(motion_ids):
+            raise CodebookError(f"motion ids must be distinct and in 0..{MAX_MOTION_ID}")
+        if counts.max() > MAX_CODEWORDS_PER_MOTION:
+            raise CodebookError(f"a codebook may hold at most {MAX_CODEWORDS_PER_MOTION} codewords, got {counts.max()}")
+        for start in range(0, len(vectors), 1 << 20):
+            if not np.isfinite(vectors[start: start + (1 << 20)]).all():
+                raise CodebookError("codewords holds NaN or infinite values (or values beyond float32 range)")
+        self.table.adopt(motion_ids, vectors, offsets)
+        self._rebuild()
+
+    def set_codebook_source(self, source: CodebookSource) -> None:
+        """Where this index can read every stored codebook again. A composite back-end (shards
+        that live in other processes) rebuilds a lost part from it; others keep their codewords
+        themselves and need nothing."""
+
+    @classmethod
+    def saved_codewords(cls, path: str | os.PathLike, header: dict, arrays: dict[str, np.ndarray]
+                        ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """``(vectors, ids)`` of the codeword table a file of this back-end holds, from its
+        checked header and arrays (``biped check`` compares them with the database); a back-end
+        that keeps its table in other files reads them here."""
+        return arrays.get("vectors"), arrays.get("ids")
 
     # -- motion queries -----------------------------------------------------------------
     def seeds(self, query: np.ndarray, count: int) -> np.ndarray:

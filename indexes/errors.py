@@ -25,6 +25,11 @@ class BackendUnavailableError(IndexLayerError, ImportError):
     """A registered back-end whose library cannot be imported."""
 
 
+class ShardUnavailableError(IndexLayerError):
+    """A shard of a sharded index that cannot be started, reached or rebuilt (no Ray cluster at
+    the address, too few CPUs, a dead shard with no database to rebuild it from)."""
+
+
 class IndexFileError(IndexLayerError):
     """An index file that is missing, corrupt, stale or from another database."""
 

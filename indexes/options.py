@@ -39,10 +39,17 @@ HNSW_M = (2, 512)
 #: each query or insertion visits about this many nodes.
 HNSW_EF = (1, 65_536)
 
+#: sharded ``shards``: one Ray actor (a process) each; 4096 is 128 machines of 32 cores, past
+#: which the driver's merge of every shard's k hits and one message per shard a query dominate.
+SHARDS = (1, 4096)
+#: sharded ``shard_cpus``: CPUs Ray reserves for each shard actor (a share above 0: shards may share
+#: a core); 256 is the largest machine a shard could be given. A shard's search is one thread.
+SHARD_CPUS = (0.0, 256.0)
+
 #: Every integer back-end option and its range (``kdtree``'s ``pending`` is a number: :data:`PENDING`).
 BACKEND_OPTIONS = {"probes": PROBES, "group_size": GROUP_SIZE, "dims": TREE_DIMS, "query_probes": QUERY_PROBES,
                    "leaf_capacity": LEAF_CAPACITY, "threads": THREADS, "M": HNSW_M, "ef_search": HNSW_EF,
-                   "ef_construction": HNSW_EF}
+                   "ef_construction": HNSW_EF, "shards": SHARDS}
 
 
 def check_options(backend: str, **options) -> dict[str, int]:
@@ -60,7 +67,7 @@ def check_options(backend: str, **options) -> dict[str, int]:
 
 def check_share(backend: str, option: str, value, limits: tuple[float, float]) -> float:
     """A number above ``limits[0]`` (which is 0) and at most ``limits[1]``, as a float
-    (:data:`PENDING`); IndexOptionError naming the option, the value and the range otherwise."""
+    (:data:`PENDING`, :data:`SHARD_CPUS`); IndexOptionError naming the option, the value and the range otherwise."""
     low, high = limits
     number = float(value) if isinstance(value, numbers.Real) and not isinstance(value, bool) else math.nan
     if not (math.isfinite(number) and low < number <= high):

@@ -18,6 +18,7 @@ _BACKENDS: dict[str, tuple[str, str, str | None]] = {
     "faiss": ("indexes.faiss_index", "FaissIndex", "faiss-cpu"),
     "faiss-hnsw": ("indexes.faiss_index", "FaissHNSWIndex", "faiss-cpu"),
     "rtree": ("indexes.rtree_index", "RTreeIndex", "rtree"),
+    "sharded": ("indexes.sharded", "ShardedIndex", "ray"),  # issue 18: Ray is imported when shards start
 }
 
 

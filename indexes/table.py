@@ -95,6 +95,18 @@ class CodewordTable:
         self._used = first + total
         return rows
 
+    def adopt(self, motion_ids: np.ndarray, vectors: np.ndarray, offsets: np.ndarray) -> None:
+        """Take ``vectors`` (C-contiguous float32, motion ``motion_ids[i]``'s codewords at rows
+        ``offsets[i]:offsets[i + 1]``) as the table of an empty one, without copying it."""
+        assert self._used == 0 and vectors.dtype == np.float32 and vectors.flags.c_contiguous
+        counts = np.diff(offsets)
+        motions = np.asarray(motion_ids, dtype=np.int64)
+        self._vectors = vectors
+        self._ids = np.repeat(motions << CODEWORD_BITS, counts) + np.arange(len(vectors)) - np.repeat(offsets[:-1], counts)
+        self._alive = np.ones(len(vectors), dtype=bool)
+        self._rows = dict(zip(motions.tolist(), zip(offsets[:-1].tolist(), counts.tolist())))
+        self._used, self._dead = len(vectors), 0
+
     def truncate(self, rows: slice) -> None:
         """Undo the :meth:`append_many` that returned ``rows`` (the last one)."""
         motions, _ = split_codeword_ids(self._ids[rows][self._ids[rows] & (MAX_CODEWORDS_PER_MOTION - 1) == 0])
