@@ -54,6 +54,9 @@ log = logging.getLogger(__name__)
 SHARD_START_S = 120.0
 """Seconds to wait for shard actors to start: a local worker starts in under a second, a
 cluster node may first have to start Python and import numpy; beyond two minutes it is not coming."""
+RELEASE_WAIT_S = 5.0
+"""Seconds to wait for the CPUs of shards just given back: Ray frees a stopped actor's in well
+under a second. Shards start only on CPUs free now (no waiting for a cluster to grow)."""
 STAGE_BYTES = 64 << 20
 """Codeword bytes sent to a shard in one message while building: large enough that a message's
 fixed cost (about a millisecond) is nothing, small enough that the driver's transient copy
@@ -229,12 +232,9 @@ def connect(address: str = ""):
     return ray
 
 
-def _start_actors(count: int, cpus: float) -> list:
-    """``count`` shard actors of ``cpus`` CPUs each: idle ones first, then new ones."""
-    global _actor_class
-    ray = connect()
-    taken = []
-    pool = _idle.get(cpus, [])
+def _take_idle(count: int, cpus: float) -> list:
+    """Up to ``count`` idle shard actors of ``cpus`` CPUs, emptied and alive."""
+    ray, taken, pool = _ray(), [], _idle.get(cpus, [])
     while pool and len(taken) < count:
         actor = pool.pop()
         try:
@@ -242,14 +242,32 @@ def _start_actors(count: int, cpus: float) -> list:
             taken.append(actor)
         except Exception:  # an idle shard that died meanwhile: start another
             pass
+    return taken
+
+
+def _start_actors(count: int, cpus: float) -> list:
+    """``count`` shard actors of ``cpus`` CPUs each: idle ones first, then new ones."""
+    global _actor_class
+    ray = connect()
+    taken = _take_idle(count, cpus)
+    if len(taken) < count:
+        gc.collect()  # an index dropped inside a reference cycle (an exception's traceback) gives its shards back
+        taken += _take_idle(count - len(taken), cpus)
     if len(taken) == count:
         return taken
     _release_idle()  # idle shards of other sizes hold CPUs the new ones may need
     needed = (count - len(taken)) * cpus
     total = ray.cluster_resources().get("CPU", 0.0)
     if needed > total + 1e-9:
-        raise ShardUnavailableError(f"{count} shards of {cpus:g} CPUs need {count * cpus:g} CPUs; the Ray cluster"
+        raise ShardUnavailableError(f"{count} shards of {cpus:g} CPU(s) need {count * cpus:g} CPUs; the Ray cluster"
                                     f" has {total:g} (lower shard_cpus or shards)")
+    deadline = time.monotonic() + RELEASE_WAIT_S
+    while ray.available_resources().get("CPU", 0.0) + 1e-9 < needed:
+        if time.monotonic() > deadline:
+            raise ShardUnavailableError(f"{count - len(taken)} more shard(s) of {cpus:g} CPU(s) need {needed:g} CPUs;"
+                                        f" the Ray cluster has {ray.available_resources().get('CPU', 0.0):g} of"
+                                        f" {total:g} free (other shards hold the rest: close indexes no longer used)")
+        time.sleep(0.05)
     if _actor_class is None:
         _actor_class = ray.remote(max_restarts=0)(ShardWorker)
     fresh = [_actor_class.options(num_cpus=cpus).remote(max(1, math.floor(cpus))) for _ in range(count - len(taken))]
@@ -286,6 +304,7 @@ def _retire(actors: list, cpus: float) -> None:
         _idle.setdefault(cpus, []).extend(actors)
     except Exception:  # interpreter shutdown, Ray gone: nothing to keep
         pass
+    actors.clear()
 
 
 # -- the index the engine sees ---------------------------------------------------------------
@@ -320,7 +339,9 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         connect(address)
         self.actors: list = _start_actors(count, cpus)
         """The shard actors, shard ``s`` at position ``s`` (a dead one is replaced in place)."""
-        weakref.finalize(self, _retire, self.actors, cpus)
+        self.close = weakref.finalize(self, _retire, self.actors, cpus)
+        """Give the shards back now (they are emptied and reused by the next sharded index);
+        dropping the index does the same."""
         self._call_all("reset", inner, self.dim, self.options["inner_options"])
 
     @property
@@ -331,6 +352,8 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
     def _call_all(self, method: str, *args, shards: Iterable[int] | None = None) -> list:
         """``method(*args)`` on every shard (or on ``shards``) at once; their answers, in order."""
         ray = _ray()
+        if not self.actors:
+            raise ShardUnavailableError("this sharded index is closed: its shards were given back")
         chosen = list(range(self.shards)) if shards is None else list(shards)
         pending = [getattr(self.actors[s], method).remote(*args) for s in chosen]
         return [self._result(ray, s, ref, method, args) for s, ref in zip(chosen, pending)]
@@ -612,24 +635,32 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
             index = cls(int(header["dim"]), **options)
         except (KeyError, TypeError, ValueError) as exc:
             raise IndexFileError(f"index file {path} is corrupt (bad header: {exc})") from None
-        if len(parts) != index.shards:
-            raise IndexFileError(f"index file {path} is corrupt: it names {len(parts)} parts for {index.shards} shards")
+        try:
+            index._load_parts(path, header, parts)
+        except BaseException:
+            index.close()  # a half-loaded index gives its shards back at once
+            raise
+        return index
+
+    def _load_parts(self, path: Path, header: dict, parts: list[dict]) -> None:
+        """Each shard loads its part (token and content checked), and the driver takes its ids."""
+        if len(parts) != self.shards:
+            raise IndexFileError(f"index file {path} is corrupt: it names {len(parts)} parts for {self.shards} shards")
         ray = _ray()
         saved_token = header.get("token", "")
-        pending = [a.load.remote(str(part_path(path, s, index.shards)), options["inner"],
-                                 _part_token(saved_token, s, index.shards), header.get("content", ""))
-                   for s, a in enumerate(index.actors)]
+        pending = [a.load.remote(str(part_path(path, s, self.shards)), self.options["inner"],
+                                 _part_token(saved_token, s, self.shards), header.get("content", ""))
+                   for s, a in enumerate(self.actors)]
         for shard, ref in enumerate(pending):
             try:
                 ids, counts = ray.get(ref)
             except ray.exceptions.RayTaskError as exc:
                 raise (exc.cause if isinstance(exc.cause, IndexLayerError) else exc) from None
             except ray.exceptions.RayActorError:
-                raise IndexFileError(f"shard {shard} died while loading {part_path(path, shard, index.shards)}") from None
-            if len(ids) != parts[shard].get("motions") or any(shard_of(m, index.shards) != shard for m in ids.tolist()):
-                raise IndexFileError(f"index file {part_path(path, shard, index.shards)} does not match its manifest")
-            index._take(ids, counts)
-        return index
+                raise IndexFileError(f"shard {shard} died while loading {part_path(path, shard, self.shards)}") from None
+            if len(ids) != parts[shard].get("motions") or any(shard_of(m, self.shards) != shard for m in ids.tolist()):
+                raise IndexFileError(f"index file {part_path(path, shard, self.shards)} does not match its manifest")
+            self._take(ids, counts)
 
     @classmethod
     def saved_codewords(cls, path, header, arrays):

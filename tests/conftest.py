@@ -13,3 +13,25 @@ def thirty():
 @pytest.fixture
 def db_path(tmp_path):
     return tmp_path / "motions.db"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def local_ray(request):
+    """Issue 18: one local Ray of 2 CPUs for the whole session, started only when a collected
+    test names the sharded back-end, and before any test's memory cap (Ray's own processes
+    start from this one and would inherit it)."""
+    if not any("sharded" in item.nodeid for item in request.session.items):
+        yield None
+        return
+    import logging
+    import os
+    import sys
+
+    import ray
+
+    # the shards unpickle what tests send them (a distance class of a test module): same sys.path
+    paths = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING,
+             runtime_env=paths)
+    yield ray
+    ray.shutdown()

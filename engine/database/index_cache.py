@@ -44,7 +44,8 @@ SEARCH_ATTEMPTS = 5
 _INDEX_SUFFIX = ".index"
 #: What a back-end name looks like (no dot): ``DB.backup-...`` files and their own indexes are not ours.
 _BACKEND_NAME = re.compile(r"[A-Za-z0-9_-]+")
-_LEFTOVER_NAME = re.compile(r"[A-Za-z0-9_-]+\.index(\.[^.]+)?\.tmp")  # what an index save's temporary file is named
+# what an index save's temporary file is named (issue 18: a sharded index's parts, ``.part-S-of-N``, too)
+_LEFTOVER_NAME = re.compile(r"[A-Za-z0-9_-]+\.index(\.part-\d+-of-\d+)?(\.[^.]+)?\.tmp")
 
 
 # -- the error seam ----------------------------------------------------------------------------
@@ -59,6 +60,8 @@ def translated(exc: index_layer.IndexLayerError) -> MotionError:
         return BackendUnavailableError(message)
     if isinstance(exc, index_layer.IndexFileError):
         return IndexFileError(message)
+    if isinstance(exc, index_layer.ShardUnavailableError):  # issue 18: a sharded index's Ray cluster
+        return BackendUnavailableError(message)
     if isinstance(exc, index_layer.UnknownMotionIdError):
         return UnknownMotionError(message)
     return InvalidMotionError(message)  # CodebookError, and any other
@@ -170,6 +173,7 @@ def read_saved(file: Path) -> SavedIndex:
     built into an index; IndexFileError when it cannot be read."""
     with index_errors():
         header, arrays = read_index_file(file)
+        vectors, ids = _saved_codewords(file, header, arrays)
     database_id, _, rest = str(header.get("token", "")).partition(":")
     generation, _, opened_with = rest.partition(":")
     try:
@@ -177,8 +181,16 @@ def read_saved(file: Path) -> SavedIndex:
         options = options if isinstance(options, dict) else {}
     except ValueError:
         options = {}
-    return SavedIndex(header.get("backend"), database_id, generation, options, arrays.get("vectors"),
-                      arrays.get("ids"))
+    return SavedIndex(header.get("backend"), database_id, generation, options, vectors, ids)
+
+
+def _saved_codewords(file: Path, header: dict, arrays: dict) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The codeword table a file holds, read by its back-end (a sharded index's is in its parts)."""
+    try:
+        cls = backend_class(str(header.get("backend")))
+    except (index_layer.IndexOptionError, index_layer.BackendUnavailableError):
+        cls = CodewordIndex
+    return cls.saved_codewords(file, header, arrays)
 
 
 # -- the in-memory index -------------------------------------------------------------------------
@@ -213,7 +225,13 @@ class IndexCache:
 
     def new_index(self, dim: int) -> CodewordIndex:
         settings = self._settings()
-        return new_index(settings.backend, settings.backend_options, dim)
+        return self._sourced(new_index(settings.backend, settings.backend_options, dim))
+
+    def _sourced(self, index: CodewordIndex) -> CodewordIndex:
+        """``index``, told where to read the stored codebooks again (issue 18: a sharded index
+        rebuilds a shard that died from them)."""
+        index.set_codebook_source(self.store.codebooks)
+        return index
 
     # -- loading and rebuilding --
     def sync(self) -> None:
@@ -235,7 +253,7 @@ class IndexCache:
         if path is not None and path.exists():
             try:
                 with index_errors():
-                    index = cls.load(path, token=self.token(generation), content=content)
+                    index = self._sourced(cls.load(path, token=self.token(generation), content=content))
                 if index.dim != dimension or index.n_motions != self.store.count():
                     raise IndexFileError(f"index file {path} does not match the database")
                 self.index, self.generation, self.status = index, generation, "loaded"

@@ -123,7 +123,7 @@ def test_a_bad_radius_on_the_command_line_is_one_line(tmp_path, capsys):
     assert "expected a number or 'auto'" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("backend", ["fastscan", "kdtree", "rtree", "faiss"])
+@pytest.mark.parametrize("backend", ["fastscan", "kdtree", "rtree", "faiss", "sharded"])
 def test_the_mocap_preset_searches_exactly_on_every_exact_backend(backend):
     from dataclasses import replace
 

@@ -48,7 +48,9 @@ def random_codebooks(rng, n_motions, dim, classes=6, ties=True):
 
 
 @pytest.fixture(scope="module", params=EXACT)
-def backend(request):
+def backend(request, small_collections):
+    if request.param == "sharded" and small_collections == "staged bounds":
+        pytest.skip("the shards run in processes of their own, which the patch does not reach")
     return request.param
 
 
