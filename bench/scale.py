@@ -43,12 +43,18 @@ class ScaleConfig:
     dim: int = 48
     queries: int = 20
     k: int = 10
-    backends: list[str] = field(default_factory=available_backends)
+    backends: list[str] = field(default_factory=lambda: unsharded_backends())
     budget_s: float = 600.0
     threads: int = 1
     seed: int = 0
     latent: int = LATENT        # the synthetic codebooks' spectrum (bench/codebooks.py); no flag yet
     smallest: float = SMALLEST
+
+
+def unsharded_backends() -> list[str]:
+    """Every back-end but ``sharded``, which ``--backends sharded`` measures in a run of its own
+    (bench/sharded_scale.py): beside its inner back-end, at sizes no process can hold twice."""
+    return [name for name in available_backends() if name != "sharded"]
 
 
 def _rss_bytes() -> int:
@@ -250,7 +256,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dim", type=int, default=48, help="codeword dimension (default 48)")
     parser.add_argument("--queries", type=int, default=20, help="queries per size (default 20)")
     parser.add_argument("-k", type=int, default=10, help="k of the top-k query (default 10)")
-    parser.add_argument("--backends", help=f"comma-separated (default all: {','.join(available_backends())})")
+    parser.add_argument("--backends", help=f"comma-separated (default all: {','.join(unsharded_backends())});"
+                        " 'sharded' alone runs the sharded back-end beside its inner one")
+    parser.add_argument("--shards", default="1,2,4", help="with --backends sharded: shard counts (default 1,2,4)")
+    parser.add_argument("--inner", default="fastscan", help="with --backends sharded: the inner back-end (default fastscan)")
     parser.add_argument("--budget-s", type=float, default=600.0,
                         help="skip a back-end whose estimated time at a size exceeds this (default 600)")
     parser.add_argument("--threads", type=int, default=1, help="BLAS/OpenMP threads per query (default 1)")
@@ -266,7 +275,9 @@ def command(args: argparse.Namespace) -> int:
         raise MotionError(f"--sizes must be comma-separated integers, got {args.sizes!r}") from None
     if not sizes or min(sizes) < 1 or args.queries < 1 or args.k < 1 or args.dim < 1 or args.threads < 1:
         raise MotionError("--sizes, --queries, -k, --dim and --threads must be positive")
-    backends = args.backends.split(",") if args.backends else available_backends()
+    backends = args.backends.split(",") if args.backends else unsharded_backends()
+    if "sharded" in backends:
+        return _sharded_command(args, sizes, backends)
     config = ScaleConfig(sizes=sizes, dim=args.dim, queries=args.queries, k=args.k, backends=backends,
                          budget_s=args.budget_s, threads=args.threads)
     quiet_log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
@@ -290,3 +301,47 @@ def command(args: argparse.Namespace) -> int:
         print(f"bench: error: exact back-end(s) {', '.join(failed)} disagreed with brute force", flush=True)
         return 1
     return 0
+
+
+def _sharded_command(args: argparse.Namespace, sizes: tuple[int, ...], backends: list[str]) -> int:
+    """``bench scale --backends sharded``: bench/sharded_scale.py's run, written and printed."""
+    from bench.sharded_scale import plot_sharded, run_sharded_scale
+
+    if backends != ["sharded"]:
+        raise MotionError("--backends sharded runs alone (beside its inner back-end, --inner); got"
+                          f" {','.join(backends)}")
+    try:
+        shards = sorted({int(s) for s in args.shards.split(",") if s})
+    except ValueError:
+        raise MotionError(f"--shards must be comma-separated integers, got {args.shards!r}") from None
+    if not shards or min(shards) < 1 or args.threads != 1:
+        raise MotionError("--shards must be positive, and --threads 1 (each shard searches on one thread)")
+    if min(sizes) <= THRESHOLD_HITS:
+        raise MotionError(f"--sizes must exceed {THRESHOLD_HITS} with --backends sharded (the radius query's hits)")
+    quiet_log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
+    document = run_sharded_scale(sizes, shards, inner=args.inner, dim=args.dim, queries=args.queries, k=args.k,
+                                 log=quiet_log, after_size=lambda partial: write_results(partial, args.out))
+    written = write_results(document, args.out)
+    plot = plot_sharded(document, args.out / "sharded-latency.png")
+    if plot:
+        written.append(plot)
+    if args.json:
+        print(strict_json(document))
+    else:
+        print(f"bench scale --backends sharded: synthetic codebooks, D={args.dim}, {args.queries} queries,"
+              f" inner {args.inner}, local Ray of {document['ray_cpus']:g} CPUs")
+        print(format_table(SHARDED_COLUMNS, document["rows"]))
+        print(f"results written to {args.out}/ ({', '.join(p.name for p in written)})")
+    if any(r["agreement"] < 1.0 for r in document["rows"]):
+        print("bench: error: the sharded or inner back-end disagreed with brute force", flush=True)
+        return 1
+    return 0
+
+
+SHARDED_COLUMNS = [
+    ("n", "N", ""), ("backend", "backend", ""), ("build_s", "build s", ".1f"), ("make_s", "draw s", ".1f"),
+    ("memory_per_shard_mb", "MB/shard", ".0f"), ("rss_per_shard_mb", "RSS MB/shard", ".0f"),
+    ("driver_rss_growth_mb", "driver +MB", ".0f"), ("topk_ms_p50", "top-k p50 ms", ".2f"),
+    ("radius_ms_p50", "radius p50 ms", ".2f"), ("topk_vs_unsharded", "top-k x", ".2f"),
+    ("radius_vs_unsharded", "radius x", ".2f"), ("agreement", "agree", ".3f"),
+]

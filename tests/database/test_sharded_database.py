@@ -2,6 +2,8 @@
 index cache, rebuilt when stale or corrupt, a dead shard rebuilt from the database, and
 ``biped check`` reading its parts."""
 
+import re
+
 import numpy as np
 import pytest
 from support import kill_shard
@@ -61,3 +63,18 @@ def test_a_dead_shard_is_rebuilt_from_the_database_and_the_query_retried(sharded
         assert [h.id for h in hits] == [m.motion_id for m in want[:5]]
         assert np.allclose([h.distance for h in hits], [m.distance for m in want[:5]], rtol=1e-12)
     assert "shard 0 of 2 of the sharded index died; rebuilding its 6 motions from the database" in caplog.text
+
+
+def test_bad_sharded_options_are_config_errors_and_change_nothing(sharded_db):
+    from support import snapshot
+
+    from engine.errors import ConfigError
+
+    before = snapshot(sharded_db)
+    for options, message in (({"shards": 0}, "sharded option shards must be a positive integer"),
+                             ({"shard": 2}, "back-end 'sharded' has no option(s) ['shard'] in [index.options];"
+                                            " valid: address, inner, inner_options, shard_cpus, shards"),
+                             ({"inner": "faiss-hnsw"}, "sharded option inner must be an exact back-end")):
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            MotionDatabase.open(sharded_db, Settings(backend="sharded", backend_options=options))
+    assert snapshot(sharded_db) == before

@@ -1,0 +1,237 @@
+"""``bench scale --backends sharded``: the sharded back-end beside its inner back-end unsharded.
+
+For each size N and each shard count, in one run: the inner back-end unsharded (built in this
+process), then the sharded back-end with 1, 2, 4 ... shards (local Ray actors). Codebooks are
+those of ``bench scale`` (bench/codebooks.py, the same world), drawn in blocks so that no
+process ever holds a second copy: block ``b`` of ``B`` holds motions ``r * B + b + 1``, and with
+``B`` a multiple of every shard count a block lies wholly on shard ``(b + 1) mod shards`` (the
+back-end's ``id mod shards`` rule), so each shard draws only its own blocks, inside its actor
+(:meth:`~indexes.sharded.ShardedIndex.build_parts`). The data are the same for every shard
+count. Answers are checked against a float64 numpy brute force over the unsharded table; the
+latencies (medians over every query, repeated) and the ratios to the unsharded back-end are
+measured in the same run. Memory: what each shard's index declares and its process's resident
+set, and what this (driver) process grew by.
+"""
+
+from __future__ import annotations
+
+import functools
+import gc
+import math
+import os
+import time
+
+import numpy as np
+
+from bench.codebooks import brute_force_hausdorff, make_codebooks
+from bench.metrics import percentile_ms, same_ranking
+from engine.codebook.distances import get_distance
+from indexes.registry import backend_class
+from indexes.search import SearchStats
+
+BLOCK_MOTIONS = 50_000
+"""Motions drawn at once (``make_codebooks``' own chunk): about 200 MB of codewords at D = 48."""
+BLOCK_STREAM = 1000
+"""Block ``b`` is ``make_codebooks``' stream ``BLOCK_STREAM + b`` (stream 1 is the queries')."""
+REPEATS = 3
+"""Times each query is asked: the median is over queries and repeats."""
+THRESHOLD_HITS = 30
+"""Motions inside the radius query's radius (as ``bench scale``)."""
+BRUTE_ROWS = 500_000
+"""Codewords the float64 brute force converts at once (200 MB): the driver's table is large."""
+
+
+def block_count(n: int, shard_counts: list[int]) -> int:
+    """Blocks for ``n`` motions: enough for ``BLOCK_MOTIONS`` each, a multiple of every shard count."""
+    step = math.lcm(*shard_counts)
+    return max(step, math.ceil(n / BLOCK_MOTIONS / step) * step)
+
+
+def block_motions(n: int, blocks: int, block: int) -> np.ndarray:
+    """The motion ids of ``block``: ``r * blocks + block + 1`` up to ``n``."""
+    return np.arange(block + 1, n + 1, blocks, dtype=np.int64)
+
+
+def make_part(shard: int, shards: int, *, n: int, blocks: int, dim: int, seed: int) -> tuple:
+    """Shard ``shard``'s motions (every block whose ids fall to it), drawn here into one table."""
+    mine = [b for b in range(blocks) if (b + 1) % shards == shard % shards]
+    parts = [(block_motions(n, blocks, b), b) for b in mine]
+    sizes = [make_codebooks_sizes(len(ids), dim, seed, BLOCK_STREAM + b) for ids, b in parts]
+    total = int(sum(s.sum() for s in sizes))
+    vectors = np.empty((total, dim), dtype=np.float32)
+    offsets, ids_out, row = [0], [], 0
+    for (ids, b), size in zip(parts, sizes):
+        data = make_codebooks(len(ids), dim, seed, stream=BLOCK_STREAM + b)
+        vectors[row: row + len(data.vectors)] = data.vectors
+        offsets.extend((row + data.offsets[1:]).tolist())
+        row += len(data.vectors)
+        ids_out.append(ids)
+        del data
+    return np.concatenate(ids_out), vectors, np.array(offsets, dtype=np.int64)
+
+
+def make_codebooks_sizes(count: int, dim: int, seed: int, stream: int) -> np.ndarray:
+    """The codebook sizes ``make_codebooks(count, dim, seed, stream=stream)`` draws first."""
+    return np.random.default_rng([seed, 1, stream]).integers(5, 41, size=count)
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def _reference(queries, ids: np.ndarray, vectors: np.ndarray, offsets: np.ndarray) -> list[tuple]:
+    """Per query: float64 Hausdorff to every motion (brute force), and the (distance, id) order."""
+    norms = np.empty(len(vectors))
+    for start in range(0, len(vectors), BRUTE_ROWS):
+        block = vectors[start: start + BRUTE_ROWS].astype(np.float64)
+        norms[start: start + BRUTE_ROWS] = np.einsum("ij,ij->i", block, block)
+    out = []
+    for i in range(queries.n_motions):
+        exact = np.empty(len(ids))
+        motion = 0
+        while motion < len(ids):
+            stop = max(int(np.searchsorted(offsets, offsets[motion] + BRUTE_ROWS, side="right")) - 1, motion + 1)
+            rows = slice(offsets[motion], offsets[stop])
+            exact[motion:stop] = brute_force_hausdorff(queries.codebook(i), vectors[rows],
+                                                       offsets[motion: stop + 1] - offsets[motion], norms[rows],
+                                                       dtype=np.float64)
+            motion = stop
+        out.append((exact, np.lexsort((ids, exact))))
+    return out
+
+
+def _measure(index, queries, ids: np.ndarray, reference: list[tuple], k: int) -> dict:
+    distance = get_distance("hausdorff")
+    topk_s, radius_s, agree, refined = [], [], 0, []
+    for i in range(queries.n_motions):
+        q = queries.codebook(i)
+        exact, order = reference[i]
+        radius = float(exact[order[THRESHOLD_HITS - 1]] + exact[order[THRESHOLD_HITS]]) / 2
+        for _ in range(REPEATS):
+            stats = SearchStats()
+            t = time.perf_counter()
+            best = index.top_k(q, k, distance, stats=stats)
+            topk_s.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            near = index.within(q, radius, distance)
+            radius_s.append(time.perf_counter() - t)
+        refined.append(stats.refined)
+        want_top, want_near = order[:k], order[exact[order] <= radius]
+        agree += (same_ranking([m.distance for m in best], [m.motion_id for m in best], exact[want_top],
+                               ids[want_top], rtol=1e-6)
+                  and same_ranking([m.distance for m in near], [m.motion_id for m in near], exact[want_near],
+                                   ids[want_near], rtol=1e-6))
+    return {"topk_ms_p50": percentile_ms(topk_s, 50), "topk_ms_p95": percentile_ms(topk_s, 95),
+            "radius_ms_p50": percentile_ms(radius_s, 50), "radius_ms_p95": percentile_ms(radius_s, 95),
+            "agreement": agree / queries.n_motions, "topk_refined_p50": float(np.median(refined))}
+
+
+def run_sharded_scale(sizes, shard_counts: list[int], *, inner: str = "fastscan", dim: int = 48, queries: int = 10,
+                      k: int = 10, seed: int = 0, log=print, after_size=None) -> dict:
+    """The measurements of the module docstring; returns the JSON-ready document."""
+    from threadpoolctl import threadpool_limits
+
+    from indexes.sharded import ShardedIndex, connect
+
+    ray = connect()
+    cpus = ray.cluster_resources().get("CPU", 1.0)
+    rows: list[dict] = []
+    for n in sizes:
+        blocks = block_count(n, shard_counts)
+        query_set = make_codebooks(queries, dim, seed, stream=1)
+        maker = functools.partial(make_part, n=n, blocks=blocks, dim=dim, seed=seed)
+        gc.collect()
+        rss_before = _rss_bytes()
+        started = time.perf_counter()
+        ids, vectors, offsets = maker(0, 1)
+        made_s = time.perf_counter() - started
+        raw = vectors.nbytes
+        log(f"N={n}: {len(vectors)} codewords of {dim} dims ({raw / 2**30:.2f} GiB) drawn in {made_s:.0f} s")
+        with threadpool_limits(limits=1):
+            started = time.perf_counter()
+            index = backend_class(inner)(dim)
+            index.build_arrays(ids, vectors, offsets)  # the index keeps `vectors` as its table: one copy
+            build_s = time.perf_counter() - started
+            reference = _reference(query_set, ids, vectors, offsets)
+            log(f"N={n}: {inner} built in {build_s:.0f} s; brute-force reference of {queries} queries done")
+            row = {"n": n, "backend": inner, "shards": 0, "build_s": build_s, "make_s": made_s,
+                   "memory_mb": index.memory_bytes() / 2**20, "memory_per_shard_mb": index.memory_bytes() / 2**20,
+                   "rss_per_shard_mb": (_rss_bytes() - rss_before) / 2**20, "driver_rss_growth_mb":
+                   (_rss_bytes() - rss_before) / 2**20, "raw_mb": raw / 2**20,
+                   **_measure(index, query_set, ids, reference, k)}
+        rows.append(row)
+        baseline = row
+        log(f"N={n}: {inner} top-{k} p50 {row['topk_ms_p50']:.1f} ms, radius p50 {row['radius_ms_p50']:.1f} ms,"
+            f" agreement {row['agreement']:.3f}")
+        del index, vectors, offsets
+        gc.collect()
+        for shards in shard_counts:
+            rss_before = _rss_bytes()
+            started = time.perf_counter()
+            sharded = ShardedIndex(dim, inner=inner, shards=shards, shard_cpus=min(1.0, cpus / shards))
+            reports = sharded.build_parts(maker)
+            wall_s = time.perf_counter() - started
+            memory = sharded.shard_memory()
+            row = {"n": n, "backend": f"sharded-{shards}", "shards": shards,
+                   "build_s": max(r["build_s"] for r in reports), "make_s": max(r["make_s"] for r in reports),
+                   "wall_s": wall_s, "memory_mb": sum(m["index_bytes"] for m in memory) / 2**20,
+                   "memory_per_shard_mb": max(m["index_bytes"] for m in memory) / 2**20,
+                   "rss_per_shard_mb": max(m["rss_bytes"] for m in memory) / 2**20,
+                   "driver_rss_growth_mb": (_rss_bytes() - rss_before) / 2**20, "raw_mb": raw / 2**20,
+                   "shard_cpus": sharded.options["shard_cpus"], **_measure(sharded, query_set, ids, reference, k)}
+            row["topk_vs_unsharded"] = row["topk_ms_p50"] / baseline["topk_ms_p50"]
+            row["radius_vs_unsharded"] = row["radius_ms_p50"] / baseline["radius_ms_p50"]
+            rows.append(row)
+            log(f"N={n}: {shards} shard(s) built in {row['build_s']:.0f} s (wall {wall_s:.0f} s), top-{k} p50"
+                f" {row['topk_ms_p50']:.1f} ms ({row['topk_vs_unsharded']:.2f}x unsharded), radius p50"
+                f" {row['radius_ms_p50']:.1f} ms, {row['rss_per_shard_mb']:.0f} MB a shard, agreement"
+                f" {row['agreement']:.3f}")
+            sharded.close()
+            del sharded
+            gc.collect()
+        del reference, ids
+        gc.collect()
+        if after_size is not None:
+            after_size(_document(sizes, shard_counts, inner, dim, queries, k, cpus, rows))
+    return _document(sizes, shard_counts, inner, dim, queries, k, cpus, rows)
+
+
+def _document(sizes, shard_counts, inner, dim, queries, k, cpus, rows) -> dict:
+    from bench.compare import versions
+
+    return {"benchmark": "scale-sharded", "dataset": "synthetic-codebooks", "inner": inner, "dim": dim,
+            "queries": queries, "repeats": REPEATS, "k": k, "threshold_hits": THRESHOLD_HITS, "sizes": list(sizes),
+            "shards": list(shard_counts), "ray_cpus": cpus, "versions": versions(), "rows": rows}
+
+
+def plot_sharded(document: dict, path) -> object:
+    """Top-k and radius latency against the shard count, one line per size (0 = unsharded)."""
+    from bench.report import plot_available
+
+    if not plot_available():
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, key, title in ((axes[0], "topk_ms_p50", f"top-{document['k']}"),
+                           (axes[1], "radius_ms_p50", f"radius (~{document['threshold_hits']} hits)")):
+        for n in document["sizes"]:
+            rows = [r for r in document["rows"] if r["n"] == n]
+            base = next(r for r in rows if r["shards"] == 0)
+            points = [(r["shards"], r[key]) for r in rows if r["shards"]]
+            line, = ax.plot([p[0] for p in points], [p[1] for p in points], "-o", label=f"N={n:,} sharded")
+            ax.axhline(base[key], color=line.get_color(), linestyle="--", label=f"N={n:,} {document['inner']} unsharded")
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(document["shards"], [str(s) for s in document["shards"]])
+        ax.set_xlabel(f"shards (local Ray, {document['ray_cpus']:g} CPUs)")
+        ax.set_title(f"{title}: median latency per query")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("ms")
+    axes[1].legend(fontsize=7)
+    fig.savefig(path, bbox_inches="tight", dpi=144)
+    plt.close(fig)
+    return path

@@ -1,0 +1,48 @@
+"""``bench scale --backends sharded`` (issue 18): the parts the shards draw are the unsharded
+collection split by the back-end's rule, and a small run agrees with brute force."""
+
+import numpy as np
+import pytest
+
+from bench.codebooks import make_codebooks
+from bench.sharded_scale import BLOCK_STREAM, block_count, make_part, run_sharded_scale
+
+pytest.importorskip("ray")
+
+
+def test_the_shards_parts_are_the_collection_split_by_id_mod_shards():
+    n, dim = 1000, 6
+    blocks = block_count(n, [1, 2, 4])
+    assert blocks % 4 == 0
+    ids, vectors, offsets = make_part(0, 1, n=n, blocks=blocks, dim=dim, seed=3)
+    assert sorted(ids.tolist()) == list(range(1, n + 1)) and offsets[-1] == len(vectors)
+    whole = {m: vectors[a:b] for m, a, b in zip(ids.tolist(), offsets[:-1], offsets[1:])}
+    for shards in (2, 4):
+        seen = set()
+        for shard in range(shards):
+            part_ids, part_vectors, part_offsets = make_part(shard, shards, n=n, blocks=blocks, dim=dim, seed=3)
+            assert all(m % shards == shard for m in part_ids.tolist())
+            for m, a, b in zip(part_ids.tolist(), part_offsets[:-1], part_offsets[1:]):
+                np.testing.assert_array_equal(part_vectors[a:b], whole[m])
+            seen |= set(part_ids.tolist())
+        assert seen == set(whole)
+    first = make_codebooks(len(range(1, n + 1, blocks)), dim, 3, stream=BLOCK_STREAM)
+    np.testing.assert_array_equal(whole[1], first.codebook(0))  # the blocks are bench scale's codebooks
+
+
+def test_a_small_run_agrees_with_brute_force_beside_the_unsharded_back_end():
+    document = run_sharded_scale((400,), [1, 2], dim=8, queries=2, log=lambda message: None)
+    rows = {r["backend"]: r for r in document["rows"]}
+    assert set(rows) == {"fastscan", "sharded-1", "sharded-2"}
+    assert all(r["agreement"] == 1.0 for r in rows.values())
+    assert rows["sharded-2"]["memory_per_shard_mb"] < rows["sharded-1"]["memory_per_shard_mb"]
+    assert rows["sharded-2"]["topk_vs_unsharded"] > 0
+
+
+def test_sharded_runs_alone_and_its_flags_are_checked(capsys):
+    from bench.cli import main
+
+    assert main(["scale", "--backends", "sharded,kdtree", "--sizes", "100"]) == 2
+    assert "bench: error: --backends sharded runs alone" in capsys.readouterr().err
+    assert main(["scale", "--backends", "sharded", "--shards", "two", "--sizes", "100"]) == 2
+    assert "bench: error: --shards must be comma-separated integers, got 'two'" in capsys.readouterr().err
