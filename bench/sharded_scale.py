@@ -235,3 +235,57 @@ def plot_sharded(document: dict, path) -> object:
     fig.savefig(path, bbox_inches="tight", dpi=144)
     plt.close(fig)
     return path
+
+
+# -- the model (docs/scaling.md): extrapolated from a run's measurements, not measured ----------
+def model(document: dict, windows: float = 1e8, machines: int = 32, cores: int = 2,
+          memory_gib: float = 24.0) -> dict:
+    """Expected top-k latency and memory of ``windows`` codebooks on ``machines`` machines of
+    ``cores`` cores (one shard a core), from a run of :func:`run_sharded_scale`. A MODEL, with
+    its inputs: bytes a codebook from the largest measured shards; the inner back-end's scan
+    time as ``a + b * motions`` fitted to its unsharded rows; a shard's fixed cost (message
+    round trip, merge) as the median of sharded-1 minus unsharded at the same N; the driver's
+    cost of each further shard from the 2-shard rows, beyond their scan of N/2; memory as lines
+    fitted to the shards' index bytes and resident sets against the codebooks they hold."""
+    rows = document["rows"]
+    inner = sorted((r for r in rows if r["shards"] == 0), key=lambda r: r["n"])
+    sizes = np.array([r["n"] for r in inner], dtype=float)
+    scan = np.array([r["topk_ms_p50"] for r in inner])
+    slope, intercept = np.polyfit(sizes, scan, 1) if len(sizes) > 1 else (scan[0] / sizes[0], 0.0)
+
+    def scan_ms(motions: float) -> float:
+        return float(intercept + slope * motions)
+
+    by = {(r["n"], r["shards"]): r for r in rows}
+    fixed = float(np.median([by[(n, 1)]["topk_ms_p50"] - by[(n, 0)]["topk_ms_p50"] for n in sizes if (n, 1) in by]))
+    further = [by[(n, 2)]["topk_ms_p50"] - scan_ms(n / 2) - fixed for n in sizes if (n, 2) in by]
+    per_shard = float(max(0.0, np.median(further))) if further else 0.0
+    sharded = [r for r in rows if r["shards"]]
+    held = np.array([r["n"] / r["shards"] for r in sharded])
+    index_fit = np.polyfit(held, [r["memory_per_shard_mb"] * 2**20 for r in sharded], 1)
+    rss_fit = np.polyfit(held, [r["rss_per_shard_mb"] * 2**20 for r in sharded], 1)  # slope: a codebook; intercept: a process
+    shards = machines * cores
+    per_shard_windows = windows / shards
+    latency = scan_ms(per_shard_windows) + fixed + (shards - 1) * per_shard
+    per_codebook, rss_per_codebook = float(index_fit[0]), float(rss_fit[0])
+    return {"model": True, "note": "extrapolated from the measured rows, not measured", "windows": windows,
+            "machines": machines, "cores_per_machine": cores, "shards": shards, "windows_per_shard": per_shard_windows,
+            "scan_ms_fit": {"intercept_ms": float(intercept), "ms_per_million": float(slope * 1e6)},
+            "fixed_ms_per_query": fixed, "driver_ms_per_further_shard": per_shard,
+            "index_bytes_per_codebook": per_codebook, "rss_bytes_per_codebook": rss_per_codebook,
+            "topk_ms": latency, "scan_ms_per_shard": scan_ms(per_shard_windows),
+            "shard_process_bytes": float(rss_fit[1]),
+            "index_gib_per_machine": per_codebook * windows / machines / 2**30,
+            "rss_gib_per_machine": (rss_per_codebook * windows / machines + cores * float(rss_fit[1])) / 2**30,
+            "fits_in_gib": memory_gib}
+
+
+if __name__ == "__main__":  # python -m bench.sharded_scale RESULTS.json: the model beside the results
+    import json
+    import sys
+    from pathlib import Path
+
+    results = Path(sys.argv[1])
+    modelled = model(json.loads(results.read_text()))
+    (results.parent / "model.json").write_text(json.dumps(modelled, indent=2) + "\n")
+    print(json.dumps(modelled, indent=2))

@@ -54,6 +54,9 @@ log = logging.getLogger(__name__)
 SHARD_START_S = 120.0
 """Seconds to wait for shard actors to start: a local worker starts in under a second, a
 cluster node may first have to start Python and import numpy; beyond two minutes it is not coming."""
+CONNECT_TIMEOUT_S = 5.0
+"""Seconds a Ray cluster's address has to accept a connection: a head node on a network
+answers in milliseconds; one that does not in five seconds is not there."""
 RELEASE_WAIT_S = 5.0
 """Seconds to wait for the CPUs of shards just given back: Ray frees a stopped actor's in well
 under a second. Shards start only on CPUs free now (no waiting for a cluster to grow)."""
@@ -220,6 +223,7 @@ def connect(address: str = ""):
             raise IndexOptionError(f"sharded option address is {address!r}, but this process is already"
                                    f" connected to the Ray cluster at {current}")
         return ray
+    _check_reachable(address)
     settings = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
     try:
         if address or os.environ.get("RAY_ADDRESS"):
@@ -243,6 +247,21 @@ def _take_idle(count: int, cpus: float) -> list:
         except Exception:  # an idle shard that died meanwhile: start another
             pass
     return taken
+
+
+def _check_reachable(address: str) -> None:
+    """ShardUnavailableError unless a ``HOST:PORT`` address accepts a connection within
+    :data:`CONNECT_TIMEOUT_S` (Ray itself retries an unreachable one for minutes)."""
+    host, _, port = address.rpartition(":")
+    if not host or "://" in address or not port.isdigit():
+        return  # "auto", ray://..., or Ray's own default: Ray resolves those
+    import socket
+
+    try:
+        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        raise ShardUnavailableError(f"cannot reach the Ray cluster at {address} ({exc.strerror or exc}); start"
+                                    " one with `ray start --head` or fix the sharded option address") from None
 
 
 def _start_actors(count: int, cpus: float) -> list:

@@ -138,3 +138,14 @@ def test_shards_start_only_on_free_cpus_with_a_clear_message():
     held.close()
     with pytest.raises(ShardUnavailableError, match="this sharded index is closed"):
         held.add(1, np.ones((1, 4)))
+
+
+def test_an_address_is_checked_before_ray_is_asked():
+    from indexes.sharded import _check_reachable
+
+    with pytest.raises(ShardUnavailableError, match=r"cannot reach the Ray cluster at 127.0.0.1:1 \(.*\); start one"
+                                                    r" with `ray start --head`"):
+        _check_reachable("127.0.0.1:1")  # port 1: nothing listens there
+    with pytest.raises(IndexOptionError, match="sharded option address is '127.0.0.1:1', but this process is"
+                                               " already connected to the Ray cluster at"):
+        create_index("sharded", 4, address="127.0.0.1:1")
