@@ -216,7 +216,7 @@ FLAG_CASES = {
         "--config": ["--config", "CONFIG_MOCAP"], "--backend": ["--backend", "kdtree"],
         "--preset": ["--preset", "mocap"], "--quiet": None,
         # issue 16: without windows in the database a segment query is refused, and the range and
-        # per-motion flags without --segments (tests/segments/test_cli.py shows their effects)
+        # per-motion flags without --segments (tests/segments/test_segment_cli.py shows their effects)
         "--segments": ["--segments"], "--from": ["--from", "0.1"], "--to": ["--to", "0.5"],
         "--per-motion": ["--per-motion", "2"]}),
     "biped windows": (["DB", "--json"], {"--window": ["--window", "0.5"], "--hop": ["--hop", "0.1"], "--json": None,
