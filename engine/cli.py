@@ -69,6 +69,17 @@ def _rig_options(parser: argparse.ArgumentParser) -> None:
                         help="frame rate of AMC motions, which do not say (default 120, CMU's)")
 
 
+def _parallel(parser: argparse.ArgumentParser) -> None:
+    """--workers and --ray: where the files of `biped add` are read and quantized (issue 18)."""
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_positive_int, metavar="N",
+                       help="local worker processes that read and quantize the files (default: every core;"
+                            " 1: all in this process)")
+    where.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                       help="read and quantize the files as Ray tasks: a local Ray started for the run, or the"
+                            " cluster at ADDRESS (auto, HOST:PORT or ray://HOST:PORT)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from engine.synthetic import KINDS
 
@@ -98,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     labels.add_argument("--label-pattern", metavar="REGEX",
                         help="label = first group of REGEX searched in each file's name (no match: that file fails)")
     _features(add)
+    _parallel(add)
     add.add_argument("--json", action="store_true", help="print the result as JSON")
     _common(add)
 
@@ -252,6 +264,13 @@ def _check_sources(args: argparse.Namespace) -> None:
         raise _usage("give motion FILEs or --synthetic KIND" + (", not both" if args.files else ""))
     if args.command == "add":
         _file_flags_only(args, bool(args.files), "generated clips come with their keyframes")
+        given = [flag for flag, value in (("--workers", args.workers), ("--ray", args.ray)) if value is not None]
+        if given and not args.files:  # issue 18: a flag takes effect or is refused
+            raise _usage(f"{given[0]} is for motion files; generated clips are made in this process")
+        if args.ray is not None:
+            from engine.ingest.pools import check_ray_address
+
+            check_ray_address(args.ray)
     if args.command == "query":
         _file_flags_only(args, bool(args.file), "--id and --synthetic query with motions already keyframed")
 
@@ -407,9 +426,22 @@ def _add_files(db: MotionDatabase, args: argparse.Namespace) -> int:
     def failed(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    with progress.progress(len(paths), "adding") as bar:
-        report = ingest_files(db, paths, label=args.label, label_pattern=pattern, progress=bar.update,
-                              on_failure=failed, amc_fps=args.amc_fps, found_in_folder=[p for p, f in found if f])
+    from contextlib import nullcontext
+
+    from engine.ingest import IngestInterrupted
+    from engine.ingest.pools import RayPool, default_workers
+
+    pool = RayPool(args.ray) if args.ray is not None else nullcontext()  # issue 18: Ray only when asked for
+    try:
+        with pool, progress.progress(len(paths), "adding") as bar:
+            report = ingest_files(db, paths, label=args.label, label_pattern=pattern, progress=bar.update,
+                                  on_failure=failed, amc_fps=args.amc_fps, found_in_folder=[p for p, f in found if f],
+                                  workers=args.workers or default_workers(), pool=pool if args.ray is not None else None)
+    except IngestInterrupted as stop:  # Ctrl-C: what was committed stays, the rest is not started
+        ids = stop.report.ids
+        print(f"biped: interrupted: kept the {len(ids)} motion(s) added" + (f" (ids {ids[0]}..{ids[-1]})" if ids else "")
+              + f"; {stop.not_added} file(s) not added", file=sys.stderr)
+        return 130
     for line in report.notes():  # issue 15: each duplicate named, non-motion files of a folder counted
         print(f"biped: note: {line}", file=sys.stderr)
     if args.json:

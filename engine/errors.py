@@ -98,3 +98,10 @@ class CorruptDatabaseError(DatabaseError):
 class DatabaseReadOnlyError(DatabaseError):
     """A write to a database that this process may only read (the file, or the folder that
     must hold its write-ahead log, is not writable): nothing was changed."""
+
+
+class WorkerDiedError(MotionError, RuntimeError):
+    """Issue 18: the worker process (or Ray task) that was reading a file died before it
+    answered (killed, out of memory, a crash): that file is not stored; the other files go on."""
+
+    exit_code = 1

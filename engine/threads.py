@@ -27,6 +27,10 @@ from engine.errors import ConfigError
 ENV_VAR = "BIPED_THREADS"
 DEFAULT_THREADS = 1
 ALL = "all"
+WORKER_THREADS = 1
+"""Issue 18: BLAS threads of one worker of a parallel ingest (:mod:`engine.ingest.pools`),
+whatever ``$BIPED_THREADS`` says. The workers already take one core each; a worker's own
+BLAS threads could only oversubscribe the cores."""
 
 _T = TypeVar("_T")
 _controller = None

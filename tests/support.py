@@ -23,6 +23,21 @@ def snapshot(path: Path) -> list[str]:
         return list(db.iterdump())
 
 
+def stored_content(path: Path) -> dict[str, list[tuple]]:
+    """Every row of every table of a database, in key order, except the time each motion was
+    added and the database's random identity: what two ingests of the same files must agree
+    on byte for byte (issue 18)."""
+    with closing(sqlite3.connect(path)) as db:
+        tables = [name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'"
+                                                 " AND name NOT LIKE 'sqlite_%' ORDER BY name")]
+        content = {}
+        for table in tables:
+            columns = [row[1] for row in db.execute(f"PRAGMA table_info({table})") if row[1] != "added_at"]
+            rows = db.execute(f"SELECT {', '.join(columns)} FROM {table} ORDER BY {', '.join(columns)}").fetchall()
+            content[table] = [row for row in rows if table != "meta" or row[0] != "database_id"]
+        return content
+
+
 def files_beside(path: Path) -> dict[str, bytes]:
     """The bytes of the database file and of every file named after it (index files, logs)."""
     return {f.name: f.read_bytes() for f in sorted(path.parent.iterdir()) if f.name.startswith(path.name)}

@@ -27,12 +27,11 @@ import numpy as np
 from engine.threads import limited
 from engine.codebook.distances import get_distance, occupancy
 from engine.codebook.quantize import Codebook, quantize
-from engine.body.canonical import with_joint_map
 from engine.config import Settings
 from engine.errors import MotionError, CorruptDatabaseError, InvalidMotionError, SkeletonMismatchError, UnknownMotionError
 from engine.features import FeatureSpec, state_vectors
 from engine.motion import Motion
-from engine.store import Layout, MotionRow, MotionStore, StoredMotion, open_store
+from engine.store import Layout, MotionRecord, MotionRow, MotionStore, StoredMotion, open_store
 from engine.database import calibration, cascade, encoding, recipe
 from engine.database.index_cache import IndexCache
 from indexes import CodewordIndex
@@ -195,9 +194,7 @@ class MotionDatabase:
     def with_joint_map(self, motion: Motion) -> Motion:
         """``motion`` carrying the configured joint map (``settings.joint_map``, a TOML file:
         docs/rigs.md) in its meta, when one is set and the motion has none."""
-        if not self.settings.joint_map:
-            return motion
-        return with_joint_map(motion, self.settings.joint_map)
+        return encoding.joint_mapped(motion, self.settings)
 
     # -- writes -------------------------------------------------------------------------
     def codebook(self, motion: Motion) -> Codebook:
@@ -222,22 +219,33 @@ class MotionDatabase:
         digests = [None] * len(motions) if content_hashes is None else list(content_hashes)
         if len(digests) != len(motions):
             raise InvalidMotionError(f"{len(digests)} content hashes for {len(motions)} motions")
-        first = motions[0]
         empty = self.store.count() == 0
-        self._check_layout(first, f"motion {first.name!r}" if isinstance(first, Motion) else "motion")
+        self._check_layout(motions[0], encoding.described(motions[0]))
         if not empty:
             self.check_recipe()
-        feature = self.feature(first)
-        layout = self.store.layout() or encoding.layout_of(first, feature)
-        records = []
-        for motion, digest in zip(motions, digests):
-            self._check_layout(motion, f"motion {motion.name!r}" if isinstance(motion, Motion) else "motion")
-            if feature.kind != "canonical" and \
-                    encoding.layout_of(motion, self.feature(motion)).layout_hash != layout.layout_hash:
-                raise SkeletonMismatchError(f"motion {motion.name!r} uses a skeleton layout that differs from the others in this batch")
-            records.append(encoding.record_of(motion, digest, feature, self.settings))
-            if progress:
-                progress(1)
+        records, layout, feature = encoding.encode(motions, digests, self.settings, self.store.layout(),
+                                                   self.store.meta("preset"), progress)
+        return self._store_records(records, layout, feature, empty)
+
+    def add_encoded(self, records: list[MotionRecord], layout: Layout, feature: FeatureSpec,
+                    encoded_for: Layout | None) -> list[int]:
+        """Store records that :func:`encoding.encode <engine.database.encoding.encode>` made
+        elsewhere (a worker of a parallel ingest, issue 18) for this database when its layout
+        was ``encoded_for``, in one transaction; returns their ids. Records encoded for
+        another state of the database (emptied and refilled meanwhile) are refused."""
+        if not records:
+            return []
+        stored = self.store.layout()
+        if stored != encoded_for:
+            raise InvalidMotionError("the database's layout changed while the motion was encoded; add it again")
+        empty = stored is None or self.store.count() == 0
+        if not empty:
+            self.check_recipe()
+        return self._store_records(records, layout, feature, empty)
+
+    def _store_records(self, records: list[MotionRecord], layout: Layout, feature: FeatureSpec,
+                       empty: bool) -> list[int]:
+        """One transaction for the records, then the index follows."""
         cache = self.index_cache
         cache.check_fresh()
         previous = cache.generation
@@ -274,15 +282,20 @@ class MotionDatabase:
         return self.add(motion, content_hash=digest)
 
     def add_files(self, paths: Iterable[str | Path], *, label: str | None = None, label_pattern: str | None = None,
-                  amc_fps: float | None = None):
+                  amc_fps: float | None = None, workers: int = 1, executor=None):
         """Store many files, folders or glob patterns as ``biped add`` does, one transaction
         per file; returns the :class:`~engine.ingest.IngestReport` (added, duplicates,
-        failed, skipped: files of a folder that are no motion files)."""
+        failed, skipped: files of a folder that are no motion files).
+
+        Issue 18: ``workers`` local processes read and quantize the files (1: all in this
+        process), or ``executor``, a pool of :mod:`engine.ingest.pools` (``RayPool()`` for
+        Ray), which the caller closes; the database is the same as a serial ingest's, and
+        Ctrl-C raises :class:`~engine.ingest.IngestInterrupted` with what was stored."""
         from engine.ingest import expand_paths_found, ingest_files
 
         found = expand_paths_found([paths] if isinstance(paths, (str, Path)) else paths)
         return ingest_files(self, [p for p, _ in found], label=label, label_pattern=label_pattern, amc_fps=amc_fps,
-                            found_in_folder=[p for p, f in found if f])
+                            found_in_folder=[p for p, f in found if f], workers=workers, pool=executor)
 
     def query_file(self, path: str | Path, *, k: int | None = None, radius: float | str | None = None,
                    amc_fps: float | None = None) -> QueryResult:

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from engine.body.canonical import map_rig
+from engine.body.canonical import map_rig, with_joint_map
 from engine.config import Settings
 from engine.errors import InvalidMotionError, SkeletonMismatchError
 from engine.features import FeatureSpec, resolve_feature, state_vectors
@@ -116,6 +116,44 @@ def record_of(motion: Motion, content_hash: str | None, feature: FeatureSpec, se
         content_hash=content_hash or motion_content_hash(motion), codewords=book.codewords,
         index_sequence=book.assignment, distortion=book.distortion, quantizer=book.params.to_dict(),
         rig=rig_record(motion, feature))
+
+
+def joint_mapped(motion: Motion, settings: Settings) -> Motion:
+    """``motion`` carrying the configured joint map (``settings.joint_map``, a TOML file:
+    docs/rigs.md) in its meta, when one is set and the motion has none."""
+    if not settings.joint_map:
+        return motion
+    return with_joint_map(motion, settings.joint_map)
+
+
+def described(motion: object) -> str:
+    """How a motion is named in a message."""
+    return f"motion {motion.name!r}" if isinstance(motion, Motion) else "motion"
+
+
+def encode(motions: list[Motion], content_hashes: list[str | None], settings: Settings, stored: Layout | None,
+           preset: str | None = None, progress: Callable[[int], None] | None = None
+           ) -> tuple[list[MotionRecord], Layout, FeatureSpec]:
+    """The store records of a batch of motions (already :func:`joint_mapped`) for a database
+    whose layout is ``stored`` (None: empty), with the layout and feature they are stored
+    under; every motion is checked first (a motion that does not fit raises, nothing is
+    returned). Needs no store, so the workers of a parallel ingest (issue 18) encode exactly
+    as :meth:`MotionDatabase.add_many <engine.database.MotionDatabase.add_many>` does.
+    ``preset``: the database's, named in a rig mismatch message."""
+    first = motions[0]
+    feature = feature_of(settings, stored, first)
+    layout = stored or layout_of(first, feature)
+    records = []
+    for motion, content_hash in zip(motions, content_hashes):
+        check_layout(motion, described(motion), settings, stored, lambda: preset)
+        if feature.kind != "canonical" and \
+                layout_of(motion, feature_of(settings, stored, motion)).layout_hash != layout.layout_hash:
+            raise SkeletonMismatchError(f"motion {motion.name!r} uses a skeleton layout that differs from the"
+                                        " others in this batch")
+        records.append(record_of(motion, content_hash, feature, settings))
+        if progress:
+            progress(1)
+    return records, layout, feature
 
 
 def describe_feature(feature: dict) -> str:

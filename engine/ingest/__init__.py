@@ -18,6 +18,10 @@ import hashlib
 import logging
 import os
 import re
+import signal
+import threading
+from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
@@ -282,12 +286,121 @@ def failure_line(path: str | os.PathLike, error: BaseException) -> str:
     return f"{shown}: {text}"
 
 
+class IngestInterrupted(KeyboardInterrupt):
+    """Issue 18: Ctrl-C (SIGINT) stopped an ingest between two files. Every file committed
+    before it is stored whole and listed in :attr:`report`; nothing of the others is."""
+
+    def __init__(self, report: IngestReport, not_added: int) -> None:
+        super().__init__(f"interrupted after {len(report.added)} motion(s) were added")
+        self.report = report
+        self.not_added = not_added
+        """Files of the run that were neither added nor reported (duplicate, failed, skipped)."""
+
+
+@dataclass(frozen=True)
+class FileWork:
+    """What turns one file into a store record, besides the file: the label rule, the
+    keyframe rule, the database's settings and layout as they are when the work is handed
+    out. A record depends on these and the file's bytes alone (the quantizer's seed is the
+    recipe's ``quantizer.seed``), so it is the same whichever process makes it."""
+
+    label: str | None
+    pattern: re.Pattern | None
+    keyframes: KeyframeSpec
+    settings: object
+    """The database's :class:`~engine.config.Settings`."""
+    stored: object
+    """The database's :class:`~engine.store.Layout` (None while it is empty)."""
+    preset: str | None
+    amc_fps: float | None
+
+
+@dataclass(frozen=True)
+class FileTask:
+    """One file's work: its path as given, the bytes read (and hashed) by the parent, and
+    whether it was found in a folder rather than named."""
+
+    path: str | os.PathLike
+    data: bytes
+    digest: str
+    found: bool
+    work: FileWork
+
+
+@dataclass(frozen=True)
+class Encoded:
+    """What the work on one file gave: a record to store (with its layout and feature), a
+    failure line, or "not a motion file" (a file found in a folder)."""
+
+    records: list | None = None
+    layout: object = None
+    feature: FeatureSpec | None = None
+    failure: str | None = None
+    not_motion: bool = False
+
+
+def encode_file(task: FileTask) -> Encoded:
+    """Read, keyframe and quantize one file, wherever it runs (this process, a worker, a Ray
+    task). Every error is the file's own failure line (:func:`failure_line`)."""
+    from engine.database import encoding
+
+    work = task.work
+    try:
+        if task.found and not _is_motion(task.data, task.path):
+            return Encoded(not_motion=True)
+        motion_label = label_from_name(task.path, work.pattern) if work.pattern is not None else (work.label or "")
+        loaded = read_motion_file(task.path, data=task.data, amc_fps=work.amc_fps)
+        motion = motion_from_clip(loaded.clip, keyframes=work.keyframes,
+                                  feature=encoding.feature_of(work.settings, work.stored),
+                                  key_times_s=loaded.key_times_s, key_rotations_deg=loaded.key_rotations_deg,
+                                  label=motion_label, source=str(task.path))
+        motion = encoding.joint_mapped(motion, work.settings)
+        records, layout, feature = encoding.encode([motion], [task.digest], work.settings, work.stored, work.preset)
+        return Encoded(records, layout, feature)
+    except Exception as exc:  # noqa: BLE001 - one file's failure must cost no other file
+        return Encoded(failure=failure_line(task.path, exc))
+
+
+@dataclass
+class _Pending:
+    """A file between reading and committing: decided already (``decided``), or a ticket of
+    the pool doing its work."""
+
+    path: str | os.PathLike
+    shown: str
+    digest: str | None = None
+    decided: Encoded | None = None
+    duplicate_of: int | None = None
+    pool: object = None
+    ticket: int = 0
+    pool_layout: object = None
+    """The database's layout the file was handed out for (None: empty)."""
+
+
+@contextmanager
+def _interrupts_held():
+    """SIGINT held back while one file is committed (store and index), so that Ctrl-C stops
+    an ingest between two files; a held signal is raised right after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda number, frame: held.append(number))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if held and callable(previous):
+            previous(signal.SIGINT, None)
+
+
 @limited  # issue 15: one BLAS thread by default ($BIPED_THREADS for more)
 def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = None,
                  label_pattern: str | re.Pattern | None = None, keyframes: KeyframeSpec | None = None,
                  progress: Callable[[int], None] | None = None,
                  on_failure: Callable[[str], None] | None = None,
-                 amc_fps: float | None = None, found_in_folder: Iterable[str | os.PathLike] = ()) -> IngestReport:
+                 amc_fps: float | None = None, found_in_folder: Iterable[str | os.PathLike] = (),
+                 workers: int = 1, pool=None) -> IngestReport:
     """Add motion files to ``db`` (a :class:`~engine.database.MotionDatabase`).
 
     Each file is its own transaction: read the bytes, skip it if a motion with the same
@@ -297,6 +410,17 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
     is stored. ``on_failure`` gets each failure line as it happens. A database that cannot
     take any file (read-only, damaged) stops the run with its error instead. A file is shown
     (report, lines) with :func:`~engine.store.shown_text`; its source path is stored as given.
+
+    Issue 18: the parsing, keyframes, state vectors and codebooks of the files can run in
+    ``workers`` local processes (:class:`~engine.ingest.pools.ProcessPool`) or in a given
+    ``pool`` (:class:`~engine.ingest.pools.RayPool`, say; left open for its owner). This
+    process still reads and hashes every file, and alone commits, file by file in input
+    order, so the database is the one a serial ingest makes: the same ids, bit-identical
+    codebooks and state vectors, the same duplicates and failures. Until the database holds a
+    motion, files are encoded here, one at a time: the first motion fixes the layout and
+    feature every later file is encoded for. Ctrl-C (SIGINT) stops between two commits and
+    raises :class:`IngestInterrupted` with the report of what was stored; the pool is
+    terminated.
 
     Parameters
     ----------
@@ -310,41 +434,113 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
     found_in_folder
         Paths that were found in a folder or by a pattern, not named: one whose content is no
         motion format (a README) is skipped (:attr:`IngestReport.not_motion`), not failed.
+    workers
+        Local worker processes (1: everything in this process, the serial path).
+    pool
+        A pool of :mod:`engine.ingest.pools` to use instead of ``workers``.
     """
+    from engine.ingest.pools import InlinePool, ProcessPool, check_workers
+    from engine.store import shown_text
+
     if label is not None and label_pattern is not None:
         raise MotionError("give a label or a label pattern, not both")
+    check_workers(workers)
     pattern = compile_pattern(label_pattern) if isinstance(label_pattern, str) else label_pattern
     keyframes = keyframes or db.settings.keyframes
     report = IngestReport()
     found = {os.path.abspath(p) for p in found_in_folder}
-    from engine.store import shown_text
+    paths = list(paths)
+    inline = InlinePool()
+    owned = None  # the process pool made here (closed here)
+    waiting: deque[_Pending] = deque()
+    work: FileWork | None = None
+    done = 0
 
-    for path in paths:
-        shown = shown_text(str(path))
-        try:
-            data = read_limited(path)
-            digest = hashlib.sha256(data).hexdigest()
-            existing = db.find(content_hash=digest)
-            if existing is not None:
-                report.duplicates.append((shown, existing))
-            elif os.path.abspath(path) in found and not _is_motion(data, path):
-                report.not_motion.append(shown)
-            else:
-                motion_label = label_from_name(path, pattern) if pattern is not None else (label or "")
-                loaded = read_motion_file(path, data=data, amc_fps=amc_fps)
-                del data
-                motion = motion_from_clip(loaded.clip, keyframes=keyframes, feature=db.feature(),
-                                          key_times_s=loaded.key_times_s,
-                                          key_rotations_deg=loaded.key_rotations_deg,
-                                          label=motion_label, source=str(path))
-                report.added.append((shown, db.add(motion, content_hash=digest)))
-        except (DatabaseReadOnlyError, CorruptDatabaseError):
-            raise  # no file can be stored: one line for the run, not one per file
-        except Exception as exc:  # noqa: BLE001 - one file's failure must cost no other file
-            line = failure_line(path, exc)
-            report.failed.append((shown, line))
-            if on_failure:
-                on_failure(line)
-        if progress:
-            progress(1)
+    def file_work() -> FileWork:
+        return FileWork(label, pattern, keyframes, db.settings, db.store.layout(), db.store.meta("preset"), amc_fps)
+
+    def fail(item: _Pending, line: str) -> None:
+        report.failed.append((item.shown, line))
+        if on_failure:
+            on_failure(line)
+
+    def commit(item: _Pending) -> None:
+        """Settle one file, in input order: a duplicate, a failure, skipped, or stored."""
+        nonlocal done
+        outcome = item.decided or item.pool.result(item.ticket)
+        with _interrupts_held():
+            try:
+                existing = item.duplicate_of
+                if existing is None and item.digest is not None:
+                    existing = db.find(content_hash=item.digest)  # the same bytes earlier in this run
+                if existing is not None:
+                    report.duplicates.append((item.shown, existing))
+                elif outcome.not_motion:
+                    report.not_motion.append(item.shown)
+                elif outcome.failure is not None:
+                    fail(item, outcome.failure)
+                else:
+                    stored = db.add_encoded(outcome.records, outcome.layout, outcome.feature, item.pool_layout)
+                    report.added.append((item.shown, stored[0]))
+            except (DatabaseReadOnlyError, CorruptDatabaseError):
+                raise  # no file can be stored: one line for the run, not one per file
+            except Exception as exc:  # noqa: BLE001 - one file's failure must cost no other file
+                fail(item, failure_line(item.path, exc))
+            done += 1
+            if progress:
+                progress(1)
+
+    fixed = False  # the database holds a motion: layout and feature are fixed for the run
+    window = 0  # files read ahead of the one being committed: none on the serial path
+    try:
+        for position, path in enumerate(paths):
+            item = _Pending(path, shown_text(str(path)))
+            data = b""
+            try:
+                data = read_limited(path)
+                item.digest = hashlib.sha256(data).hexdigest()
+                item.duplicate_of = db.find(content_hash=item.digest)
+            except (DatabaseReadOnlyError, CorruptDatabaseError):
+                raise
+            except Exception as exc:  # noqa: BLE001 - a file that cannot be read fails alone
+                item.decided = Encoded(failure=failure_line(path, exc))
+            if item.decided is None and item.duplicate_of is not None:
+                item.decided = Encoded()
+            if item.decided is None:
+                fixed = fixed or len(db) > 0
+                if not fixed:  # the first motion fixes layout and feature: until then, here, one at a time
+                    while waiting:
+                        commit(waiting.popleft())
+                    item.pool, item.pool_layout, window = inline, None, 0
+                    item.ticket = inline.submit(encode_file, FileTask(path, data, item.digest,
+                                                                      os.path.abspath(path) in found, file_work()))
+                else:
+                    if work is None:
+                        work = file_work()
+                    if pool is None and owned is None and workers > 1 and len(paths) - position > 1:
+                        owned = ProcessPool(min(workers, len(paths) - position))
+                    item.pool = pool or owned or inline
+                    window = 0 if item.pool is inline else item.pool.capacity
+                    item.pool_layout = work.stored
+                    item.ticket = item.pool.submit(encode_file, FileTask(path, data, item.digest,
+                                                                         os.path.abspath(path) in found, work))
+            waiting.append(item)
+            while len(waiting) > window:
+                commit(waiting.popleft())
+        while waiting:
+            commit(waiting.popleft())
+    except KeyboardInterrupt:
+        for running in (owned, pool):
+            if running is not None:
+                running.terminate()
+        owned = None
+        raise IngestInterrupted(report, len(paths) - done) from None
+    except BaseException:
+        if owned is not None:
+            owned.terminate()
+        owned = None
+        raise
+    finally:
+        if owned is not None:
+            owned.close()
     return report

@@ -1,0 +1,368 @@
+"""Where the per-file work of an ingest runs: in this process, in local worker processes, on Ray.
+
+The ingest (:func:`engine.ingest.ingest_files`) hands each file's work to a pool with
+:meth:`~Pool.submit` and takes the results back with :meth:`~Pool.result`, in its own order
+(the input order); only the calling process writes to the database. Three pools keep that
+one contract:
+
+* :class:`InlinePool` runs the work in the calling process when its result is asked for:
+  ``--workers 1``, the serial path;
+* :class:`ProcessPool` runs it in forked worker processes on this machine (``--workers N``);
+* :class:`RayPool` runs it as Ray tasks (``--ray [ADDRESS]``), on a local Ray it starts or on
+  a cluster; Ray is imported only here, and only when such a pool is made.
+
+Every worker runs on :data:`~engine.threads.WORKER_THREADS` BLAS thread, so N workers use N
+cores and no more. A worker that dies answers :class:`~engine.errors.WorkerDiedError` for the
+work it was doing; the work queued behind it goes to a fresh worker. Workers ignore SIGINT:
+Ctrl-C on a terminal reaches every process of its group, and the parent alone decides what it
+means (what is committed stays, the pool is terminated).
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import re
+import signal
+from collections import deque
+from dataclasses import dataclass, field
+from multiprocessing.connection import wait
+from typing import Any, Callable, Protocol
+
+from engine.errors import ConfigError, MotionError, WorkerDiedError
+from engine.threads import WORKER_THREADS, blas_threads
+
+QUEUED_PER_WORKER = 2
+"""Work items a pool keeps for each worker: the one it runs and one ready behind it, so a
+worker never waits for the parent (busy committing the previous file) to hand it the next."""
+
+JOIN_TIMEOUT_S = 5.0
+"""How long a closing pool waits for a worker to exit before it is killed: far longer than a
+worker needs to leave its loop, which it does as soon as it reads the end marker."""
+
+LOCAL = "local"
+"""``--ray local`` (or ``--ray`` alone): start a Ray on this machine for the run."""
+
+_RAY_ADDRESS = re.compile(r"^(auto|(ray://)?[A-Za-z0-9_.\-\[\]:]+:\d+)$")
+
+
+def default_workers() -> int:
+    """The cores this process may run on (its CPU affinity; else the machine's count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def check_workers(workers: object, flag: str = "workers") -> int:
+    """``workers`` as a positive integer, or a :class:`~engine.errors.ConfigError`."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"{flag} must be an integer >= 1, got {workers!r}")
+    return workers
+
+
+class Pool(Protocol):
+    """What the ingest needs from a pool."""
+
+    capacity: int
+    """How many submitted items may wait for :meth:`result` at once (enough to keep every
+    worker busy; more would only hold file bytes in memory)."""
+
+    def submit(self, function: Callable[[Any], Any], payload: Any) -> int:
+        """Start ``function(payload)``; returns a ticket for :meth:`result`. ``function`` must
+        be importable by name (a module-level function)."""
+
+    def result(self, ticket: int) -> Any:
+        """The value of a submitted call (waiting for it); its exception if it raised one."""
+
+    def close(self) -> None:
+        """End normally: workers leave once their work is done."""
+
+    def terminate(self) -> None:
+        """End now: running work is abandoned, workers are killed."""
+
+
+class _Lifetime:
+    """``with pool:``: closed after a normal end, terminated after an exception."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.terminate()
+
+
+# -- in this process ---------------------------------------------------------------------------
+
+class InlinePool(_Lifetime):
+    """The work runs in the calling process, when its result is asked for: exactly the serial
+    path (a file is read only after every file before it is committed)."""
+
+    capacity = 1
+
+    def __init__(self) -> None:
+        self._work: dict[int, tuple[Callable, Any]] = {}
+        self._tickets = 0
+
+    def submit(self, function: Callable[[Any], Any], payload: Any) -> int:
+        self._tickets += 1
+        self._work[self._tickets] = (function, payload)
+        return self._tickets
+
+    def result(self, ticket: int) -> Any:
+        function, payload = self._work.pop(ticket)
+        return function(payload)
+
+    def close(self) -> None:
+        self._work.clear()
+
+    terminate = close
+
+
+# -- local worker processes -----------------------------------------------------------------------
+
+def _serve(tasks, answers) -> None:
+    """A worker process: run work from ``tasks`` until the end marker (None), answering
+    ``(ticket, ok, value)`` on ``answers``, on one BLAS thread."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C means
+    with blas_threads(WORKER_THREADS):
+        while (task := tasks.get()) is not None:
+            ticket, function, payload = task
+            try:
+                answer = (ticket, True, function(payload))
+            except Exception as exc:  # noqa: BLE001 - the caller gets it from result()
+                answer = (ticket, False, exc)
+            try:
+                answers.send(answer)
+            except Exception as exc:  # noqa: BLE001 - a value or exception that does not pickle
+                answers.send((ticket, False, RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+
+@dataclass
+class _Worker:
+    process: Any
+    tasks: Any
+    answers: Any
+    running: deque = field(default_factory=deque)
+    """Tickets handed to this worker, oldest (the one it runs) first."""
+
+
+def _how_it_died(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
+        try:
+            return f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+    return f"exit code {exitcode}"
+
+
+class ProcessPool(_Lifetime):
+    """``workers`` worker processes on this machine, forked from the caller (so they start in
+    milliseconds with the engine already imported; spawned where fork is missing). Each has its
+    own task queue, so the parent never blocks handing out work, and its own answer pipe, so
+    the parent knows which worker answered and which died."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = check_workers(workers)
+        self.capacity = QUEUED_PER_WORKER * self.workers
+        methods = multiprocessing.get_all_start_methods()
+        self._context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        self._work: dict[int, tuple[Callable, Any]] = {}
+        self._done: dict[int, tuple[bool, Any]] = {}
+        self._tickets = 0
+        self._pool: list[_Worker] = []
+        for _ in range(self.workers):
+            self._pool.append(self._start())
+
+    def _start(self) -> _Worker:
+        tasks = self._context.Queue()
+        receive, send = self._context.Pipe(duplex=False)
+        process = self._context.Process(target=_serve, args=(tasks, send), daemon=True, name="biped-ingest-worker")
+        process.start()
+        send.close()  # the worker's end: closed here, so a dead worker reads as end of file
+        return _Worker(process, tasks, receive)
+
+    @property
+    def pids(self) -> list[int]:
+        """The worker processes' ids (for a test or an operator that wants to see them)."""
+        return [worker.process.pid for worker in self._pool]
+
+    def submit(self, function: Callable[[Any], Any], payload: Any) -> int:
+        self._tickets += 1
+        self._work[self._tickets] = (function, payload)
+        self._hand(self._tickets, min(self._pool, key=lambda w: len(w.running)))
+        return self._tickets
+
+    def _hand(self, ticket: int, worker: _Worker) -> None:
+        function, payload = self._work[ticket]
+        worker.running.append(ticket)
+        worker.tasks.put((ticket, function, payload))
+
+    def result(self, ticket: int) -> Any:
+        if ticket not in self._work and ticket not in self._done:
+            raise KeyError(f"no work with ticket {ticket}")
+        while ticket not in self._done:
+            self._wait()
+        ok, value = self._done.pop(ticket)
+        if ok:
+            return value
+        raise value
+
+    def _wait(self) -> None:
+        """Wait until some worker answers or dies; take what it says."""
+        ready = set(wait([w.answers for w in self._pool] + [w.process.sentinel for w in self._pool]))
+        for worker in list(self._pool):
+            died = worker.process.sentinel in ready
+            if worker.answers in ready or died:
+                if not self._read(worker) or died:  # answers sent before it died are kept
+                    self._replace(worker)
+
+    def _read(self, worker: _Worker) -> bool:
+        """Take every answer waiting on a worker's pipe; False when the pipe is closed (the
+        worker is gone)."""
+        try:
+            while worker.answers.poll():
+                ticket, ok, value = worker.answers.recv()
+                worker.running.remove(ticket)
+                self._work.pop(ticket, None)
+                self._done[ticket] = (ok, value)
+        except (EOFError, OSError):
+            return False
+        return True
+
+    def _replace(self, worker: _Worker) -> None:
+        """A worker died: the work it ran fails with :class:`WorkerDiedError`, the work queued
+        behind it goes to a fresh worker."""
+        worker.process.join(JOIN_TIMEOUT_S)
+        how = _how_it_died(worker.process.exitcode)
+        self._discard(worker)
+        fresh = self._start()
+        self._pool[self._pool.index(worker)] = fresh
+        if worker.running:
+            ticket = worker.running.popleft()
+            self._work.pop(ticket, None)
+            self._done[ticket] = (False, WorkerDiedError(f"the worker process died ({how}) before it answered"))
+        for ticket in worker.running:
+            self._hand(ticket, fresh)
+
+    @staticmethod
+    def _discard(worker: _Worker) -> None:
+        worker.tasks.cancel_join_thread()  # never wait to flush work to a worker that is gone
+        worker.tasks.close()
+        worker.answers.close()
+
+    def close(self) -> None:
+        for worker in self._pool:
+            if worker.process.is_alive():
+                worker.tasks.put(None)
+        for worker in self._pool:
+            worker.process.join(JOIN_TIMEOUT_S)
+            if worker.process.is_alive():
+                worker.process.kill()
+                worker.process.join()
+            self._discard(worker)
+        self._pool.clear()
+
+    def terminate(self) -> None:
+        for worker in self._pool:
+            worker.process.terminate()
+        for worker in self._pool:
+            worker.process.join(JOIN_TIMEOUT_S)
+            if worker.process.is_alive():
+                worker.process.kill()
+                worker.process.join()
+            self._discard(worker)
+        self._pool.clear()
+
+
+# -- Ray ---------------------------------------------------------------------------------------
+
+def check_ray_address(address: str | None) -> str | None:
+    """A ``--ray`` address: None or ``local`` (start one here), ``auto`` (the cluster ``ray
+    start`` began on this machine), ``HOST:PORT`` or ``ray://HOST:PORT``; else a ConfigError
+    (a folder or file taken for the address, say)."""
+    if address is None or address == LOCAL:
+        return None
+    if not _RAY_ADDRESS.match(address):
+        raise ConfigError(f"--ray {address!r} is not a Ray address (auto, HOST:PORT or ray://HOST:PORT); to start"
+                          f" a local Ray, write --ray after the files, or --ray {LOCAL}")
+    return address
+
+
+def _run_pinned(function: Callable[[Any], Any], payload: Any) -> Any:
+    """A Ray task: ``function(payload)`` on one BLAS thread."""
+    with blas_threads(WORKER_THREADS):
+        return function(payload)
+
+
+class RayPool(_Lifetime):
+    """The work as Ray tasks of one CPU each (no retries: a task whose worker dies is
+    reported, not run again behind the caller's back).
+
+    Without ``address`` (or with ``local``): the Ray this process is already connected to, or
+    else a local one started for this pool, on ``cpus`` CPUs (default: this process's cores),
+    without dashboard and with Ray's own logging kept to errors; it is shut down when the
+    pool closes. With an address, Ray connects to that cluster (and disconnects at close,
+    leaving the cluster running). The workers import the engine by name: on a cluster every
+    node needs it installed, and an AMC motion's ``.asf`` is read beside it where the task
+    runs (the motion files' bytes travel with the tasks)."""
+
+    def __init__(self, address: str | None = None, *, cpus: int | None = None) -> None:
+        address = check_ray_address(address)
+        try:
+            import ray
+        except ImportError:
+            from engine.errors import MissingDependencyError
+
+            raise MissingDependencyError("--ray needs Ray: pip install 'ray>=2.40'") from None
+        self._ray = ray
+        self._owned = not ray.is_initialized()
+        if self._owned:
+            options = dict(logging_level=logging.ERROR, log_to_driver=False)
+            try:
+                if address is None:
+                    ray.init(num_cpus=check_workers(cpus, "cpus") if cpus is not None else default_workers(),
+                             include_dashboard=False, **options)
+                else:
+                    ray.init(address=address, **options)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                raise MotionError(f"could not start or reach Ray{f' at {address}' if address else ''}: {exc}") from None
+        cpus_seen = int(ray.cluster_resources().get("CPU", 1))
+        self.capacity = QUEUED_PER_WORKER * max(1, cpus_seen)
+        self._task = ray.remote(num_cpus=1, max_retries=0)(_run_pinned)
+        self._refs: dict[int, Any] = {}
+        self._tickets = 0
+
+    def submit(self, function: Callable[[Any], Any], payload: Any) -> int:
+        self._tickets += 1
+        self._refs[self._tickets] = self._task.remote(function, payload)
+        return self._tickets
+
+    def result(self, ticket: int) -> Any:
+        from ray import exceptions
+
+        reference = self._refs.pop(ticket)
+        try:
+            return self._ray.get(reference)
+        except exceptions.RayTaskError as exc:
+            raise exc.cause if isinstance(exc.cause, BaseException) else RuntimeError(str(exc)) from None
+        except (exceptions.WorkerCrashedError, exceptions.NodeDiedError, exceptions.ObjectLostError) as exc:
+            raise WorkerDiedError(f"the Ray worker died before it answered ({type(exc).__name__})") from None
+
+    def close(self) -> None:
+        self._refs.clear()
+        if self._owned and self._ray.is_initialized():
+            self._ray.shutdown()
+        self._owned = False
+
+    def terminate(self) -> None:
+        for reference in self._refs.values():
+            try:
+                self._ray.cancel(reference, force=True)
+            except Exception:  # noqa: BLE001 - already finished or gone: nothing to stop
+                pass
+        self.close()
