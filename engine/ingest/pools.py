@@ -28,6 +28,7 @@ import signal
 from collections import deque
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
+from pathlib import Path
 from typing import Any, Callable, Protocol
 
 from engine.errors import ConfigError, MotionError, WorkerDiedError
@@ -293,6 +294,16 @@ def check_ray_address(address: str | None) -> str | None:
     return address
 
 
+def _same_engine() -> dict:
+    """The runtime environment of a local Ray's workers: they import the engine this process
+    runs (a source checkout first on the path, as here), not another one installed."""
+    import engine
+
+    here = str(Path(engine.__file__).resolve().parent.parent)
+    path = os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH", "")) if p)
+    return {"env_vars": {"PYTHONPATH": path}}
+
+
 def _run_pinned(function: Callable[[Any], Any], payload: Any) -> Any:
     """A Ray task: ``function(payload)`` on one BLAS thread."""
     with blas_threads(WORKER_THREADS):
@@ -326,7 +337,7 @@ class RayPool(_Lifetime):
             try:
                 if address is None:
                     ray.init(num_cpus=check_workers(cpus, "cpus") if cpus is not None else default_workers(),
-                             include_dashboard=False, **options)
+                             include_dashboard=False, runtime_env=_same_engine(), **options)
                 else:
                     ray.init(address=address, **options)
             except (ConnectionError, RuntimeError, ValueError) as exc:

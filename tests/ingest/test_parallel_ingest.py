@@ -1,0 +1,269 @@
+"""Issue 18: a parallel ingest (local processes, Ray) stores what a serial one stores, byte for
+byte: the same ids in input order, codebooks and state vectors, duplicates and failures; the
+pools it runs on keep one contract, pin BLAS to one thread and survive a worker that dies."""
+
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from support import BANDAI, ROOT, SHARED_DATA, stored_content
+
+from engine import MotionDatabase, Settings
+from engine.cli import main
+from engine.errors import ConfigError, WorkerDiedError
+from engine.features import FeatureSpec
+from engine.ingest.pools import InlinePool, ProcessPool, RayPool, check_ray_address
+
+CMU = SHARED_DATA / "cmu-asfamc-02"
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """One local Ray for the module (2 CPUs, no dashboard): its start-up is paid once."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join(map(str, [ROOT, ROOT / "tests", Path(__file__).parent]))}})
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def synthetic_files(tmp_path_factory):
+    from bench.accuracy import render_synthetic
+
+    return render_synthetic(tmp_path_factory.mktemp("synthetic"), 10, seed=18)
+
+
+def ingest(path: Path, files, how: str, ray=None, settings: Settings | None = None, **options):
+    """Ingest ``files`` into a new database at ``path``: ``serial``, ``processes`` (2) or ``ray``."""
+    with MotionDatabase.open(path, settings, create=True) as db:
+        if how == "ray":
+            with RayPool() as pool:  # the module's Ray: connected already, left running
+                return db.add_files(files, executor=pool, **options).to_dict()
+        return db.add_files(files, workers=2 if how == "processes" else 1, **options).to_dict()
+
+
+def identical_everywhere(tmp_path, files, ray, settings=None, **options) -> dict:
+    """Serial, processes and Ray ingests of ``files``: the same report and the same rows."""
+    reports, contents = {}, {}
+    for how in ("serial", "processes", "ray"):
+        path = tmp_path / f"{how}.db"
+        reports[how] = ingest(path, files, how, ray, settings, **options)
+        contents[how] = stored_content(path)
+    assert reports["processes"] == reports["serial"] and reports["ray"] == reports["serial"]
+    assert contents["processes"] == contents["serial"] and contents["ray"] == contents["serial"]
+    return reports["serial"]
+
+
+def test_synthetic_files_are_stored_alike_by_every_pool(tmp_path, synthetic_files, ray_cluster):
+    report = identical_everywhere(tmp_path, synthetic_files, ray_cluster)
+    assert report["ids"] == list(range(1, len(synthetic_files) + 1)) and not report["failed"]
+
+
+@pytest.mark.skipif(not BANDAI.is_dir(), reason="needs ../shared/data/bandai-namco-1")
+def test_shared_bvh_files_are_stored_alike_by_every_pool(tmp_path, ray_cluster):
+    files = sorted(BANDAI.glob("*.bvh"))[::15]  # 12 of the 174, every style
+    report = identical_everywhere(tmp_path, files, ray_cluster, label_pattern=r"dataset-1_([^_]+)_")
+    assert report["added"] == len(files)
+
+
+@pytest.mark.skipif(not CMU.is_dir(), reason="needs ../shared/data/cmu-asfamc-02")
+def test_shared_amc_files_are_stored_alike_by_every_pool(tmp_path, ray_cluster):
+    report = identical_everywhere(tmp_path, sorted(CMU.glob("*.amc"))[:4], ray_cluster)
+    assert report["added"] == 4
+
+
+def test_duplicates_and_failures_are_the_serial_ones(tmp_path, synthetic_files, ray_cluster):
+    """A duplicate inside the batch, bytes already stored, a broken file, a name the label
+    pattern misses, a missing file and a README in a folder: each reported as serially."""
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    first, second, third = synthetic_files[:3]
+    shutil.copy(first, folder / "a_walk.bvh")
+    shutil.copy(first, folder / "b_walk.bvh")  # the same bytes, later in the same run
+    (folder / "c_walk.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")  # broken
+    shutil.copy(second, folder / "d_nolabel.bvh")  # fails the label pattern
+    (folder / "README.txt").write_text("clips of a studio\n")
+    shutil.copy(third, folder / "e_run.bvh")
+    files = [folder, tmp_path / "missing.bvh", folder / "a_walk.bvh"]
+    report = identical_everywhere(tmp_path, files, ray_cluster, label_pattern=r"_(walk|run)\.bvh$")
+    assert report["added"] == 2 and report["ids"] == [1, 2]
+    assert [d["file"] for d in report["duplicates"]] == [str(folder / "b_walk.bvh")]
+    assert [f["file"] for f in report["failed"]] == [str(folder / n) for n in ("c_walk.bvh", "d_nolabel.bvh")] + \
+        [str(tmp_path / "missing.bvh")]
+    assert report["skipped_not_motion"] == [str(folder / "README.txt")]
+
+
+def test_a_feature_fitted_on_the_first_motion_is_fitted_alike(tmp_path, synthetic_files, ray_cluster):
+    """expmap's reference 'first-motion' is fitted when the first motion is stored: the files
+    before it (here a broken one) and it are encoded in this process, the rest in workers."""
+    broken = tmp_path / "broken.bvh"
+    broken.write_text("not a motion file\n")
+    settings = replace(Settings(), feature=FeatureSpec("expmap", {"reference": "first-motion"}))
+    report = identical_everywhere(tmp_path, [broken, *synthetic_files[:6]], ray_cluster, settings=settings)
+    assert report["ids"] == list(range(1, 7)) and len(report["failed"]) == 1
+
+
+def test_more_files_into_a_filled_database_keep_serial_ids(tmp_path, synthetic_files):
+    paths = {}
+    for how in ("serial", "processes"):
+        path = paths[how] = tmp_path / f"{how}.db"
+        ingest(path, synthetic_files[:3], how)
+        with MotionDatabase.open(path) as db:
+            db.remove(2)
+            assert db.add_files(synthetic_files, workers=2 if how == "processes" else 1).ids == list(range(4, 12))
+    assert stored_content(paths["processes"]) == stored_content(paths["serial"])
+
+
+# -- the pools ------------------------------------------------------------------------------------
+
+def square(value):
+    return value * value
+
+
+def die_on_three(value):
+    if value == 3:
+        os._exit(7)
+    return value
+
+
+def refuse(value):
+    raise ValueError(f"no {value}")
+
+
+def blas_threads_here(_):
+    from threadpoolctl import threadpool_info
+
+    return sorted({entry["num_threads"] for entry in threadpool_info() if entry["user_api"] == "blas"})
+
+
+@pytest.mark.parametrize("make", [InlinePool, lambda: ProcessPool(2)], ids=["inline", "processes"])
+def test_a_pool_answers_every_ticket_with_its_own_value_or_exception(make):
+    with make() as pool:
+        tickets = [pool.submit(square, value) for value in range(6)]
+        failing = pool.submit(refuse, 4)
+        assert [pool.result(t) for t in reversed(tickets)] == [25, 16, 9, 4, 1, 0]
+        with pytest.raises(ValueError, match="no 4"):
+            pool.result(failing)
+
+
+def test_ray_pool_answers_like_the_others(ray_cluster):
+    with RayPool() as pool:
+        tickets = [pool.submit(square, value) for value in range(4)]
+        failing = pool.submit(refuse, 2)
+        assert [pool.result(t) for t in tickets] == [0, 1, 4, 9]
+        with pytest.raises(ValueError, match="no 2"):
+            pool.result(failing)
+        assert pool.result(pool.submit(blas_threads_here, None)) in ([], [1])
+    assert ray_cluster.is_initialized()  # a Ray the pool did not start is left running
+
+
+def test_a_worker_that_dies_costs_only_its_own_work():
+    with ProcessPool(2) as pool:
+        tickets = {value: pool.submit(die_on_three, value) for value in range(8)}
+        for value, ticket in tickets.items():
+            if value == 3:
+                with pytest.raises(WorkerDiedError, match="exit code 7"):
+                    pool.result(ticket)
+            else:
+                assert pool.result(ticket) == value
+        assert len(pool.pids) == 2  # the dead one was replaced
+
+
+def test_workers_run_on_one_blas_thread_whatever_the_parent_allows(monkeypatch):
+    monkeypatch.setenv("BIPED_THREADS", "all")
+    from engine.threads import blas_threads
+
+    with blas_threads(), ProcessPool(2) as pool:
+        assert pool.result(pool.submit(blas_threads_here, None)) == [1]
+
+
+def child_pids() -> set[int]:
+    """The processes whose parent is this one."""
+    found = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == os.getpid():
+            found.add(int(stat.parent.name))
+    return found
+
+
+def test_a_parallel_ingest_leaves_no_worker_behind(tmp_path, synthetic_files):
+    before = child_pids()
+    with MotionDatabase.open(tmp_path / "m.db", create=True) as db:
+        db.add_files(synthetic_files[:4], workers=2)
+    assert child_pids() <= before
+
+
+# -- the command line -----------------------------------------------------------------------------
+
+def run(capsys, *argv):
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as stop:
+        code = stop.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--workers", "0"], "--workers: must be an integer >= 1"),
+    (["--workers", "2", "--ray"], "not allowed with argument"),
+    (["--ray", "clips"], "'clips' is not a Ray address"),
+])
+def test_bad_parallel_flags_are_refused_in_one_line(tmp_path, capsys, synthetic_files, flags, message):
+    path = tmp_path / "m.db"
+    assert run(capsys, "init", path)[0] == 0
+    before = path.read_bytes()
+    code, _, err = run(capsys, "add", path, synthetic_files[0], *flags, "--quiet")
+    assert code == 2 and err.count("\n") == 1 and message in err
+    assert path.read_bytes() == before
+
+
+def test_generated_clips_refuse_workers(tmp_path, capsys):
+    path = tmp_path / "m.db"
+    assert run(capsys, "init", path)[0] == 0
+    code, _, err = run(capsys, "add", path, "--synthetic", "walk", "--workers", "2")
+    assert code == 2 and "--workers is for motion files" in err
+
+
+def test_the_command_line_with_workers_stores_what_the_serial_one_does(tmp_path, capsys, synthetic_files):
+    outputs = {}
+    for workers in ("1", "2"):
+        path = tmp_path / f"w{workers}.db"
+        assert run(capsys, "init", path)[0] == 0
+        code, out, _ = run(capsys, "add", path, *synthetic_files, "--workers", workers, "--json")
+        assert code == 0
+        outputs[workers] = (json.loads(out), stored_content(path))
+    assert outputs["1"] == outputs["2"]
+
+
+def test_biped_add_without_ray_never_imports_ray(tmp_path, synthetic_files):
+    script = ("import sys; from engine.cli import main; code = main(sys.argv[1:]);"
+              " assert 'ray' not in sys.modules, 'ray was imported'; sys.exit(code)")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    path = tmp_path / "m.db"
+    for argv in (["init", path], ["add", path, *synthetic_files[:3], "--workers", "2", "--quiet"]):
+        done = subprocess.run([sys.executable, "-c", script, *map(str, argv)], env=env, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize("address, expected", [(None, None), ("local", None), ("auto", "auto"),
+                                               ("10.0.0.5:6379", "10.0.0.5:6379"),
+                                               ("ray://head:10001", "ray://head:10001")])
+def test_ray_addresses(address, expected):
+    assert check_ray_address(address) == expected
+
+
+def test_a_folder_is_no_ray_address():
+    with pytest.raises(ConfigError, match="write --ray after the files"):
+        check_ray_address("clips/")
