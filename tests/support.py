@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from bench.ingest import stored_content  # noqa: F401 - issue 18: what two ingests must agree on
+
 ROOT = Path(__file__).resolve().parent.parent
 SHARED_DATA = ROOT.parent / "shared" / "data"
 BANDAI = SHARED_DATA / "bandai-namco-1" / "data"
@@ -23,19 +25,16 @@ def snapshot(path: Path) -> list[str]:
         return list(db.iterdump())
 
 
-def stored_content(path: Path) -> dict[str, list[tuple]]:
-    """Every row of every table of a database, in key order, except the time each motion was
-    added and the database's random identity: what two ingests of the same files must agree
-    on byte for byte (issue 18)."""
-    with closing(sqlite3.connect(path)) as db:
-        tables = [name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'"
-                                                 " AND name NOT LIKE 'sqlite_%' ORDER BY name")]
-        content = {}
-        for table in tables:
-            columns = [row[1] for row in db.execute(f"PRAGMA table_info({table})") if row[1] != "added_at"]
-            rows = db.execute(f"SELECT {', '.join(columns)} FROM {table} ORDER BY {', '.join(columns)}").fetchall()
-            content[table] = [row for row in rows if table != "meta" or row[0] != "database_id"]
-        return content
+def run_cli(capsys, *argv) -> tuple[int, str, str]:
+    """``biped ARGV`` in this process: exit code, stdout, stderr."""
+    from engine.cli import main
+
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as stop:
+        code = stop.code
+    out, err = capsys.readouterr()
+    return code, out, err
 
 
 def files_beside(path: Path) -> dict[str, bytes]:

@@ -130,6 +130,7 @@ def _serve(tasks, answers) -> None:
     """A worker process: run work from ``tasks`` until the end marker (None), answering
     ``(ticket, ok, value)`` on ``answers``, on one BLAS thread."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C means
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # terminate() ends it quietly, whatever handler a fork inherited
     with blas_threads(WORKER_THREADS):
         while (task := tasks.get()) is not None:
             ticket, function, payload = task
@@ -260,17 +261,15 @@ class ProcessPool(_Lifetime):
         for worker in self._pool:
             if worker.process.is_alive():
                 worker.tasks.put(None)
-        for worker in self._pool:
-            worker.process.join(JOIN_TIMEOUT_S)
-            if worker.process.is_alive():
-                worker.process.kill()
-                worker.process.join()
-            self._discard(worker)
-        self._pool.clear()
+        self._stop()
 
     def terminate(self) -> None:
         for worker in self._pool:
             worker.process.terminate()
+        self._stop()
+
+    def _stop(self) -> None:
+        """Wait for every worker to exit (killing one that outstays :data:`JOIN_TIMEOUT_S`)."""
         for worker in self._pool:
             worker.process.join(JOIN_TIMEOUT_S)
             if worker.process.is_alive():

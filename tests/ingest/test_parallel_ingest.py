@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 from support import BANDAI, ROOT, SHARED_DATA, stored_content
+from support import run_cli as run
 
 from engine import MotionDatabase, Settings
-from engine.cli import main
 from engine.errors import ConfigError, WorkerDiedError
 from engine.features import FeatureSpec
 from engine.ingest.pools import InlinePool, ProcessPool, RayPool, check_ray_address
@@ -205,15 +205,6 @@ def test_a_parallel_ingest_leaves_no_worker_behind(tmp_path, synthetic_files):
 
 
 # -- the command line -----------------------------------------------------------------------------
-
-def run(capsys, *argv):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as stop:
-        code = stop.code
-    out, err = capsys.readouterr()
-    return code, out, err
-
 
 @pytest.mark.parametrize("flags, message", [
     (["--workers", "0"], "--workers: must be an integer >= 1"),
