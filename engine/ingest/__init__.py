@@ -467,7 +467,10 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
     def commit(item: _Pending) -> None:
         """Settle one file, in input order: a duplicate, a failure, skipped, or stored."""
         nonlocal done
-        outcome = item.decided or item.pool.result(item.ticket)
+        try:
+            outcome = item.decided or item.pool.result(item.ticket)
+        except Exception as exc:  # noqa: BLE001 - its worker died (WorkerDiedError), say: this file fails alone
+            outcome = Encoded(failure=failure_line(item.path, exc))
         with _interrupts_held():
             try:
                 existing = item.duplicate_of

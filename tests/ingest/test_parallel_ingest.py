@@ -176,6 +176,25 @@ def test_a_worker_that_dies_costs_only_its_own_work():
         assert len(pool.pids) == 2  # the dead one was replaced
 
 
+def test_a_file_whose_worker_dies_fails_alone(tmp_path, synthetic_files, monkeypatch):
+    import engine.ingest as ingest
+
+    real = ingest.read_motion_file
+
+    def reading(path, **options):
+        if Path(path) == synthetic_files[3]:
+            os._exit(9)  # as a worker killed while on this file (forked workers see the patch)
+        return real(path, **options)
+
+    with MotionDatabase.open(tmp_path / "m.db", create=True) as db:
+        db.add_files(synthetic_files[:1])  # stored first, so that the rest goes to the workers
+        monkeypatch.setattr(ingest, "read_motion_file", reading)
+        report = db.add_files(synthetic_files[1:6], workers=2)
+    assert report.ids == [2, 3, 4, 5]
+    assert report.failed == [(str(synthetic_files[3]), f"{synthetic_files[3]}: the worker process died (exit code 9)"
+                                                       " before it answered")]
+
+
 def test_workers_run_on_one_blas_thread_whatever_the_parent_allows(monkeypatch):
     monkeypatch.setenv("BIPED_THREADS", "all")
     from engine.threads import blas_threads
