@@ -10,6 +10,10 @@
 * :func:`ingest_files` adds many files to a database, one transaction per file: a file that
   fails is reported with its reason and the others go on; a file whose bytes are already
   stored (same SHA-256) is skipped as a duplicate before it is even parsed.
+* Issue 18: :func:`encode_file` is one file's work (parse, keyframes, state vectors,
+  codebook), which needs no database; :mod:`engine.ingest.pools` runs it in this process, in
+  worker processes or on Ray, while :func:`ingest_files`, the one writer, commits in input
+  order (docs/scaling.md).
 """
 
 from __future__ import annotations
