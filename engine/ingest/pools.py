@@ -313,8 +313,8 @@ class RayPool(_Lifetime):
     """The work as Ray tasks of one CPU each (no retries: a task whose worker dies is
     reported, not run again behind the caller's back).
 
-    Without ``address`` (or with ``local``): the Ray this process is already connected to, or
-    else a local one started for this pool, on ``cpus`` CPUs (default: this process's cores),
+    Without ``address`` (or with ``local``): the Ray this process is already connected to (then
+    an address is refused), or else a local one started for this pool, on ``cpus`` CPUs (default: this process's cores),
     without dashboard and with Ray's own logging kept to errors; it is shut down when the
     pool closes. With an address, Ray connects to that cluster (and disconnects at close,
     leaving the cluster running). The workers import the engine by name: on a cluster every
@@ -331,6 +331,9 @@ class RayPool(_Lifetime):
             raise MissingDependencyError("--ray needs Ray: pip install 'ray>=2.40'") from None
         self._ray = ray
         self._owned = not ray.is_initialized()
+        if not self._owned and address is not None:
+            raise ConfigError(f"this process is connected to a Ray already; RayPool() without an address uses that"
+                              f" connection (asked for {address!r})")
         if self._owned:
             options = dict(logging_level=logging.ERROR, log_to_driver=False)
             try:

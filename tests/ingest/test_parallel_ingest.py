@@ -162,6 +162,8 @@ def test_ray_pool_answers_like_the_others(ray_cluster):
             pool.result(failing)
         assert pool.result(pool.submit(blas_threads_here, None)) in ([], [1])
     assert ray_cluster.is_initialized()  # a Ray the pool did not start is left running
+    with pytest.raises(ConfigError, match="connected to a Ray already"):
+        RayPool("auto")
 
 
 def test_a_worker_that_dies_costs_only_its_own_work():
