@@ -201,7 +201,9 @@ FLAG_CASES = {
         "--feature": ["--feature", "positions"], "--keyframes": ["--keyframes", "adaptive"],
         "--step": ["--step", "0.05"], "--joint-map": ["--joint-map", "MISSING"], "--amc-fps": ["--amc-fps", "30"],
         "--json": None, "--config": ["--config", "CONFIG_MOCAP"], "--backend": ["--backend", "nope"],
-        "--preset": ["--preset", "mocap"], "--quiet": None}),
+        "--preset": ["--preset", "mocap"], "--quiet": None,
+        # issue 18: refused for generated clips; on files tests/ingest compares them with the serial path
+        "--workers": ["--workers", "2"], "--ray": ["--ray"]}),
     "biped query": (["DB", "--id", "1", "--json"], {
         "--id": ["--id", "2"], "--synthetic": ["--synthetic", "run"], "--seed": ["--synthetic", "run", "--seed", "3"],
         "-k": ["-k", "1"], "--radius": ["--radius", "1e6"], "--distance": ["--distance", "emd"],
