@@ -26,6 +26,7 @@ BENCHMARKS = {
     "scale": ("bench.scale", "the back-ends as the database grows to a million motions"),
     "cascade": ("bench.cascade", "a preset's cascade against full and lower-bounded DTW scans on synthetic clips"),
     "segments": ("bench.segments", "segment search in long takes: planted ground truth, then a million windows"),
+    "ingest": ("bench.ingest", "clips per second of the file ingest: serial, local processes and Ray"),
 }
 
 

@@ -18,9 +18,10 @@ def db_path(tmp_path):
 @pytest.fixture(scope="session", autouse=True)
 def local_ray(request):
     """Issue 18: one local Ray of 2 CPUs for the whole session, started only when a collected
-    test names the sharded back-end, and before any test's memory cap (Ray's own processes
-    start from this one and would inherit it)."""
-    if not any("sharded" in item.nodeid for item in request.session.items):
+    test names the sharded back-end or asks for ``ray_cluster`` (parallel ingest), and before
+    any test's memory cap (Ray's own processes start from this one and would inherit it)."""
+    if not any("sharded" in item.nodeid or "ray_cluster" in getattr(item, "fixturenames", ())
+               for item in request.session.items):
         yield None
         return
     import logging
@@ -35,3 +36,10 @@ def local_ray(request):
              runtime_env=paths)
     yield ray
     ray.shutdown()
+
+
+@pytest.fixture(scope="session")
+def ray_cluster(local_ray):
+    """The session's local Ray, for tests that run Ray tasks themselves."""
+    assert local_ray is not None, "local_ray starts Ray whenever a collected test asks for ray_cluster"
+    return local_ray

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from bench.ingest import stored_content  # noqa: F401 - issue 18: what two ingests must agree on
+
 ROOT = Path(__file__).resolve().parent.parent
 SHARED_DATA = ROOT.parent / "shared" / "data"
 BANDAI = SHARED_DATA / "bandai-namco-1" / "data"
@@ -21,6 +23,18 @@ def snapshot(path: Path) -> list[str]:
     """Everything the database holds, as SQL (independent of page layout)."""
     with closing(sqlite3.connect(path)) as db:
         return list(db.iterdump())
+
+
+def run_cli(capsys, *argv) -> tuple[int, str, str]:
+    """``biped ARGV`` in this process: exit code, stdout, stderr."""
+    from engine.cli import main
+
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as stop:
+        code = stop.code
+    out, err = capsys.readouterr()
+    return code, out, err
 
 
 def files_beside(path: Path) -> dict[str, bytes]:
