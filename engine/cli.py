@@ -169,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     rig.add_argument("--json", action="store_true", help="print the mapping as JSON")
     rig.add_argument("--quiet", action="store_true", help="no progress bars")
 
+    _serve_parser(commands)
+
     check = commands.add_parser(
         "check", help="check a database and its index files; --repair fixes what it can",
         description="Run SQLite's integrity check and the database's own consistency checks (whole"
@@ -184,6 +186,39 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--json", action="store_true", help="print the report as JSON")
     _common(check)
     return parser
+
+
+def _serve_parser(commands) -> None:
+    """``biped serve`` (issue 17): the HTTP API and web page (docs/server.md)."""
+    serve = commands.add_parser("serve", help="serve the database as an HTTP JSON API and a web page",
+                                description="Serve DB over HTTP: the JSON API under /api and the web page at /."
+                                " Binds 127.0.0.1 by default; adding and removing need the bearer token of"
+                                " --token-file or $BIPED_TOKEN; another host than loopback needs a token, which"
+                                " reads then need too. Stops on Ctrl-C (SIGINT) or SIGTERM.")
+    serve.add_argument("db", metavar="DB")
+    serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
+    serve.add_argument("--port", type=int, default=8000, help="TCP port (default 8000; 0: a free one, printed)")
+    serve.add_argument("--token-file", metavar="FILE", help="file whose first line is the bearer token"
+                       " (default: $BIPED_TOKEN)")
+    serve.add_argument("--read-token", action="store_true", help="reads need the token too (always off loopback)")
+    serve.add_argument("--max-upload-mb", type=float, metavar="MB",
+                       help="largest request body in MiB (default 64)")
+    serve.add_argument("--amc-fps", type=float, metavar="FPS",
+                       help="frame rate of uploaded AMC motions, which do not say (default 120, CMU's)")
+    _common(serve)
+
+
+def _serve(db: MotionDatabase, args: argparse.Namespace) -> int:
+    from engine.limits import bounded
+    from engine.serve.server import ServeOptions, serve
+    from engine.serve.uploads import DEFAULT_MAX_UPLOAD_BYTES
+
+    port = bounded("--port", args.port, low=0, high=65535, integer=True)
+    upload = DEFAULT_MAX_UPLOAD_BYTES if args.max_upload_mb is None else \
+        int(bounded("--max-upload-mb", args.max_upload_mb, low=0, high=4096, low_open=True) * 2**20)
+    amc_fps = None if args.amc_fps is None else bounded("--amc-fps", args.amc_fps, low=0, high=1e6, low_open=True)
+    return serve(db, ServeOptions(host=args.host, port=port, token_file=args.token_file, read_token=args.read_token,
+                                  max_upload_bytes=max(upload, 1), amc_fps=amc_fps))
 
 
 def _version() -> str:
@@ -631,7 +666,7 @@ def _check(args: argparse.Namespace, settings) -> int:
     return 0 if report.healthy else 1
 
 
-_COMMANDS = {"add": _add, "query": _query, "list": _list, "info": _info, "remove": _remove}
+_COMMANDS = {"add": _add, "query": _query, "list": _list, "info": _info, "remove": _remove, "serve": _serve}
 
 
 def _ranked_by(db: MotionDatabase) -> str:

@@ -50,3 +50,17 @@ def memory_cap():
         yield
     finally:
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
+def bvh_library(folder: Path, count: int, seed: int = 12345) -> tuple[Path, list[Path]]:
+    """A database ``folder/library.db`` of ``count`` synthetic clips written as BVH files
+    (``bench.accuracy.render_synthetic``; labelled by kind), and the files: what a server test
+    serves, with real source files to download."""
+    from bench.accuracy import render_synthetic
+    from engine.cli import main
+
+    files = render_synthetic(folder / "clips", count, seed=seed)
+    db = folder / "library.db"
+    assert main(["init", str(db), "--quiet"]) == 0
+    assert main(["add", str(db), *map(str, files), "--label-pattern", r"synthetic_([a-z_]+?)_", "--quiet"]) == 0
+    return db, files

@@ -223,7 +223,7 @@ class IndexCache:
         check_backend_options(settings.backend, settings.backend_options)
         generation, content = self.store.state()
         layout = self.store.layout()
-        self._rows.clear()
+        self._rows = {}
         self.content = content
         if layout is None:
             self.new_index(1)  # validate the back-end name and options now, not at the first add
@@ -295,7 +295,7 @@ class IndexCache:
                         " before the next query", done, self.backend, type(exc).__name__, exc)
             self.index, self.generation, self.content = None, -1, ""
             self.dirty = False
-            self._rows.clear()
+            self._rows = {}
 
     def add(self, motion_id: int, codewords: np.ndarray) -> None:
         if self.index is None:
@@ -309,7 +309,7 @@ class IndexCache:
     def _after_write(self, previous_generation: int) -> None:
         """Our change is in the index; if another process wrote in between, re-sync."""
         self.dirty = True
-        self._rows.clear()
+        self._rows = {}
         if self.store.written_generation == previous_generation + 1:
             self.generation = self.store.written_generation
             self.content = self.store.written_digest or ""
@@ -328,7 +328,9 @@ class IndexCache:
             return self.index.codewords(motion_id)
 
     def rows(self) -> dict[int, MotionRow]:
-        """The summary rows of the stored motions (read once per state)."""
+        """The summary rows of the stored motions (read once per state). A new state gets a
+        new dict, never the old one cleared, so a search in another thread (``biped serve``)
+        keeps the rows it was handed."""
         if not self._rows:
             self._rows = {row.id: row for row in self.store.rows()}
         return self._rows
@@ -353,7 +355,7 @@ class IndexCache:
             matches = self.search(codewords, k, radius, distance, exclude, stats)
             rows = self.rows()
             if any(m.motion_id not in rows for m in matches):
-                self._rows.clear()  # names read before another process added a motion
+                self._rows = {}  # names read before another process added a motion
                 rows = self.rows()
             if all(m.motion_id in rows for m in matches):
                 return matches, stats, rows

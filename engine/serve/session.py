@@ -1,0 +1,116 @@
+"""One open database shared by the server's worker threads: reads together, writes alone.
+
+uvicorn runs one process; every :class:`~engine.database.MotionDatabase` call runs in a worker
+thread (the event loop never waits on SQL or numpy). The database object holds one store
+connection and one in-memory index, so :class:`SharedDatabase` guards it with a
+readers-writer lock: any number of reads at once (queries, listings, downloads; SQLite's WAL
+lets them read while another process writes), and a write (add, remove) alone, after the
+reads in flight and before any read that arrived after it (writers are preferred, so a steady
+stream of queries cannot starve an upload). A read therefore never sees a write half-applied
+to the index, and the index holds every acknowledged write before the next read starts.
+
+Two things a read would otherwise change are done under the write lock instead: re-reading
+the index when another process (``biped add``, a second server on the same PostgreSQL
+database) wrote, and measuring the calibrated radius of ``radius=auto`` (it is written to
+the database's ``meta``). BLAS is held at the configured thread count for the whole serve
+(:func:`engine.threads.blas_threads`), so the per-call limits of the library, entered from
+many threads, always set the same count.
+"""
+
+from __future__ import annotations
+
+import threading
+from contextlib import contextmanager
+from typing import Callable, Iterator, TypeVar
+
+from starlette.concurrency import run_in_threadpool
+
+from engine.database import MotionDatabase
+
+_T = TypeVar("_T")
+
+
+class ReadWriteLock:
+    """Many readers or one writer; a waiting writer goes before readers that come after it."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._readers = 0
+        self._writing = False
+        self._writers_waiting = 0
+
+    @contextmanager
+    def reading(self) -> Iterator[None]:
+        with self._cond:
+            while self._writing or self._writers_waiting:
+                self._cond.wait()
+            self._readers += 1
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._readers -= 1
+                if not self._readers:
+                    self._cond.notify_all()
+
+    @contextmanager
+    def writing(self) -> Iterator[None]:
+        with self._cond:
+            self._writers_waiting += 1
+            try:
+                while self._writing or self._readers:
+                    self._cond.wait()
+            finally:
+                self._writers_waiting -= 1
+            self._writing = True
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._writing = False
+                self._cond.notify_all()
+
+
+class SharedDatabase:
+    """A :class:`MotionDatabase` behind a :class:`ReadWriteLock`, called from worker threads."""
+
+    def __init__(self, db: MotionDatabase) -> None:
+        self.db = db
+        self.lock = ReadWriteLock()
+        self._auto: tuple[int, float] | None = None  # (generation, calibrated radius)
+
+    def _stale(self) -> bool:
+        """Whether another process wrote since the index was read."""
+        return self.db.store.generation != self.db.index_cache.generation
+
+    def read_now(self, action: Callable[[MotionDatabase], _T]) -> _T:
+        """Run ``action(db)`` as a read, in this thread; first, when another process wrote,
+        re-read the index under the write lock."""
+        while True:
+            with self.lock.reading():
+                if not self._stale():
+                    return action(self.db)
+            with self.lock.writing():
+                self.db.index_cache.check_fresh()
+
+    def write_now(self, action: Callable[[MotionDatabase], _T]) -> _T:
+        """Run ``action(db)`` as the only call on the database, in this thread."""
+        with self.lock.writing():
+            self.db.index_cache.check_fresh()
+            return action(self.db)
+
+    async def read(self, action: Callable[[MotionDatabase], _T]) -> _T:
+        return await run_in_threadpool(self.read_now, action)
+
+    async def write(self, action: Callable[[MotionDatabase], _T]) -> _T:
+        return await run_in_threadpool(self.write_now, action)
+
+    def auto_radius_now(self) -> float:
+        """The calibrated radius of ``radius=auto`` for the current state, measured (and saved
+        in the database's meta) under the write lock once per generation."""
+        generation = self.read_now(lambda db: db.store.generation)
+        if self._auto is not None and self._auto[0] == generation:
+            return self._auto[1]
+        radius = self.write_now(lambda db: db.calibrated_radius())
+        self._auto = (generation, radius)
+        return radius
