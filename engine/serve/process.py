@@ -26,10 +26,15 @@ _LISTENING = re.compile(r"on http://(\S+?):(\d+)/")
 class ServerProcess:
     """A running ``biped serve``; a context manager that stops it on exit."""
 
-    def __init__(self, db: str | os.PathLike, *args: str, env: dict | None = None,
+    def __init__(self, db: str | os.PathLike, *args: str, env: dict[str, str | None] | None = None,
                  timeout_s: float = START_TIMEOUT_S) -> None:
         root = Path(__file__).resolve().parents[2]
-        environment = {**os.environ, **(env or {})}
+        environment = dict(os.environ)
+        for key, value in (env or {}).items():
+            if value is None:  # the variable is not set for the server
+                environment.pop(key, None)
+            else:
+                environment[key] = value
         environment["PYTHONPATH"] = os.pathsep.join(filter(None, [str(root), environment.get("PYTHONPATH")]))
         self.command = [sys.executable, "-m", "engine.cli", "serve", str(db), "--port", "0", "--quiet", *args]
         self.process = subprocess.Popen(self.command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
