@@ -1,0 +1,157 @@
+"""The web page in a real headless browser (Debian's Chromium and its driver): load it, drop
+a BVH file, see the hits and their animated stick figures, filter by label, open a hit beside
+the query, download its file, pick a stored clip; screenshots of each step.
+
+Without Chromium the test is skipped, unless ``BIPED_REQUIRE_BROWSER=1`` (CI sets it): then
+it fails. ``BIPED_SCREENSHOTS=FOLDER`` also copies the screenshots there (docs/results/serve).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from support import bvh_library
+
+from engine.serve.process import ServerProcess
+
+CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
+FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--window-size=1280,900")
+WAIT_S = 60.0
+
+#: Pixels of a figure a canvas must show above its ground line (a 220 px square; a stick
+#: figure's bones cover a few hundred): fewer means nothing but the ground line was drawn.
+MIN_FIGURE_PIXELS = 150
+FIGURE_PIXELS = """
+const canvas = arguments[0], ctx = canvas.getContext('2d');
+const rows = Math.floor(canvas.height * 0.85);  /* above the ground line (at 0.88 of the height) */
+const data = ctx.getImageData(0, 0, canvas.width, rows).data;
+let drawn = 0, sum = 0;
+for (let i = 3; i < data.length; i += 4) if (data[i] > 0) { drawn++; sum += (i * 31 + data[i - 1]) % 1000003; }
+return [drawn, sum];
+"""
+
+
+def browser_or_skip():
+    missing = [str(p) for p in (CHROMIUM, CHROMEDRIVER) if not p.exists()]
+    if missing:
+        message = f"no headless browser: {', '.join(missing)} missing (apt-get install chromium chromium-driver)"
+        if os.environ.get("BIPED_REQUIRE_BROWSER") == "1":
+            pytest.fail(message + "; BIPED_REQUIRE_BROWSER=1 asks for it")
+        pytest.skip(message)
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = str(CHROMIUM)
+    for flag in FLAGS:
+        options.add_argument(flag)
+    return webdriver, options, Service(str(CHROMEDRIVER))
+
+
+@pytest.fixture
+def browser(tmp_path):
+    webdriver, options, service = browser_or_skip()
+    options.add_argument(f"--user-data-dir={tmp_path / 'profile'}")
+    driver = webdriver.Chrome(service=service, options=options)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def wait_for(condition, what: str):
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        found = condition()
+        if found:
+            return found
+        time.sleep(0.1)
+    pytest.fail(f"the page did not show {what} within {WAIT_S:.0f} s")
+
+
+def figure_pixels(driver, canvas) -> tuple[int, int]:
+    drawn, checksum = driver.execute_script(FIGURE_PIXELS, canvas)
+    return int(drawn), int(checksum)
+
+
+def drawn_cards(driver, selector: str = ".hit[data-id]"):
+    cards = driver.find_elements("css selector", selector)
+    return cards if cards and all(figure_pixels(driver, c.find_element("tag name", "canvas"))[0] >= MIN_FIGURE_PIXELS
+                                  for c in cards) else None
+
+
+def test_drop_a_file_watch_the_hits_open_one_and_download_it(browser, tmp_path):
+    from bench.accuracy import render_synthetic
+    from selenium.webdriver.support.ui import Select
+
+    db, files = bvh_library(tmp_path, 16)
+    (query,) = render_synthetic(tmp_path / "query", 1, seed=31)  # a walk that is not stored
+    shots = tmp_path / "screenshots"
+    shots.mkdir()
+    with ServerProcess(db, env={"BIPED_TOKEN": None}) as server:
+        browser.get(server.url + "/")
+        wait_for(lambda: "16 motions" in browser.find_element("id", "info").text, "the library's size")
+        browser.find_element("id", "k").clear()
+        browser.find_element("id", "k").send_keys("8")
+        browser.find_element("id", "file-input").send_keys(str(query))
+        cards = wait_for(lambda: drawn_cards(browser), "8 hits with drawn stick figures")
+        assert len(cards) == 8
+        query_card = browser.find_element("css selector", ".query-card canvas")
+        assert figure_pixels(browser, query_card)[0] >= MIN_FIGURE_PIXELS
+        first = cards[0].find_element("tag name", "canvas")
+        before = figure_pixels(browser, first)[1]
+        wait_for(lambda: figure_pixels(browser, first)[1] != before, "the figures moving")
+        texts = [c.text.split("\n") for c in cards]
+        assert [t[0] for t in texts] == [f"#{i}" for i in range(1, 9)]
+        distances = [float(t[3]) for t in texts]
+        assert distances == sorted(distances)
+        expected = httpx.post(f"{server.url}/api/query", params={"k": 8}, content=query.read_bytes(), timeout=60).json()
+        assert [int(c.get_attribute("data-id")) for c in cards] == [h["id"] for h in expected["hits"]]
+        browser.save_screenshot(str(shots / "hits.png"))
+
+        labels = {t[2] for t in texts}
+        label = sorted(labels)[0]
+        Select(browser.find_element("id", "label")).select_by_value(label)
+        filtered = wait_for(lambda: drawn_cards(browser), f"hits labelled {label}")
+        assert {c.text.split("\n")[2] for c in filtered} == {label} and len(filtered) <= len(cards)
+        Select(browser.find_element("id", "label")).select_by_value("")
+        cards = wait_for(lambda: drawn_cards(browser), "all hits again")
+
+        cards[0].click()
+        detail = browser.find_element("id", "detail")
+        wait_for(lambda: "open" in detail.get_attribute("class"), "the hit opened")
+        for side in ("detail-query", "detail-hit"):
+            canvas = browser.find_element("id", side)
+            wait_for(lambda: figure_pixels(browser, canvas)[0] >= MIN_FIGURE_PIXELS, f"the {side} figure")
+        assert "whole clip" in browser.find_element("id", "detail-range").text
+        link = browser.find_element("id", "download").get_attribute("href")
+        hit_id = int(cards[0].get_attribute("data-id"))
+        assert link == f"{server.url}/api/motions/{hit_id}/file"
+        browser.save_screenshot(str(shots / "detail.png"))
+        stored = httpx.get(f"{server.url}/api/motions/{hit_id}", params={"poses": 0}).json()
+        assert httpx.get(link).content == Path(stored["file"]).read_bytes()
+        browser.find_element("id", "close").click()
+
+        Select(browser.find_element("id", "stored")).select_by_value("3")
+        wait_for(lambda: "stored motion 3" in browser.find_element("id", "status").text, "a stored clip's query")
+        cards = wait_for(lambda: drawn_cards(browser), "the stored clip's hits")
+        assert 3 not in [int(c.get_attribute("data-id")) for c in cards]
+        browser.save_screenshot(str(shots / "stored.png"))
+
+        browser.find_element("id", "file-input").send_keys(str(tmp_path / "library.db"))
+        wait_for(lambda: "not a motion file" in browser.find_element("id", "status").text, "the error of a bad file")
+    for shot in shots.iterdir():
+        assert shot.stat().st_size > 10_000  # a real picture, not an empty page
+    if os.environ.get("BIPED_SCREENSHOTS"):
+        target = Path(os.environ["BIPED_SCREENSHOTS"])
+        target.mkdir(parents=True, exist_ok=True)
+        for shot in shots.iterdir():
+            shutil.copy(shot, target / shot.name)
