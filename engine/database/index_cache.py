@@ -18,6 +18,7 @@ import json
 import logging
 import os
 import re
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -198,6 +199,7 @@ class IndexCache:
         self.content = ""
         """The codebook digest of the state the index holds (``MotionStore.state``)."""
         self._rows: dict[int, MotionRow] = {}
+        self._rows_lock = threading.Lock()
 
     @property
     def backend(self) -> str:
@@ -330,10 +332,14 @@ class IndexCache:
     def rows(self) -> dict[int, MotionRow]:
         """The summary rows of the stored motions (read once per state). A new state gets a
         new dict, never the old one cleared, so a search in another thread (``biped serve``)
-        keeps the rows it was handed."""
-        if not self._rows:
-            self._rows = {row.id: row for row in self.store.rows()}
-        return self._rows
+        keeps the rows it was handed; threads that find them missing at once read them once."""
+        rows = self._rows
+        if rows:
+            return rows
+        with self._rows_lock:
+            if not self._rows:
+                self._rows = {row.id: row for row in self.store.rows()}
+            return self._rows
 
     def search(self, codewords: np.ndarray, k: int | None, radius: float | None, distance: SetDistance,
                exclude: frozenset[int] = frozenset(), stats: SearchStats | None = None) -> list[Match]:

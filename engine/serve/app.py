@@ -39,6 +39,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import re
 from dataclasses import dataclass
 from importlib import resources
 from typing import Awaitable, Callable
@@ -107,8 +108,17 @@ def status_of(exc: BaseException) -> int:
     return 500
 
 
+_URL_PASSWORD = re.compile(r"(\b[a-z][a-z0-9+.-]*://[^:/@\s]*):[^@\s]*@", re.I)
+
+
+def without_passwords(text: str) -> str:
+    """``text`` with the password of any URL in it (a server store's location) masked:
+    messages and info name the database, and reach every reader."""
+    return _URL_PASSWORD.sub(r"\1:***@", text)
+
+
 def error_response(status: int, message: str, headers: dict | None = None) -> JSONResponse:
-    return JSONResponse({"error": {"status": status, "message": message}}, status_code=status,
+    return JSONResponse({"error": {"status": status, "message": without_passwords(message)}}, status_code=status,
                         headers={**SECURITY_HEADERS, **(headers or {})})
 
 
@@ -267,7 +277,7 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
     async def info(request: Request) -> Response:
         Params(request, ())
         found = await shared.read(lambda db: db.info())
-        found["path"] = shown_text(str(found["path"]))
+        found["path"] = without_passwords(shown_text(str(found["path"])))
         found["server"] = {"writes": access.token is not None, "read_token": access.read_token,
                            "max_upload_bytes": config.max_upload_bytes}
         return ok(found)

@@ -37,7 +37,7 @@ class ServerProcess:
                 environment[key] = value
         environment["PYTHONPATH"] = os.pathsep.join(filter(None, [str(root), environment.get("PYTHONPATH")]))
         self.command = [sys.executable, "-m", "engine.cli", "serve", str(db), "--port", "0", "--quiet", *args]
-        self.process = subprocess.Popen(self.command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        self.process = subprocess.Popen(self.command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                         env=environment)
         self.lines: list[str] = []
         self.port = self._wait_for_port(timeout_s)

@@ -57,14 +57,14 @@ def serve(db, options: ServeOptions) -> int:
     stopped; returns the exit code. The caller closes the database."""
     import uvicorn
 
-    from engine.serve.app import ServerConfig, create_app
+    from engine.serve.app import ServerConfig, create_app, without_passwords
     from engine.serve.session import SharedDatabase
     from engine.store import shown_text
     from engine.threads import blas_threads
 
     token = load_token(options.token_file)
     Access.for_bind(options.host, options.port, token, options.read_token)  # refused before binding
-    location = shown_text(str(db.store.path))
+    location = without_passwords(shown_text(str(db.store.path)))
     with blas_threads():
         sock = bind(options.host, options.port)
         port = sock.getsockname()[1]

@@ -12,7 +12,8 @@ to the index, and the index holds every acknowledged write before the next read 
 Two things a read would otherwise change are done under the write lock instead: re-reading
 the index when another process (``biped add``, a second server on the same PostgreSQL
 database) wrote, and measuring the calibrated radius of ``radius=auto`` (it is written to
-the database's ``meta``). BLAS is held at the configured thread count for the whole serve
+the database's ``meta``). After a write, the motion rows that name the hits are read again
+under the write lock, once (a write costs that read: 0.1 to 0.3 s for 10,000 motions). BLAS is held at the configured thread count for the whole serve
 (:func:`engine.threads.blas_threads`), so the per-call limits of the library, entered from
 many threads, always set the same count.
 """
@@ -94,10 +95,15 @@ class SharedDatabase:
                 self.db.index_cache.check_fresh()
 
     def write_now(self, action: Callable[[MotionDatabase], _T]) -> _T:
-        """Run ``action(db)`` as the only call on the database, in this thread."""
+        """Run ``action(db)`` as the only call on the database, in this thread; the motion
+        rows that name hits are read again before the lock is released, once, rather than by
+        the first reads after it."""
         with self.lock.writing():
             self.db.index_cache.check_fresh()
-            return action(self.db)
+            try:
+                return action(self.db)
+            finally:
+                self.db.index_cache.rows()
 
     async def read(self, action: Callable[[MotionDatabase], _T]) -> _T:
         return await run_in_threadpool(self.read_now, action)

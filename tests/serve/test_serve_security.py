@@ -164,3 +164,11 @@ def test_the_openapi_document_describes_every_route_and_only_those(tokenless):
     described = {(path, method) for path, item in document["paths"].items() for method in item}
     assert described == routes
     assert document["openapi"].startswith("3.")
+
+
+def test_a_password_in_a_database_url_never_reaches_a_reader():
+    from engine.serve.app import without_passwords
+
+    assert without_passwords("no motion 3 in postgresql://bob:s3cr%40t@db:5432/m") == \
+        "no motion 3 in postgresql://bob:***@db:5432/m"
+    assert without_passwords("postgresql://bob@db/m and m.db") == "postgresql://bob@db/m and m.db"
