@@ -9,6 +9,7 @@ index saved beside it, so the next start loads instead of rebuilding).
 
 from __future__ import annotations
 
+import signal
 import socket
 import sys
 from dataclasses import dataclass
@@ -77,5 +78,23 @@ def serve(db, options: ServeOptions) -> int:
               f" writes {writes}", file=sys.stderr, flush=True)
         config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off", server_header=False,
                                 timeout_keep_alive=KEEP_ALIVE_S, workers=1)
-        uvicorn.Server(config).run(sockets=[sock])
+        # uvicorn finishes the requests in flight on SIGINT/SIGTERM, then raises the signal again
+        # for the handler that was there before: these two end the run here, so the caller still
+        # closes the database (and saves its index) instead of the process dying on the spot.
+        previous = signal.signal(signal.SIGTERM, _stopped)
+        try:
+            uvicorn.Server(config).run(sockets=[sock])
+        except (Stopped, KeyboardInterrupt):
+            pass
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+    print("biped: stopped", file=sys.stderr, flush=True)
     return 0
+
+
+class Stopped(Exception):
+    """SIGTERM, after uvicorn's graceful shutdown."""
+
+
+def _stopped(signum, frame) -> None:
+    raise Stopped()

@@ -172,3 +172,11 @@ def test_a_password_in_a_database_url_never_reaches_a_reader():
     assert without_passwords("no motion 3 in postgresql://bob:s3cr%40t@db:5432/m") == \
         "no motion 3 in postgresql://bob:***@db:5432/m"
     assert without_passwords("postgresql://bob@db/m and m.db") == "postgresql://bob@db/m and m.db"
+
+
+def test_sigterm_stops_cleanly_and_the_saved_index_is_loaded_next_time(db):
+    with ServerProcess(db, env={"BIPED_TOKEN": None}) as first:
+        httpx.get(f"{first.url}/api/health")
+    assert first.process.returncode == 0 and "biped: stopped" in first.stderr
+    with ServerProcess(db, env={"BIPED_TOKEN": None}) as second:
+        assert httpx.get(f"{second.url}/api/info").json()["index_status"] == "loaded"
