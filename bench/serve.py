@@ -429,8 +429,9 @@ def plot_serve(document: dict, path: Path) -> Path | None:
     for offset, row in enumerate(rows):
         values = [row[f"p{q}_ms"] or 0.0 for q in (50, 95, 99)]
         xs = [i + (offset - 0.5) * width for i in range(3)]
+        writes = f", {row['writes_acknowledged']} writes, {row['writes_missing']} lost" if "writes_missing" in row else ""
         bars = ax.bar(xs, values, width, label=f"{row['phase']}: {row['throughput_qps']:.0f} queries/s,"
-                                               f" {row['errors']} errors")
+                                               f" {row['errors']} errors{writes}")
         ax.bar_label(bars, fmt="%.1f", fontsize=7)
     ax.set_xticks(range(3), ["p50", "p95", "p99"])
     ax.set_ylabel("query latency (ms)")
