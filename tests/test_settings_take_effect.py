@@ -227,6 +227,11 @@ FLAG_CASES = {
     "biped check": (["DB", "--json"], {"--repair": ["--repair"], "--dry-run": ["--dry-run"], "--json": None,
                                        "--config": ["--config", "MISSING"], "--backend": ["--backend", "kdtree", "--repair"],
                                        "--preset": ["--preset", "nope"], "--quiet": None}),
+    # issue 17: a server runs until stopped, so its flags are tried from outside a real server in
+    # tests/serve/test_serve_security.py (each flag's effect, or its refusal) instead of here
+    "biped serve": (["DB"], {flag: None for flag in ("--host", "--port", "--token-file", "--read-token",
+                                                     "--max-upload-mb", "--amc-fps", "--config", "--backend",
+                                                     "--preset", "--quiet")}),
 }
 # --json is the base of every case (its effect: the JSON the others are compared by);
 # --quiet hides progress bars, which appear on a terminal only (tests/test_cli.py);

@@ -83,9 +83,17 @@ def figure_pixels(driver, canvas) -> tuple[int, int]:
 
 
 def drawn_cards(driver, selector: str = ".hit[data-id]"):
-    cards = driver.find_elements("css selector", selector)
-    return cards if cards and all(figure_pixels(driver, c.find_element("tag name", "canvas"))[0] >= MIN_FIGURE_PIXELS
-                                  for c in cards) else None
+    """The hit cards once every one shows a figure (None before: the grid is drawn again when
+    the hits' poses arrive, so a card found may be gone a moment later)."""
+    from selenium.common.exceptions import StaleElementReferenceException
+
+    try:
+        cards = driver.find_elements("css selector", selector)
+        drawn = cards and all(figure_pixels(driver, c.find_element("tag name", "canvas"))[0] >= MIN_FIGURE_PIXELS
+                              for c in cards)
+    except StaleElementReferenceException:
+        return None
+    return cards if drawn else None
 
 
 def test_drop_a_file_watch_the_hits_open_one_and_download_it(browser, tmp_path):

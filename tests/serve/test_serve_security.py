@@ -104,6 +104,8 @@ def test_loopback_names_are_answered(tokenless):
     (["--port", "0", "--token-file", "/nonexistent/token"], {}, "--token-file /nonexistent/token: cannot read it"),
     (["--port", "70000"], {}, "--port must be"),
     (["--port", "0", "--max-upload-mb", "0"], {}, "--max-upload-mb must be"),
+    (["--port", "0", "--preset", "mocap"], {}, "holds codebooks made with"),
+    (["--port", "0", "--amc-fps", "-1"], {}, "--amc-fps must be"),
 ])
 def test_refused_starts_say_why_in_one_line(db, args, env, words, monkeypatch, capsys):
     from engine.cli import main
@@ -180,3 +182,78 @@ def test_sigterm_stops_cleanly_and_the_saved_index_is_loaded_next_time(db):
     assert first.process.returncode == 0 and "biped: stopped" in first.stderr
     with ServerProcess(db, env={"BIPED_TOKEN": None}) as second:
         assert httpx.get(f"{second.url}/api/info").json()["index_status"] == "loaded"
+
+
+def test_settings_flags_reach_the_served_database(db, tmp_path):
+    config = tmp_path / "k3.toml"
+    config.write_text("[search]\nk = 3\n")
+    with ServerProcess(db, "--host", "localhost", "--backend", "kdtree", "--config", str(config),
+                       env={"BIPED_TOKEN": None}) as running:
+        url = f"http://localhost:{running.port}"
+        assert httpx.get(f"{url}/api/info").json()["backend"] == "kdtree"
+        assert len(httpx.get(f"{url}/api/query", params={"id": 1}).json()["hits"]) == 2  # k = 3 of 3, less itself
+    assert f"on http://localhost:{running.port}/" in running.stderr
+
+
+TINY_ASF = b""":version 1.10
+:name two-bones
+:units
+  mass 1.0
+  length 1.0
+  angle deg
+:root
+   order TX TY TZ RX RY RZ
+   axis XYZ
+   position 0 0 0
+   orientation 0 0 0
+:bonedata
+  begin
+     name thigh
+     direction 0 -1 0
+     length 4
+     axis 0 0 0 XYZ
+     dof rx
+  end
+  begin
+     name shin
+     direction 0 -1 0
+     length 4
+     axis 0 0 0 XYZ
+     dof rx
+  end
+:hierarchy
+  begin
+    root thigh
+    thigh shin
+  end
+"""
+
+
+def tiny_amc(frames: int, comment: str = "") -> bytes:
+    lines = [f"# {comment}", ":FULLY-SPECIFIED", ":DEGREES"]
+    for frame in range(1, frames + 1):
+        lines += [str(frame), "root 0 10 0 0 0 0", f"thigh {30 * (frame % 7) / 7:.3f}", f"shin {-20 * (frame % 5) / 5:.3f}"]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def test_an_amc_upload_with_its_asf_part_and_the_amc_fps_flag(tmp_path):
+    from engine.cli import main
+
+    empty = tmp_path / "amc.db"
+    assert main(["init", str(empty), "--quiet"]) == 0
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    with ServerProcess(empty, "--amc-fps", "30", env={"BIPED_TOKEN": TOKEN}) as running, \
+            httpx.Client(base_url=running.url) as http:
+        at_30 = http.post("/api/motions", headers=auth,
+                          files={"file": ("02_01.amc", tiny_amc(120)), "asf": ("02.asf", TINY_ASF)})
+        assert at_30.status_code == 201, at_30.text
+        at_120 = http.post("/api/motions", params={"amc_fps": 120}, headers=auth,
+                           files={"file": ("02_02.amc", tiny_amc(120, "again")), "asf": ("02.asf", TINY_ASF)})
+        assert at_120.status_code == 201, at_120.text
+        times = [http.get(f"/api/motions/{r.json()['id']}", params={"poses": 0}).json()["times_s"]
+                 for r in (at_30, at_120)]
+        # 120 frames: 3.97 s at the server's --amc-fps 30, 0.99 s at the upload's amc_fps=120
+        assert 3.5 < times[0][-1] <= 119 / 30 and 0.5 < times[1][-1] <= 119 / 120
+        hits = http.post("/api/query", params={"k": 1}, files={"file": ("x.amc", tiny_amc(120)),
+                                                                "asf": ("x.asf", TINY_ASF)}).json()["hits"]
+        assert hits[0]["id"] == at_30.json()["id"] and hits[0]["distance"] == pytest.approx(0.0, abs=1e-9)
