@@ -27,6 +27,7 @@ BENCHMARKS = {
     "cascade": ("bench.cascade", "a preset's cascade against full and lower-bounded DTW scans on synthetic clips"),
     "segments": ("bench.segments", "segment search in long takes: planted ground truth, then a million windows"),
     "ingest": ("bench.ingest", "clips per second of the file ingest: serial, local processes and Ray"),
+    "serve": ("bench.serve", "biped serve under concurrent queries, a writer, and SIGKILL during writes"),
 }
 
 

@@ -18,6 +18,7 @@ import json
 import logging
 import os
 import re
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -237,6 +238,7 @@ class IndexCache:
         self.content = ""
         """The codebook digest of the state the index holds (``MotionStore.state``)."""
         self._rows: dict[int, MotionRow] = {}
+        self._rows_lock = threading.Lock()
 
     @property
     def backend(self) -> str:
@@ -268,7 +270,7 @@ class IndexCache:
         check_backend_options(settings.backend, settings.backend_options)
         generation, content = self.source.state(self.store)
         layout = self.store.layout()
-        self._rows.clear()
+        self._rows = {}
         self.content = content
         if layout is None:
             self.new_index(1)  # validate the back-end name and options now, not at the first add
@@ -341,7 +343,7 @@ class IndexCache:
                         " before the next query", done, self.backend, type(exc).__name__, exc)
             self.index, self.generation, self.content = None, -1, ""
             self.dirty = False
-            self._rows.clear()
+            self._rows = {}
 
     def add(self, motion_id: int, codewords: np.ndarray) -> None:
         if self.index is None:
@@ -355,7 +357,7 @@ class IndexCache:
     def _after_write(self, previous_generation: int) -> None:
         """Our change is in the index; if another process wrote in between, re-sync."""
         self.dirty = True
-        self._rows.clear()
+        self._rows = {}
         if self.store.written_generation == previous_generation + 1:
             self.generation = self.store.written_generation
             self.content = self.source.written_digest(self.store) or ""
@@ -374,10 +376,16 @@ class IndexCache:
             return self.index.codewords(motion_id)
 
     def rows(self) -> dict[int, MotionRow]:
-        """The summary rows of the stored motions (read once per state)."""
-        if not self._rows:
-            self._rows = self.source.rows(self.store)
-        return self._rows
+        """The summary rows of the stored motions (read once per state). A new state gets a
+        new dict, never the old one cleared, so a search in another thread (``biped serve``)
+        keeps the rows it was handed; threads that find them missing at once read them once."""
+        rows = self._rows
+        if rows:
+            return rows
+        with self._rows_lock:
+            if not self._rows:
+                self._rows = self.source.rows(self.store)
+            return self._rows
 
     def search(self, codewords: np.ndarray, k: int | None, radius: float | None, distance: SetDistance,
                exclude: frozenset[int] = frozenset(), stats: SearchStats | None = None) -> list[Match]:
@@ -399,7 +407,7 @@ class IndexCache:
             matches = self.search(codewords, k, radius, distance, exclude, stats)
             rows = self.rows()
             if any(m.motion_id not in rows for m in matches):
-                self._rows.clear()  # names read before another process added a motion
+                self._rows = {}  # names read before another process added a motion
                 rows = self.rows()
             if all(m.motion_id in rows for m in matches):
                 return matches, stats, rows
