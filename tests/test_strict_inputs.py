@@ -9,17 +9,8 @@ from pathlib import Path
 import pytest
 
 from engine import MotionDatabase, Settings, synthetic
-from engine.cli import main
 from engine.errors import ConfigError
-
-
-def run(capsys, *argv):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as stop:
-        code = stop.code
-    out, err = capsys.readouterr()
-    return code, out, err
+from support import run_cli as run
 
 
 def one_line_error(err: str) -> bool:
