@@ -28,12 +28,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import sqlite3
 import statistics
 import sys
 import tempfile
 import time
-from contextlib import closing
 from pathlib import Path
 
 from bench.report import PLOT_HINT, format_table, library_versions, plot_available, strict_json, write_results
@@ -55,19 +53,16 @@ COLUMNS = [("dataset", "data", ""), ("files", "files", ""), ("way", "way", ""), 
 
 
 def stored_content(path: Path) -> dict[str, list[tuple]]:
-    """Every row of every table of a database, in key order, except the time each motion was
-    added and the database's random identity: what two ingests of the same files must agree
-    on byte for byte (the ids, names, sources, keyframe times, state vectors, codebooks,
-    codewords, layout, recipe and codebook digest)."""
-    with closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True)) as db:
-        tables = [name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'"
-                                                 " AND name NOT LIKE 'sqlite_%' ORDER BY name")]
-        content = {}
-        for table in tables:
-            columns = [row[1] for row in db.execute(f"PRAGMA table_info({table})") if row[1] != "added_at"]
-            rows = db.execute(f"SELECT {', '.join(columns)} FROM {table} ORDER BY {', '.join(columns)}").fetchall()
-            content[table] = [row for row in rows if table != "meta" or row[0] != "database_id"]
-        return content
+    """What two ingests of the same files must agree on byte for byte: every stored row but
+    the time each motion was added and the database's identity (:meth:`SQLiteStore.content
+    <engine.store.sqlite.SQLiteStore.content>`)."""
+    from engine.store.sqlite import SQLiteStore
+
+    store = SQLiteStore.open(path)
+    try:
+        return store.content()
+    finally:
+        store.close()
 
 
 def data_files(name: str, scratch: Path) -> list[Path]:

@@ -112,6 +112,20 @@ CREATE TABLE IF NOT EXISTS rig (
 
 
 
+#: :meth:`SQLiteStore.content`: each table's columns but ``added_at``, and meta but ``database_id``.
+_CONTENT_QUERIES = {
+    "skeleton": "SELECT skeleton_id, name, layout_hash, definition FROM skeleton ORDER BY skeleton_id",
+    "animation": "SELECT number_animation, file_animation, name, label, skeleton_id, feature, n_keyframes,"
+                 " keyframe_times, state_vectors, content_hash FROM animation ORDER BY number_animation",
+    "codebook": "SELECT number_animation, quantizer, n_codewords, distortion, index_sequence FROM codebook"
+                " ORDER BY number_animation",
+    "representation": "SELECT number_animation, number_representation, codeword FROM representation"
+                      " ORDER BY number_animation, number_representation",
+    "rig": "SELECT number_animation, name, mapping FROM rig ORDER BY number_animation",
+    "meta": "SELECT key, value FROM meta WHERE key != 'database_id' ORDER BY key",
+}
+
+
 def _path_value(text: str) -> str | bytes:
     """A source path as stored: TEXT when it is valid UTF-8, else a BLOB of its bytes."""
     try:
@@ -577,6 +591,12 @@ class SQLiteStore:
         row = self._fetch_one("SELECT number_animation FROM animation WHERE content_hash = ? LIMIT 1",
                               (content_hash,))
         return None if row is None else int(row[0])
+
+    def content(self) -> dict[str, list[tuple]]:
+        """Issue 18: every stored row of every table, in key order, as stored, except the time
+        each motion was added and the database's random identity: what two ingests of the same
+        files must agree on byte for byte (``bench ingest``, tests/ingest)."""
+        return {table: self._db.execute(query).fetchall() for table, query in _CONTENT_QUERIES.items()}
 
     def rows(self) -> list[MotionRow]:
         """Every whole motion's summary; ``file`` is the source path as it was given (see
