@@ -85,36 +85,6 @@ def long_take(kinds: list[str], seed: int, name: str = ""):
                   name=name or f"take-{seed}", label="+".join(kinds))
 
 
-def run_biped(capsys, *argv) -> tuple[int, str, str]:
-    """``biped ARGV`` in this process: exit code (argparse's included), stdout, stderr."""
-    from engine.cli import main
-
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as stop:
-        code = stop.code
-    out, err = capsys.readouterr()
-    return code, out, err
-
-def kill_shard(actor) -> None:
-    """Stop a shard's Ray actor and wait until it is dead (``ray.kill`` returns before it is)."""
-    import time
-
-    import ray
-
-    ray.kill(actor)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        try:
-            ray.get(actor.held_counts.remote(), timeout=5)
-        except (ray.exceptions.RayActorError, ray.exceptions.GetTimeoutError):
-            return
-        except ray.exceptions.RayTaskError:  # alive, without an index: not dead yet
-            pass
-        time.sleep(0.05)
-    raise AssertionError("the shard did not die")
-
-
 def bvh_library(folder: Path, count: int, seed: int = 12345) -> tuple[Path, list[Path]]:
     """A database ``folder/library.db`` of ``count`` synthetic clips written as BVH files
     (``bench.accuracy.render_synthetic``; labelled by kind), and the files: what a server test

@@ -10,10 +10,7 @@ import pytest
 
 from engine import MotionDatabase, Settings, synthetic
 from engine.errors import ConfigError
-from tests.support import run_biped
-
-
-run = run_biped
+from support import run_cli as run
 
 
 def one_line_error(err: str) -> bool:

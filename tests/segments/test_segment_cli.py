@@ -7,8 +7,8 @@ import pytest
 
 from engine.formats.bvh import write_bvh
 from engine.formats.clip import Clip
-from tests.support import files_beside, long_take, snapshot
-from tests.support import run_biped as run
+from support import files_beside, long_take, snapshot
+from support import run_cli as run
 
 
 @pytest.fixture

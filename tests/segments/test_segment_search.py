@@ -13,7 +13,7 @@ from engine.segments.windows import SegmentSettings
 from indexes import available_backends, backend_class
 from indexes.registry import create_index
 from tests.oracles import assert_same, ranked, suppressed
-from tests.support import long_take
+from support import long_take
 
 EXACT = [name for name in available_backends() if backend_class(name).capabilities.exact]
 

@@ -13,7 +13,7 @@ from engine.database import check_database
 from engine.errors import ConfigError
 from engine.segments.windows import SegmentSettings
 from engine.synthetic import generate
-from tests.support import long_take, snapshot
+from support import long_take, snapshot
 
 WINDOWS = Settings(segments=SegmentSettings(windows=True, window_s=1.5, hop_s=0.5))
 
