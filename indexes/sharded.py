@@ -89,6 +89,10 @@ class ShardWorker:
     """What runs inside a shard's actor: an inner index of its part, and the calls on it."""
 
     def __init__(self, threads: int) -> None:
+        try:  # Ray starts workers at nice 15, below everything else on a machine; a shard's scan is
+            os.setpriority(os.PRIO_PROCESS, 0, 0)  # a query's critical path: normal priority
+        except OSError:  # not allowed here: start the cluster with RAY_worker_niceness=0 (docs/scaling.md)
+            pass
         try:  # a shard's scan is one query at a time: as many BLAS threads as reserved CPUs
             from threadpoolctl import threadpool_limits
 
