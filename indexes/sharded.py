@@ -278,7 +278,7 @@ def _start_actors(count: int, cpus: float) -> list:
         taken += _take_idle(count - len(taken), cpus)
     if len(taken) == count:
         return taken
-    _release_idle()  # idle shards of other sizes hold CPUs the new ones may need
+    release_idle_shards()  # idle shards of other sizes hold CPUs the new ones may need
     needed = (count - len(taken)) * cpus
     total = ray.cluster_resources().get("CPU", 0.0)
     if needed > total + 1e-9:
@@ -305,7 +305,11 @@ def _start_actors(count: int, cpus: float) -> list:
     return taken + fresh
 
 
-def _release_idle() -> None:
+def release_idle_shards() -> None:
+    """Stop the idle shards kept for reuse: they hold CPUs that Ray tasks of this process
+    (a parallel ingest, issue 18) would otherwise wait for."""
+    if not any(_idle.values()):
+        return
     ray = _ray()
     for pool in _idle.values():
         for actor in pool:

@@ -1,5 +1,7 @@
 """Shared fixtures: small synthetic motion sets and database files in a temporary folder."""
 
+import sys
+
 import pytest
 
 
@@ -38,8 +40,14 @@ def local_ray(request):
     ray.shutdown()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture
 def ray_cluster(local_ray):
-    """The session's local Ray, for tests that run Ray tasks themselves."""
+    """The session's local Ray, for tests that run Ray tasks themselves, with the CPUs that
+    shards of earlier tests' dropped indexes held given back (else the tasks wait for them)."""
+    import gc
+
     assert local_ray is not None, "local_ray starts Ray whenever a collected test asks for ray_cluster"
+    gc.collect()  # indexes of earlier tests' databases retire their shards when collected
+    if "indexes.sharded" in sys.modules:
+        sys.modules["indexes.sharded"].release_idle_shards()
     return local_ray

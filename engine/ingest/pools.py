@@ -25,6 +25,7 @@ import multiprocessing
 import os
 import re
 import signal
+import sys
 from collections import deque
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
@@ -344,6 +345,8 @@ class RayPool(_Lifetime):
                     ray.init(address=address, **options)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 raise MotionError(f"could not start or reach Ray{f' at {address}' if address else ''}: {exc}") from None
+        if "indexes.sharded" in sys.modules:  # idle shards of a dropped index hold CPUs our tasks need
+            sys.modules["indexes.sharded"].release_idle_shards()
         cpus_seen = int(ray.cluster_resources().get("CPU", 1))
         self.capacity = QUEUED_PER_WORKER * max(1, cpus_seen)
         self._task = ray.remote(num_cpus=1, max_retries=0)(_run_pinned)
