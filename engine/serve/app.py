@@ -20,11 +20,13 @@ POST     ``/api/query``              query by an uploaded file: ``k`` | ``radius
 
 A query takes ``k`` (1 to :data:`~engine.limits.MAX_K`) or ``radius`` (a distance or
 ``auto``), not both; without either, the database's configured default. Every parameter a
-route does not know is refused (400), so a misspelt one never silently does nothing; a later
-parameter (segment queries: a ``segments`` switch and a time window) is one more entry in
-:data:`QUERY_PARAMS` and one more argument passed to the library, and each hit's dictionary
-already goes out whole (a hit with ``start_s``/``end_s`` is shown with its time range by the
-page). An upload is the file's bytes as the body (``name`` says what it is called) or a
+route does not know is refused (400), so a misspelt one never silently does nothing.
+``segments=true`` asks a segment query (issue 16, docs/segments.md): the hits are windows of
+stored motions, each with ``start_s``/``end_s``, and ``from``/``to`` (seconds on the query's
+own clock) choose the stretch of the query searched with, ``per_motion`` how many
+non-overlapping hits one motion may give; these three go only with ``segments=true``. A
+database that keeps no windows answers 400 with the library's message (how to cut them), as
+does ``radius=auto`` (calibrated on whole motions). An upload is the file's bytes as the body (``name`` says what it is called) or a
 ``multipart/form-data`` form with a ``file`` part and, for AMC, an ``asf`` part
 (:mod:`.uploads`).
 
@@ -54,6 +56,7 @@ from starlette.routing import Route
 from engine import limits
 from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseReadOnlyError, InvalidMotionError,
                            MotionError, UnknownMotionError)
+from engine.database import encoding
 from engine.serve import poses, sources, uploads
 from engine.serve.security import Access
 from engine.serve.session import SharedDatabase
@@ -68,7 +71,16 @@ UPLOADS_IN_FLIGHT = 4
 PAGE_DEFAULT, PAGE_MAX = 100, 1000
 #: Longest label an upload may set (a label is a word or a short phrase).
 MAX_LABEL_CHARS = 255
-QUERY_PARAMS = ("k", "radius")
+QUERY_PARAMS = ("k", "radius", "segments", "from", "to", "per_motion")
+#: The parameters of a segment query, beside ``segments=true`` (the library's argument names).
+SEGMENT_PARAMS = {"from": "start_s", "to": "end_s", "per_motion": "per_motion"}
+#: Times of a segment query's stretch, in seconds: a keyframe clock starts at 0, and no take
+#: is longer than a day.
+MAX_TIME_S = 86_400.0
+#: Encodings of one upload before its add gives up (503): the layout it was encoded for
+#: changes only when the database is emptied and refilled meanwhile, so a second change
+#: during one add is a database in churn.
+ADD_ATTEMPTS = 3
 #: What every response carries: no content sniffing, no framing, no referrer; the page's own
 #: scripts and styles only (they are inline: no file of any other origin is ever loaded).
 SECURITY_HEADERS = {
@@ -189,6 +201,22 @@ class Params:
         if k is not None and radius is not None:
             raise HTTPError(400, "give k or radius, not both")
         return k, radius
+
+    def segments(self) -> dict | None:
+        """The library arguments of a segment query (``segments=true``: ``start_s``, ``end_s``,
+        ``per_motion``), or None for a whole-motion query; ``from``/``to``/``per_motion``
+        without ``segments=true`` are refused, as ``biped query`` refuses them without ``--segments``."""
+        asked = self.flag("segments", False)
+        given = [name for name in SEGMENT_PARAMS if name in self.items]
+        if not asked:
+            if given:
+                raise HTTPError(400, f"{', '.join(given)} go(es) with segments=true")
+            return None
+        found = {"start_s": self.number("from", 0.0, MAX_TIME_S), "end_s": self.number("to", 0.0, MAX_TIME_S),
+                 "per_motion": self.integer("per_motion", None, 1, limits.MAX_K)}
+        if found["start_s"] is not None and found["end_s"] is not None and found["start_s"] >= found["end_s"]:
+            raise HTTPError(400, f"from ({found['start_s']:g} s) must be before to ({found['end_s']:g} s)")
+        return found
 
 
 # -- the application -----------------------------------------------------------------------------
@@ -326,8 +354,13 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
             raise HTTPError(400, "GET /api/query needs id=N (a stored motion); to query by a file, POST it")
         include_self = params.flag("include_self", False)
         how = params.how()
+        segments = params.segments()
 
         def run():
+            if segments is not None:  # radius "auto" goes to the library, which refuses it for windows
+                k, radius = how
+                return shared.read_now(lambda db: db.query_segments_id(
+                    wanted, k=k, radius=radius, include_self=include_self, **segments), windows=True)
             k, radius = resolved(how)
             return shared.read_now(lambda db: db.query_id(wanted, k=k, radius=radius, include_self=include_self))
 
@@ -336,23 +369,27 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
     async def query_by_file(request: Request) -> Response:
         params = Params(request, (*QUERY_PARAMS, "name", "amc_fps", "poses"))
         how = params.how()
+        segments = params.segments()
         with_poses = params.flag("poses", False)
         amc_fps = params.number("amc_fps", 1e-6, 1e6)
         upload = await upload_of(request, params.text("name"))
         loaded = await parsed(upload, amc_fps)
 
         def run():
-            k, radius = resolved(how)
+            k, radius = how if segments is not None else resolved(how)
 
             def query(db):
                 motion = uploads.motion_of(loaded, upload.name, db)
-                found = db.query(motion, k=k, radius=radius).to_dict()
+                if segments is not None:
+                    found = db.query_segments(motion, k=k, radius=radius, **segments).to_dict()
+                else:
+                    found = db.query(motion, k=k, radius=radius).to_dict()
                 found["query"] = {"name": shown_text(motion.name), "keyframes": len(motion.times_s)}
                 if with_poses:
                     found["query"]["poses"] = poses.motion_poses(motion, db)
                 return found
 
-            return shared.read_now(query)
+            return shared.read_now(query, windows=segments is not None)
 
         return ok(await run_in_threadpool(run))
 
@@ -363,16 +400,45 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
         amc_fps = params.number("amc_fps", 1e-6, 1e6)
         upload = await upload_of(request, params.text("name"))
         loaded = await parsed(upload, amc_fps)
+        new_id, added = await stored(loaded, upload, label)
+        return ok({"id": new_id, "added": added, "duplicate_of": None if added else new_id}, 201 if added else 200)
+
+    async def stored(loaded, upload: uploads.Upload, label: str) -> tuple[int, bool]:
+        """Store an upload's motion: (its id, whether it was added rather than found stored).
+        It is encoded (features, quantization) as a read, in a worker thread, for the state
+        of the database it saw; only the store's transaction and the index update take the
+        write lock, so queries go on meanwhile. When the layout changed in between (the
+        database emptied and refilled), it is encoded again for the new one."""
         digest = upload.sha256
 
-        def add(db):
+        def prepare(db):
             existing = db.find(content_hash=digest)
             if existing is not None:
-                return existing, False
-            return db.add(uploads.motion_of(loaded, upload.name, db, label=label), content_hash=digest), True
+                return existing
+            motion = db.with_joint_map(uploads.motion_of(loaded, upload.name, db, label=label))
+            return motion, db.settings, db.store.layout(), db.store.meta("preset")
 
-        new_id, added = await shared.write(add)
-        return ok({"id": new_id, "added": added, "duplicate_of": None if added else new_id}, 201 if added else 200)
+        for _ in range(ADD_ATTEMPTS):
+            prepared = await shared.read(prepare)
+            if isinstance(prepared, int):
+                return prepared, False
+            motion, settings, layout, preset = prepared
+            records, record_layout, feature = await run_in_threadpool(
+                encoding.encode, [motion], [digest], settings, layout, preset)
+
+            def add(db):
+                existing = db.find(content_hash=digest)  # the same bytes, added while this one encoded
+                if existing is not None:
+                    return existing, False
+                if db.store.layout() != layout or db.settings is not settings:
+                    return None  # encoded for another state: encode again (add_encoded would refuse it)
+                return db.add_encoded(records, record_layout, feature, layout)[0], True
+
+            outcome = await shared.write(add)
+            if outcome is not None:
+                return outcome
+        raise DatabaseBusyError(f"the database's layout changed during each of {ADD_ATTEMPTS} encodings of"
+                                f" {upload.name!r}; try again")
 
     async def remove_motion(request: Request) -> Response:
         Params(request, ())

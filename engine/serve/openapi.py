@@ -18,6 +18,14 @@ _ID = _param("motion_id", "path", {"type": "integer", "minimum": 0}, "a stored m
 _K = _param("k", "query", {"type": "integer", "minimum": 1, "maximum": 100000}, "return the k nearest")
 _RADIUS = _param("radius", "query", {"oneOf": [{"type": "number", "minimum": 0}, {"const": "auto"}]},
                  "return every motion within this distance, or 'auto' (calibrated); not with k")
+_SEGMENTS = [
+    _param("segments", "query", {"type": "boolean"}, "search inside the stored motions (issue 16): the hits are"
+           " windows, each with start_s and end_s; a database without windows answers 400 (default false)"),
+    _param("from", "query", {"type": "number", "minimum": 0}, "with segments: query with the keyframes from this"
+           " time (seconds on the query's clock; default its start)"),
+    _param("to", "query", {"type": "number", "minimum": 0}, "with segments: ... up to this time (default its end)"),
+    _param("per_motion", "query", {"type": "integer", "minimum": 1}, "with segments: hits one motion may give,"
+           " none overlapping (default [segments] per_motion)")]
 _NAME = _param("name", "query", {"type": "string", "maxLength": 255},
                "the uploaded file's name (a raw body has none); only shown and stored, never opened")
 _AMC_FPS = _param("amc_fps", "query", {"type": "number", "exclusiveMinimum": 0},
@@ -44,7 +52,10 @@ def openapi() -> dict:
     """The OpenAPI document."""
     hits = {"type": "object", "properties": {
         "hits": {"type": "array", "items": {"$ref": "#/components/schemas/Hit"}}, "backend": {"type": "string"},
-        "elapsed_ms": {"type": "number"}, "radius": {"type": "number"}}}
+        "elapsed_ms": {"type": "number"}, "radius": {"type": "number"},
+        "segments": {"type": "boolean", "description": "true: a segment query, its hits have start_s and end_s"},
+        "query_start_s": {"type": "number", "description": "segments: the stretch of the query searched with"},
+        "query_end_s": {"type": "number"}}}
     read = {"security": [{}, {"bearer": []}]}
     write = {"security": [{"bearer": []}]}
     return {
@@ -82,11 +93,13 @@ def openapi() -> dict:
             "/api/query": {
                 "get": {"summary": "query by a stored motion", **read, "parameters": [
                     _param("id", "query", {"type": "integer", "minimum": 0}, "the query motion", True), _K, _RADIUS,
-                    _param("include_self", "query", {"type": "boolean"}, "keep the query motion in the hits")],
+                    _param("include_self", "query", {"type": "boolean"}, "keep the query motion in the hits"),
+                    *_SEGMENTS],
                     "responses": {"200": _json("hits", hits), **_errors(400, 401, 403, 404, 503)}},
                 "post": {"summary": "query by an uploaded motion file", **read, "requestBody": _UPLOAD,
                          "parameters": [_K, _RADIUS, _NAME, _AMC_FPS, _param(
-                             "poses", "query", {"type": "boolean"}, "include the query's poses (default false)")],
+                             "poses", "query", {"type": "boolean"}, "include the query's poses (default false)"),
+                             *_SEGMENTS],
                          "responses": {"200": _json("hits", hits), **_errors(400, 401, 403, 413, 503)}}},
         },
         "components": {
@@ -96,7 +109,10 @@ def openapi() -> dict:
                     "type": "object", "properties": {"status": {"type": "integer"}, "message": {"type": "string"}}}}},
                 "Hit": {"type": "object", "required": ["id", "name", "label", "distance"], "properties": {
                     "id": {"type": "integer"}, "name": {"type": "string"}, "label": {"type": "string"},
-                    "distance": {"type": "number"}, "stage": {"type": "string"}}},
+                    "distance": {"type": "number"}, "stage": {"type": "string"},
+                    "start_s": {"type": "number", "description": "a segment hit: where its window starts (s)"},
+                    "end_s": {"type": "number", "description": "... and ends, on the hit motion's clock"},
+                    "window_id": {"type": "integer", "description": "a segment hit: the window's id"}}},
             },
         },
     }

@@ -9,9 +9,10 @@ reads in flight and before any read that arrived after it (writers are preferred
 stream of queries cannot starve an upload). A read therefore never sees a write half-applied
 to the index, and the index holds every acknowledged write before the next read starts.
 
-Two things a read would otherwise change are done under the write lock instead: re-reading
+Three things a read would otherwise change are done under the write lock instead: re-reading
 the index when another process (``biped add``, a second server on the same PostgreSQL
-database) wrote, and measuring the calibrated radius of ``radius=auto`` (it is written to
+database) wrote; for a segment query, loading or building the window index (issue 16) at the
+first one and re-reading it after another process wrote; and measuring the calibrated radius of ``radius=auto`` (it is written to
 the database's ``meta``). After a write, the motion rows that name the hits are read again
 under the write lock, once (a write costs that read: 0.1 to 0.3 s for 10,000 motions). BLAS is held at the configured thread count for the whole serve
 (:func:`engine.threads.blas_threads`), so the per-call limits of the library, entered from
@@ -79,20 +80,30 @@ class SharedDatabase:
         self.db = db
         self.lock = ReadWriteLock()
         self._auto: tuple[int, float] | None = None  # (generation, calibrated radius)
+        self._windows_read = False  # whether the window index was loaded (under the write lock)
 
-    def _stale(self) -> bool:
-        """Whether another process wrote since the index was read."""
-        return self.db.store.generation != self.db.index_cache.generation
+    def _stale(self, windows: bool) -> bool:
+        """Whether another process wrote since the index (with ``windows``: and the window
+        index of a database that keeps windows) was read, or the window index is still to be read."""
+        db = self.db
+        if db.store.generation != db.index_cache.generation:
+            return True
+        if not windows or db.store.window_spec() is None:
+            return False  # no windows: the library's segment query says how to cut them
+        return not self._windows_read or db.segments.cache.generation != db.store.generation
 
-    def read_now(self, action: Callable[[MotionDatabase], _T]) -> _T:
+    def read_now(self, action: Callable[[MotionDatabase], _T], *, windows: bool = False) -> _T:
         """Run ``action(db)`` as a read, in this thread; first, when another process wrote,
-        re-read the index under the write lock."""
+        re-read the index under the write lock (``windows``: a segment query, the window index too)."""
         while True:
             with self.lock.reading():
-                if not self._stale():
+                if not self._stale(windows):
                     return action(self.db)
             with self.lock.writing():
                 self.db.index_cache.check_fresh()
+                if windows and self.db.store.window_spec() is not None:
+                    self.db.segments.cache.check_fresh()
+                    self._windows_read = True
 
     def write_now(self, action: Callable[[MotionDatabase], _T]) -> _T:
         """Run ``action(db)`` as the only call on the database, in this thread; the motion

@@ -220,3 +220,17 @@ def test_a_milkshape_upload_is_read_and_a_rig_that_does_not_fit_is_400(client, t
     response = client.post("/api/query", params={"name": "w.txt"}, content=(tmp_path / "w.txt").read_bytes())
     assert response.status_code == 400, response.text
     assert "query has 63 DOF but the database skeleton" in response.json()["error"]["message"]  # read, then compared
+
+
+def test_the_openapi_document_describes_every_parameter_each_route_takes(client):
+    """Each route names the parameters it takes when refusing an unknown one: they are the
+    query parameters the OpenAPI document gives it (the path's own id aside)."""
+    document = client.get("/api/openapi.json").json()
+    for path, item in document["paths"].items():
+        for method, operation in item.items():
+            described = sorted(p["name"] for p in operation.get("parameters", []) if p["in"] == "query")
+            response = client.request(method.upper(), path.replace("{motion_id}", "1"),
+                                      params={"zz_unknown": 1}, headers=AUTH)
+            assert response.status_code == 400, (method, path, response.text)
+            valid = response.json()["error"]["message"].split("valid here: ")[1]
+            assert sorted([] if valid == "none" else valid.split(", ")) == described, (method, path)
