@@ -1,6 +1,7 @@
 """The web page in a real headless browser (Debian's Chromium and its driver): load it, drop
 a BVH file, see the hits and their animated stick figures, filter by label, open a hit beside
-the query, download its file, pick a stored clip; screenshots of each step.
+the query, download its file, pick a stored clip; search inside takes (segment hits with their
+time ranges, a stretch played); screenshots of each step.
 
 Without Chromium the test is skipped, unless ``BIPED_REQUIRE_BROWSER=1`` (CI sets it): then
 it fails. ``BIPED_SCREENSHOTS=FOLDER`` also copies the screenshots there (docs/results/serve).
@@ -96,6 +97,18 @@ def drawn_cards(driver, selector: str = ".hit[data-id]"):
     return cards if drawn else None
 
 
+def kept(shots: Path) -> None:
+    """Check the screenshots are real pictures (not an empty page); copy them to
+    ``$BIPED_SCREENSHOTS`` when set."""
+    for shot in shots.iterdir():
+        assert shot.stat().st_size > 10_000
+    if os.environ.get("BIPED_SCREENSHOTS"):
+        target = Path(os.environ["BIPED_SCREENSHOTS"])
+        target.mkdir(parents=True, exist_ok=True)
+        for shot in shots.iterdir():
+            shutil.copy(shot, target / shot.name)
+
+
 def test_drop_a_file_watch_the_hits_open_one_and_download_it(browser, tmp_path):
     from bench.accuracy import render_synthetic
     from selenium.webdriver.support.ui import Select
@@ -156,10 +169,74 @@ def test_drop_a_file_watch_the_hits_open_one_and_download_it(browser, tmp_path):
 
         browser.find_element("id", "file-input").send_keys(str(tmp_path / "library.db"))
         wait_for(lambda: "not a motion file" in browser.find_element("id", "status").text, "the error of a bad file")
-    for shot in shots.iterdir():
-        assert shot.stat().st_size > 10_000  # a real picture, not an empty page
-    if os.environ.get("BIPED_SCREENSHOTS"):
-        target = Path(os.environ["BIPED_SCREENSHOTS"])
-        target.mkdir(parents=True, exist_ok=True)
-        for shot in shots.iterdir():
-            shutil.copy(shot, target / shot.name)
+    kept(shots)
+
+
+#: What the page shows of a segment's time range: "0.50-1.50 s".
+def seconds(start_s: float, end_s: float) -> str:
+    return f"{start_s:.2f}-{end_s:.2f} s"
+
+
+def test_search_inside_takes_shows_time_ranges_and_plays_only_the_stretch(browser, tmp_path):
+    """A library cut into windows: the segments toggle on, a stretch of the query given, a
+    dropped file's hits are windows, each card with its time range, and the detail view
+    plays the hit only within its range (the timeline's marker never leaves the span)."""
+    from bench.accuracy import render_synthetic
+    from engine.cli import main
+
+    db, _ = bvh_library(tmp_path, 12, seed=2024)
+    assert main(["windows", str(db), "--window", "1.0", "--hop", "0.5", "--quiet"]) == 0  # clips are 1-3 s
+    (query,) = render_synthetic(tmp_path / "query", 1, seed=31)
+    shots = tmp_path / "screenshots"
+    shots.mkdir()
+    with ServerProcess(db, env={"BIPED_TOKEN": None}) as server:
+        browser.get(server.url + "/")
+        wait_for(lambda: "12 motions" in browser.find_element("id", "info").text, "the library's size")
+        assert "windows" in browser.find_element("id", "segment-note").text
+        browser.find_element("id", "k").clear()
+        browser.find_element("id", "k").send_keys("6")
+        browser.find_element("id", "segments").click()
+        for name, value in (("from", "0.2"), ("to", "1.2")):
+            browser.find_element("id", name).send_keys(value)
+        browser.find_element("id", "file-input").send_keys(str(query))
+        cards = wait_for(lambda: drawn_cards(browser), "6 segment hits with drawn stick figures")
+        expected = httpx.post(f"{server.url}/api/query", params={"k": 6, "segments": 1, "from": 0.2, "to": 1.2},
+                              content=query.read_bytes(), timeout=60).json()
+        assert [int(c.get_attribute("data-id")) for c in cards] == [h["id"] for h in expected["hits"]]
+        shown = [c.find_element("class name", "when").text for c in cards]
+        assert shown == [seconds(h["start_s"], h["end_s"]) for h in expected["hits"]]
+        query_range = seconds(expected["query_start_s"], expected["query_end_s"])
+        assert query_range in browser.find_element("css selector", ".query-card .when").text
+        assert "segments" in browser.find_element("id", "status").text
+        browser.save_screenshot(str(shots / "segments.png"))
+
+        def length_s(motion_id: int) -> float:
+            times = httpx.get(f"{server.url}/api/motions/{motion_id}", params={"poses": 0}).json()["times_s"]
+            return times[-1] - times[0]
+
+        # a hit that is a part of its clip, not the whole of it, so the span is narrower than the timeline
+        chosen = next(i for i, h in enumerate(expected["hits"]) if h["end_s"] - h["start_s"] < length_s(h["id"]) - 0.1)
+        cards[chosen].click()
+        detail = browser.find_element("id", "detail")
+        wait_for(lambda: "open" in detail.get_attribute("class"), "the segment hit opened")
+        hit = expected["hits"][chosen]
+        assert seconds(hit["start_s"], hit["end_s"]) in browser.find_element("id", "detail-range").text
+        assert query_range in browser.find_element("id", "detail-query-name").text
+        for side in ("detail-query", "detail-hit"):
+            canvas = browser.find_element("id", side)
+            wait_for(lambda: figure_pixels(browser, canvas)[0] >= MIN_FIGURE_PIXELS, f"the {side} figure")
+        span = browser.find_element("id", "timeline-span")
+        low = float(span.value_of_css_property("left").rstrip("px"))
+        high = low + float(span.value_of_css_property("width").rstrip("px"))
+        whole = float(browser.find_element("id", "timeline").value_of_css_property("width").rstrip("px"))
+        assert high - low < whole - 10  # the span is a part of the timeline
+        marks = set()
+        deadline = time.monotonic() + 3.0  # more than one loop of a 1 s window and its rest
+        while time.monotonic() < deadline:
+            mark = float(browser.find_element("id", "timeline-now").value_of_css_property("left").rstrip("px"))
+            assert low - 1.0 <= mark <= high + 1.0, (low, mark, high)  # a pixel of rounding
+            marks.add(round(mark))
+            time.sleep(0.05)
+        assert len(marks) > 3  # it plays
+        browser.save_screenshot(str(shots / "segment-detail.png"))
+    kept(shots)
