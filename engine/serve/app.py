@@ -405,8 +405,8 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
 
     async def stored(loaded, upload: uploads.Upload, label: str) -> tuple[int, bool]:
         """Store an upload's motion: (its id, whether it was added rather than found stored).
-        It is encoded (features, quantization) as a read, in a worker thread, for the state
-        of the database it saw; only the store's transaction and the index update take the
+        It is encoded (features, quantization) in a worker thread with no lock held, for the
+        database's layout read just before under the read lock; only the store's transaction and the index update take the
         write lock, so queries go on meanwhile. When the layout changed in between (the
         database emptied and refilled), it is encoded again for the new one."""
         digest = upload.sha256
