@@ -16,6 +16,7 @@ DELETE   ``/api/motions/{id}``       remove one motion                          
 GET      ``/api/motions/{id}/file``  its source file (:mod:`.sources`)                   read
 GET      ``/api/query``              query by a stored motion: ``id``, ``k`` | ``radius`` read
 POST     ``/api/query``              query by an uploaded file: ``k`` | ``radius``       read
+(both)   ``/api/query?segments=1``   segment hits, ``from``/``to``/``per_motion``       read
 =======  ==========================  ==================================================  =====
 
 A query takes ``k`` (1 to :data:`~engine.limits.MAX_K`) or ``radius`` (a distance or
@@ -26,9 +27,9 @@ stored motions, each with ``start_s``/``end_s``, and ``from``/``to`` (seconds on
 own clock) choose the stretch of the query searched with, ``per_motion`` how many
 non-overlapping hits one motion may give; these three go only with ``segments=true``. A
 database that keeps no windows answers 400 with the library's message (how to cut them), as
-does ``radius=auto`` (calibrated on whole motions). An upload is the file's bytes as the body (``name`` says what it is called) or a
-``multipart/form-data`` form with a ``file`` part and, for AMC, an ``asf`` part
-(:mod:`.uploads`).
+does ``radius=auto`` (calibrated on whole motions). An upload is the file's bytes as the body
+(``name`` says what it is called) or a ``multipart/form-data`` form with a ``file`` part and,
+for AMC, an ``asf`` part (:mod:`.uploads`).
 
 Errors are ``{"error": {"status": N, "message": "..."}}`` with the status: 400 bad input
 (a malformed file, a NaN parameter, a skeleton that does not fit), 401 no token, 403 wrong
@@ -72,8 +73,8 @@ PAGE_DEFAULT, PAGE_MAX = 100, 1000
 #: Longest label an upload may set (a label is a word or a short phrase).
 MAX_LABEL_CHARS = 255
 QUERY_PARAMS = ("k", "radius", "segments", "from", "to", "per_motion")
-#: The parameters of a segment query, beside ``segments=true`` (the library's argument names).
-SEGMENT_PARAMS = {"from": "start_s", "to": "end_s", "per_motion": "per_motion"}
+#: The parameters that go only with ``segments=true``.
+SEGMENT_PARAMS = ("from", "to", "per_motion")
 #: Times of a segment query's stretch, in seconds: a keyframe clock starts at 0, and no take
 #: is longer than a day.
 MAX_TIME_S = 86_400.0
@@ -406,8 +407,8 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
     async def stored(loaded, upload: uploads.Upload, label: str) -> tuple[int, bool]:
         """Store an upload's motion: (its id, whether it was added rather than found stored).
         It is encoded (features, quantization) in a worker thread with no lock held, for the
-        database's layout read just before under the read lock; only the store's transaction and the index update take the
-        write lock, so queries go on meanwhile. When the layout changed in between (the
+        database's layout read just before under the read lock; only the store's transaction
+        and the index update take the write lock, so queries go on meanwhile. When the layout changed in between (the
         database emptied and refilled), it is encoded again for the new one."""
         digest = upload.sha256
 
