@@ -97,3 +97,22 @@ def bvh_library(folder: Path, count: int, seed: int = 12345) -> tuple[Path, list
     assert main(["init", str(db), "--quiet"]) == 0
     assert main(["add", str(db), *map(str, files), "--label-pattern", r"synthetic_([a-z_]+?)_", "--quiet"]) == 0
     return db, files
+
+
+def kill_shard(actor) -> None:
+    """Stop a shard's Ray actor and wait until it is dead (``ray.kill`` returns before it is)."""
+    import time
+
+    import ray
+
+    ray.kill(actor)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            ray.get(actor.held_counts.remote(), timeout=5)
+        except (ray.exceptions.RayActorError, ray.exceptions.GetTimeoutError):
+            return
+        except ray.exceptions.RayTaskError:  # alive, without an index: not dead yet
+            pass
+        time.sleep(0.05)
+    raise AssertionError("the shard did not die")
