@@ -37,6 +37,72 @@ def run_cli(capsys, *argv) -> tuple[int, str, str]:
     return code, out, err
 
 
+TINY_ASF = b""":version 1.10
+:name tiny
+:units
+  mass 1.0
+  length 0.5
+  angle deg
+:root
+   order TX TY TZ RX RY RZ
+   axis XYZ
+   position 0 0 0
+   orientation 0 0 0
+:bonedata
+  begin
+     id 1
+     name upper
+     direction 0 1 0
+     length 2
+     axis 0 0 0 XYZ
+     dof rx rz
+     limits (-90 90)
+            (-45 45)
+  end
+  begin
+     name lower
+     direction 0 1 0
+     length 1
+     axis 0 0 90 XYZ
+     dof rx
+  end
+:hierarchy
+  begin
+    root upper
+    upper lower
+  end
+"""
+"""A two-bone ASF skeleton (units, a root, dof, limits, a hierarchy) for AMC tests; its
+line numbers are quoted by the reader tests' expected errors."""
+
+
+MILKSHAPE_MATERIAL = """Materials: 1
+"skin"
+0.2 0.2 0.2 1.0
+0.8 0.8 0.8 1.0
+0 0 0 1
+0 0 0 1
+0.0
+1.0
+""
+""
+"""
+"""A Milkshape materials section (ambient, diffuse, specular, emissive, shininess,
+transparency, two texture names) for readers to read past."""
+
+
+def assert_every_prefix_reads_or_is_refused(read, data: bytes) -> None:
+    """Every truncation of ``data`` either parses or raises the reader's FormatError: a cut
+    file never escapes as another exception."""
+    from engine.errors import FormatError
+
+    for end in range(len(data)):
+        try:
+            read(data[:end])
+        except FormatError:
+            pass
+
+
 def files_beside(path: Path) -> dict[str, bytes]:
     """The bytes of the database file and of every file named after it (index files, logs)."""
     return {f.name: f.read_bytes() for f in sorted(path.parent.iterdir()) if f.name.startswith(path.name)}

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from support import SHARED_DATA
+from support import SHARED_DATA, TINY_ASF
 
 from engine.body.canonical import map_rig
 from engine.errors import FormatError
@@ -18,41 +18,6 @@ from engine.ingest import expand_paths, read_motion_file
 
 CMU = SHARED_DATA / "cmu-asfamc-02"
 
-ASF = b""":version 1.10
-:name tiny
-:units
-  mass 1.0
-  length 0.5
-  angle deg
-:root
-   order TX TY TZ RX RY RZ
-   axis XYZ
-   position 0 0 0
-   orientation 0 0 0
-:bonedata
-  begin
-     id 1
-     name upper
-     direction 0 1 0
-     length 2
-     axis 0 0 0 XYZ
-     dof rx rz
-     limits (-90 90)
-            (-45 45)
-  end
-  begin
-     name lower
-     direction 0 1 0
-     length 1
-     axis 0 0 90 XYZ
-     dof rx
-  end
-:hierarchy
-  begin
-    root upper
-    upper lower
-  end
-"""
 AMC = b"""# comment
 :FULLY-SPECIFIED
 :DEGREES
@@ -68,7 +33,7 @@ lower 20
 
 
 def test_skeleton_units_dof_limits_and_motion():
-    asf = read_asf(ASF, "tiny.asf")
+    asf = read_asf(TINY_ASF, "tiny.asf")
     assert asf.length == 0.5 and asf.bones["upper"].dof == ("rx", "rz")
     assert asf.bones["upper"].limits == [(-90.0, 90.0), (-45.0, 45.0)]
     amc = read_amc(AMC, "tiny_01.amc", asf)
@@ -86,15 +51,15 @@ def test_skeleton_units_dof_limits_and_motion():
 
 
 def test_detection_and_pairing(tmp_path):
-    assert detect_format(ASF) == "asf" and detect_format(AMC) == "amc"
-    (tmp_path / "tiny.asf").write_bytes(ASF)
+    assert detect_format(TINY_ASF) == "asf" and detect_format(AMC) == "amc"
+    (tmp_path / "tiny.asf").write_bytes(TINY_ASF)
     (tmp_path / "tiny_01.amc").write_bytes(AMC)
     assert find_asf(tmp_path / "tiny_01.amc").name == "tiny.asf"
     loaded = read_motion_file(tmp_path / "tiny_01.amc")
     assert loaded.format == "amc" and loaded.clip.n_frames == 2
     with pytest.raises(FormatError, match="skeleton without motion"):
         read_motion_file(tmp_path / "tiny.asf")
-    (tmp_path / "other.asf").write_bytes(ASF)
+    (tmp_path / "other.asf").write_bytes(TINY_ASF)
     (tmp_path / "x_01.amc").write_bytes(AMC)
     with pytest.raises(FormatError, match=r"x_01.amc: an AMC motion needs its ASF skeleton.*other.asf, tiny.asf"):
         find_asf(tmp_path / "x_01.amc")
@@ -108,16 +73,16 @@ def test_detection_and_pairing(tmp_path):
     (AMC.replace(b"upper 0 0", b"elbow 0 0"), r"line 10: unknown bone 'elbow'"),
 ])
 def test_amc_errors_name_file_and_line(bad, message):
-    asf = read_asf(ASF, "tiny.asf")
+    asf = read_asf(TINY_ASF, "tiny.asf")
     with pytest.raises(FormatError, match=message):
         read_amc(bad, "tiny_01.amc", asf)
 
 
 @pytest.mark.parametrize("bad, message", [
-    (ASF.replace(b"angle deg", b"angle grad"), r"tiny.asf line 6: units angle must be deg or rad"),
-    (ASF.replace(b"dof rx\n", b"dof rx l\n"), r"line 28: dof 'l' of bone 'lower' is not supported"),
-    (ASF.replace(b"upper lower", b"upper elbow"), r"line 33: hierarchy names unknown bone 'elbow'"),
-    (ASF.replace(b"length 1\n", b"length one\n"), r"line 26: length: 'one' is not a number"),
+    (TINY_ASF.replace(b"angle deg", b"angle grad"), r"tiny.asf line 6: units angle must be deg or rad"),
+    (TINY_ASF.replace(b"dof rx\n", b"dof rx l\n"), r"line 28: dof 'l' of bone 'lower' is not supported"),
+    (TINY_ASF.replace(b"upper lower", b"upper elbow"), r"line 33: hierarchy names unknown bone 'elbow'"),
+    (TINY_ASF.replace(b"length 1\n", b"length one\n"), r"line 26: length: 'one' is not a number"),
     (b"hello", r"tiny.asf line 1: not an ASF skeleton"),
 ])
 def test_asf_errors_name_file_and_line(bad, message):
@@ -126,7 +91,7 @@ def test_asf_errors_name_file_and_line(bad, message):
 
 
 def test_size_limit(tmp_path):
-    (tmp_path / "tiny.asf").write_bytes(ASF)
+    (tmp_path / "tiny.asf").write_bytes(TINY_ASF)
     (tmp_path / "tiny_01.amc").write_bytes(AMC)
     with pytest.raises(FormatError, match=r"^tiny.asf: the file is .*larger than the limit"):
         read_asfamc(tmp_path / "tiny_01.amc", max_bytes=100)
@@ -134,11 +99,11 @@ def test_size_limit(tmp_path):
 
 def test_binary_data_is_refused():
     with pytest.raises(FormatError, match=r"tiny.asf line 2: binary data"):
-        read_asf(ASF.replace(b":name tiny", b":name \x00"), "tiny.asf")
+        read_asf(TINY_ASF.replace(b":name tiny", b":name \x00"), "tiny.asf")
 
 
 def test_folders_read_clip_and_text(tmp_path):
-    (tmp_path / "tiny.asf").write_bytes(ASF)
+    (tmp_path / "tiny.asf").write_bytes(TINY_ASF)
     (tmp_path / "tiny_01.amc").write_bytes(AMC)
     assert expand_paths([tmp_path]) == [tmp_path / "tiny_01.amc"]  # the .asf is no motion
     assert read_clip(tmp_path / "tiny_01.amc").n_frames == 2
@@ -146,7 +111,7 @@ def test_folders_read_clip_and_text(tmp_path):
 
 
 def test_radians():
-    asf = read_asf(ASF.replace(b"angle deg", b"angle rad"), "tiny.asf")
+    asf = read_asf(TINY_ASF.replace(b"angle deg", b"angle rad"), "tiny.asf")
     amc = read_amc(AMC.replace(b":DEGREES", b":RADIANS").replace(b"upper 90 0", b"upper 1.5707963267948966 0"),
                    "t.amc", asf)
     clip = asfamc_to_clip(asf, amc)

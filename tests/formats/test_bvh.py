@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import BANDAI
+from support import BANDAI, assert_every_prefix_reads_or_is_refused
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -292,12 +292,7 @@ def test_size_limit_refuses_a_huge_file_without_reading_it(tmp_path):
 
 
 def test_every_truncation_is_a_format_error():
-    data = SNIPPET.encode()
-    for end in range(len(data)):
-        try:
-            read_bvh(data[:end])
-        except FormatError:
-            pass
+    assert_every_prefix_reads_or_is_refused(read_bvh, SNIPPET.encode())
 
 
 @settings(max_examples=150, deadline=None)

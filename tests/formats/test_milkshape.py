@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from support import MILKSHAPE_MATERIAL, assert_every_prefix_reads_or_is_refused
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -43,17 +44,7 @@ Meshes: 1
 1
 0 0 1 2 0 0 0 1
 
-Materials: 1
-"skin"
-0.2 0.2 0.2 1.0
-0.8 0.8 0.8 1.0
-0 0 0 1
-0 0 0 1
-0.0
-1.0
-""
-""
-
+""" + MILKSHAPE_MATERIAL + """
 Bones: 3
 "left knee"
 "left thigh"
@@ -421,12 +412,7 @@ def test_binary_files_and_size_limit(tmp_path):
 
 
 def test_every_truncation_parses_or_is_a_format_error():
-    data = MODEL.encode()
-    for end in range(len(data)):
-        try:
-            read_milkshape(data[:end])
-        except FormatError:
-            pass
+    assert_every_prefix_reads_or_is_refused(read_milkshape, MODEL.encode())
 
 
 @settings(max_examples=150, deadline=None)

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from support import BANDAI
+from support import BANDAI, MILKSHAPE_MATERIAL
 from support import memory_cap  # noqa: F401  (autouse: a case must not exhaust the machine)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -79,17 +79,7 @@ MESH_AND_MATERIAL = b'''Meshes: 1
 1
 0 0 1 1 0 0 0 1
 
-Materials: 1
-"skin"
-0.2 0.2 0.2 1.0
-0.8 0.8 0.8 1.0
-0 0 0 1
-0 0 0 1
-0.0
-1.0
-""
-""
-'''
+''' + MILKSHAPE_MATERIAL.encode()
 
 
 def synthetic_seeds(workdir: Path) -> dict[str, bytes]:

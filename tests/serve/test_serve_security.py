@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import httpx
 import pytest
+from support import TINY_ASF
 
 from engine.serve.process import ServerProcess
 
@@ -195,44 +196,10 @@ def test_settings_flags_reach_the_served_database(db, tmp_path):
     assert f"on http://localhost:{running.port}/" in running.stderr
 
 
-TINY_ASF = b""":version 1.10
-:name two-bones
-:units
-  mass 1.0
-  length 1.0
-  angle deg
-:root
-   order TX TY TZ RX RY RZ
-   axis XYZ
-   position 0 0 0
-   orientation 0 0 0
-:bonedata
-  begin
-     name thigh
-     direction 0 -1 0
-     length 4
-     axis 0 0 0 XYZ
-     dof rx
-  end
-  begin
-     name shin
-     direction 0 -1 0
-     length 4
-     axis 0 0 0 XYZ
-     dof rx
-  end
-:hierarchy
-  begin
-    root thigh
-    thigh shin
-  end
-"""
-
-
 def tiny_amc(frames: int, comment: str = "") -> bytes:
     lines = [f"# {comment}", ":FULLY-SPECIFIED", ":DEGREES"]
     for frame in range(1, frames + 1):
-        lines += [str(frame), "root 0 10 0 0 0 0", f"thigh {30 * (frame % 7) / 7:.3f}", f"shin {-20 * (frame % 5) / 5:.3f}"]
+        lines += [str(frame), "root 0 10 0 0 0 0", f"upper {30 * (frame % 7) / 7:.3f} 0", f"lower {-20 * (frame % 5) / 5:.3f}"]
     return ("\n".join(lines) + "\n").encode()
 
 
