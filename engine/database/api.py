@@ -87,6 +87,8 @@ class MotionDatabase:
     def __init__(self, store: MotionStore, settings: Settings | None = None) -> None:
         self.store = store
         self.settings = settings or Settings()
+        self._recipe_accepted: tuple[Settings, str] | None = None
+        """The settings and recorded recipe text :meth:`check_recipe` last found to agree."""
         self.cascade = cascade.Cascade(self)  # issue 13: EMD first stage and re-rank (engine/database/cascade.py)
         self._calibration = calibration.Calibration()
         self.index_cache = IndexCache(store, lambda: self.settings)
@@ -147,13 +149,21 @@ class MotionDatabase:
     # -- the recipe (issue 15) ------------------------------------------------------------
     def recipe(self) -> dict | None:
         """The recorded codebook recipe (None while the database is empty or has none)."""
-        if self.store.count() == 0:
-            return None
-        return recipe.parse(self.store.meta(recipe.RECIPE_KEY))
+        return recipe.parse(self._recipe_text())
+
+    def _recipe_text(self) -> str | None:
+        return self.store.meta(recipe.RECIPE_KEY) if self.store.count() else None
 
     def check_recipe(self) -> None:
-        """ConfigError when the settings ask for another recipe than the database's."""
-        recipe.check(self.settings, self.recipe(), str(self.store.path))
+        """ConfigError when the settings ask for another recipe than the database's. Checked
+        once for the same settings and recorded text (a parallel ingest asks before every
+        file, issue 18)."""
+        text = self._recipe_text()
+        accepted = self._recipe_accepted
+        if text is None or (accepted is not None and accepted[0] is self.settings and accepted[1] == text):
+            return
+        recipe.check(self.settings, recipe.parse(text), str(self.store.path))
+        self._recipe_accepted = (self.settings, text)
 
     # -- the index ----------------------------------------------------------------------
     @property

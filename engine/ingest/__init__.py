@@ -365,6 +365,14 @@ def encode_file(task: FileTask) -> Encoded:
         return Encoded(failure=failure_line(task.path, exc))
 
 
+READ_AHEAD_BYTES = DEFAULT_MAX_BYTES
+"""How many bytes of files handed to workers and not yet committed a parallel ingest holds
+before it waits for the oldest rather than read the next: the size limit of one file, so the
+read-ahead at most doubles what a serial ingest holds. Files of a few MB make that hundreds of
+files, so that while the writer waits for one long file the other workers go on with the
+files behind it (the files of a studio range over 80x in size, the shared BVH files do)."""
+
+
 @dataclass
 class _Pending:
     """A file between reading and committing: decided already (``decided``), or a ticket of
@@ -379,6 +387,8 @@ class _Pending:
     ticket: int = 0
     pool_layout: object = None
     """The database's layout the file was handed out for (None: empty)."""
+    size: int = 0
+    """The file's bytes held while a worker has them (0 when the work runs here)."""
 
 
 @contextmanager
@@ -497,8 +507,23 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
             if progress:
                 progress(1)
 
+    def settle(reading: bool) -> None:
+        """Commit the files whose results are in, oldest first; when the oldest is still being
+        worked on, wait for it, unless ``reading`` (files are left) and a worker wants the next
+        file, within :data:`READ_AHEAD_BYTES`."""
+        while waiting:
+            head = waiting[0]
+            if head.decided is not None or head.pool.ready(head.ticket):
+                commit(waiting.popleft())
+                continue
+            if reading and held() < READ_AHEAD_BYTES and head.pool.wants_work():
+                return
+            head.pool.wait_any()
+
+    def held() -> int:
+        return sum(item.size for item in waiting)
+
     fixed = False  # the database holds a motion: layout and feature are fixed for the run
-    window = 0  # files read ahead of the one being committed: none on the serial path
     try:
         for position, path in enumerate(paths):
             item = _Pending(path, shown_text(str(path)))
@@ -516,26 +541,21 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
             if item.decided is None:
                 fixed = fixed or len(db) > 0
                 if not fixed:  # the first motion fixes layout and feature: until then, here, one at a time
-                    while waiting:
-                        commit(waiting.popleft())
-                    item.pool, item.pool_layout, window = inline, None, 0
-                    item.ticket = inline.submit(encode_file, FileTask(path, data, item.digest,
-                                                                      os.path.abspath(path) in found, file_work()))
+                    settle(reading=False)
+                    item.pool, item.pool_layout = inline, None
                 else:
                     if work is None:
                         work = file_work()
                     if pool is None and owned is None and workers > 1 and len(paths) - position > 1:
                         owned = ProcessPool(min(workers, len(paths) - position))
                     item.pool = pool or owned or inline
-                    window = 0 if item.pool is inline else item.pool.capacity
                     item.pool_layout = work.stored
-                    item.ticket = item.pool.submit(encode_file, FileTask(path, data, item.digest,
-                                                                         os.path.abspath(path) in found, work))
+                    item.size = 0 if item.pool is inline else len(data)
+                item.ticket = item.pool.submit(encode_file, FileTask(path, data, item.digest,
+                                                                     os.path.abspath(path) in found,
+                                                                     work if fixed else file_work()))
             waiting.append(item)
-            while len(waiting) > window:
-                commit(waiting.popleft())
-        while waiting:
-            commit(waiting.popleft())
+            settle(reading=position + 1 < len(paths))
     except KeyboardInterrupt:
         for running in (owned, pool):
             if running is not None:

@@ -2,8 +2,10 @@
 
 The ingest (:func:`engine.ingest.ingest_files`) hands each file's work to a pool with
 :meth:`~Pool.submit` and takes the results back with :meth:`~Pool.result`, in its own order
-(the input order); only the calling process writes to the database. Three pools keep that
-one contract:
+(the input order); only the calling process writes to the database. While the result it
+commits next is not done, it asks :meth:`~Pool.wants_work` and reads the next file for a
+worker that would otherwise idle, so one long file holds up the commits but no worker. Three
+pools keep that one contract:
 
 * :class:`InlinePool` runs the work in the calling process when its result is asked for:
   ``--workers 1``, the serial path;
@@ -36,8 +38,8 @@ from engine.errors import ConfigError, MotionError, WorkerDiedError
 from engine.threads import WORKER_THREADS, blas_threads
 
 QUEUED_PER_WORKER = 2
-"""Work items a pool keeps for each worker: the one it runs and one ready behind it, so a
-worker never waits for the parent (busy committing the previous file) to hand it the next."""
+"""Unfinished work items a pool wants for each worker: the one it runs and one ready behind
+it, so a worker never waits for the parent (busy committing a file) to hand it the next."""
 
 JOIN_TIMEOUT_S = 5.0
 """How long a closing pool waits for a worker to exit before it is killed: far longer than a
@@ -67,13 +69,19 @@ def check_workers(workers: object, flag: str = "workers") -> int:
 class Pool(Protocol):
     """What the ingest needs from a pool."""
 
-    capacity: int
-    """How many submitted items may wait for :meth:`result` at once (enough to keep every
-    worker busy; more would only hold file bytes in memory)."""
-
     def submit(self, function: Callable[[Any], Any], payload: Any) -> int:
-        """Start ``function(payload)``; returns a ticket for :meth:`result`. ``function`` must
-        be importable by name (a module-level function)."""
+        """Start ``function(payload)`` (or queue it until a worker is free); returns a ticket
+        for :meth:`result`. ``function`` must be importable by name (a module-level function)."""
+
+    def wants_work(self) -> bool:
+        """Whether fewer items are unfinished than keep every worker busy
+        (:data:`QUEUED_PER_WORKER` a worker): submit another, or a worker will idle."""
+
+    def ready(self, ticket: int) -> bool:
+        """Whether :meth:`result` of ``ticket`` would answer without waiting for a worker."""
+
+    def wait_any(self) -> None:
+        """Wait until some unfinished item finishes (or its worker dies)."""
 
     def result(self, ticket: int) -> Any:
         """The value of a submitted call (waiting for it); its exception if it raised one."""
@@ -104,8 +112,6 @@ class InlinePool(_Lifetime):
     """The work runs in the calling process, when its result is asked for: exactly the serial
     path (a file is read only after every file before it is committed)."""
 
-    capacity = 1
-
     def __init__(self) -> None:
         self._work: dict[int, tuple[Callable, Any]] = {}
         self._tickets = 0
@@ -114,6 +120,15 @@ class InlinePool(_Lifetime):
         self._tickets += 1
         self._work[self._tickets] = (function, payload)
         return self._tickets
+
+    def wants_work(self) -> bool:
+        return not self._work  # no worker to keep busy: nothing is worth holding ahead
+
+    def ready(self, ticket: int) -> bool:
+        return True  # result() runs it here and now, waiting for no one
+
+    def wait_any(self) -> None:
+        """Nothing runs unless asked: there is nothing to wait for."""
 
     def result(self, ticket: int) -> Any:
         function, payload = self._work.pop(ticket)
@@ -167,14 +182,17 @@ class ProcessPool(_Lifetime):
     """``workers`` worker processes on this machine, forked from the caller (so they start in
     milliseconds with the engine already imported; spawned where fork is missing). Each has its
     own task queue, so the parent never blocks handing out work, and its own answer pipe, so
-    the parent knows which worker answered and which died."""
+    the parent knows which worker answered and which died. Work is handed to a worker only
+    when it has fewer than :data:`QUEUED_PER_WORKER` items, the rest waits in the pool's
+    backlog: an item never sits behind a long one on a busy worker while another is free."""
 
     def __init__(self, workers: int) -> None:
         self.workers = check_workers(workers)
-        self.capacity = QUEUED_PER_WORKER * self.workers
         methods = multiprocessing.get_all_start_methods()
         self._context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
         self._work: dict[int, tuple[Callable, Any]] = {}
+        """Unfinished items: handed to a worker or in the backlog."""
+        self._backlog: deque[int] = deque()
         self._done: dict[int, tuple[bool, Any]] = {}
         self._tickets = 0
         self._pool: list[_Worker] = []
@@ -197,32 +215,54 @@ class ProcessPool(_Lifetime):
     def submit(self, function: Callable[[Any], Any], payload: Any) -> int:
         self._tickets += 1
         self._work[self._tickets] = (function, payload)
-        self._hand(self._tickets, min(self._pool, key=lambda w: len(w.running)))
+        self._backlog.append(self._tickets)
+        self._feed()
         return self._tickets
 
-    def _hand(self, ticket: int, worker: _Worker) -> None:
-        function, payload = self._work[ticket]
-        worker.running.append(ticket)
-        worker.tasks.put((ticket, function, payload))
+    def wants_work(self) -> bool:
+        self._collect(timeout=0)
+        return len(self._work) < QUEUED_PER_WORKER * self.workers
+
+    def ready(self, ticket: int) -> bool:
+        if ticket not in self._done:
+            self._collect(timeout=0)
+        return ticket in self._done
+
+    def wait_any(self) -> None:
+        if self._work:
+            self._collect(timeout=None)
+
+    def _feed(self) -> None:
+        """Hand backlog items, oldest first, to the least loaded workers with a free slot."""
+        while self._backlog:
+            worker = min(self._pool, key=lambda w: len(w.running))
+            if len(worker.running) >= QUEUED_PER_WORKER:
+                return
+            ticket = self._backlog.popleft()
+            function, payload = self._work[ticket]
+            worker.running.append(ticket)
+            worker.tasks.put((ticket, function, payload))
 
     def result(self, ticket: int) -> Any:
         if ticket not in self._work and ticket not in self._done:
             raise KeyError(f"no work with ticket {ticket}")
         while ticket not in self._done:
-            self._wait()
+            self._collect(timeout=None)
         ok, value = self._done.pop(ticket)
         if ok:
             return value
         raise value
 
-    def _wait(self) -> None:
-        """Wait until some worker answers or dies; take what it says."""
-        ready = set(wait([w.answers for w in self._pool] + [w.process.sentinel for w in self._pool]))
+    def _collect(self, timeout: float | None) -> None:
+        """Take what the workers said or how they died, waiting up to ``timeout`` seconds
+        (None: until one of them does), then hand the freed slots more work."""
+        ready = set(wait([w.answers for w in self._pool] + [w.process.sentinel for w in self._pool], timeout))
         for worker in list(self._pool):
             died = worker.process.sentinel in ready
             if worker.answers in ready or died:
                 if not self._read(worker) or died:  # answers sent before it died are kept
                     self._replace(worker)
+        self._feed()
 
     def _read(self, worker: _Worker) -> bool:
         """Take every answer waiting on a worker's pipe; False when the pipe is closed (the
@@ -239,18 +279,16 @@ class ProcessPool(_Lifetime):
 
     def _replace(self, worker: _Worker) -> None:
         """A worker died: the work it ran fails with :class:`WorkerDiedError`, the work queued
-        behind it goes to a fresh worker."""
+        behind it goes back to the front of the backlog, a fresh worker takes its place."""
         worker.process.join(JOIN_TIMEOUT_S)
         how = _how_it_died(worker.process.exitcode)
         self._discard(worker)
-        fresh = self._start()
-        self._pool[self._pool.index(worker)] = fresh
+        self._pool[self._pool.index(worker)] = self._start()
         if worker.running:
             ticket = worker.running.popleft()
             self._work.pop(ticket, None)
             self._done[ticket] = (False, WorkerDiedError(f"the worker process died ({how}) before it answered"))
-        for ticket in worker.running:
-            self._hand(ticket, fresh)
+        self._backlog.extendleft(reversed(worker.running))
 
     @staticmethod
     def _discard(worker: _Worker) -> None:
@@ -347,21 +385,48 @@ class RayPool(_Lifetime):
                 raise MotionError(f"could not start or reach Ray{f' at {address}' if address else ''}: {exc}") from None
         if "indexes.sharded" in sys.modules:  # idle shards of a dropped index hold CPUs our tasks need
             sys.modules["indexes.sharded"].release_idle_shards()
-        cpus_seen = int(ray.cluster_resources().get("CPU", 1))
-        self.capacity = QUEUED_PER_WORKER * max(1, cpus_seen)
+        self._slots = QUEUED_PER_WORKER * max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._task = ray.remote(num_cpus=1, max_retries=0)(_run_pinned)
         self._refs: dict[int, Any] = {}
+        self._unfinished: set = set()
+        """The references of tasks not known to be finished."""
         self._tickets = 0
 
     def submit(self, function: Callable[[Any], Any], payload: Any) -> int:
         self._tickets += 1
-        self._refs[self._tickets] = self._task.remote(function, payload)
+        reference = self._task.remote(function, payload)
+        self._refs[self._tickets] = reference
+        self._unfinished.add(reference)
         return self._tickets
+
+    def wants_work(self) -> bool:
+        self._collect(timeout=0)
+        return len(self._unfinished) < self._slots
+
+    def ready(self, ticket: int) -> bool:
+        if self._refs[ticket] in self._unfinished:
+            self._collect(timeout=0)
+        return self._refs[ticket] not in self._unfinished
+
+    def wait_any(self) -> None:
+        if self._unfinished:
+            self._collect(timeout=None)
+
+    def _collect(self, timeout: float | None) -> None:
+        """Forget the tasks that finished, waiting up to ``timeout`` seconds (None: until one
+        does); their values stay in Ray's object store until :meth:`result`."""
+        pending = list(self._unfinished)
+        if not pending:
+            return
+        finished, _ = self._ray.wait(pending, num_returns=len(pending) if timeout == 0 else 1,
+                                     timeout=timeout, fetch_local=False)
+        self._unfinished.difference_update(finished)
 
     def result(self, ticket: int) -> Any:
         from ray import exceptions
 
         reference = self._refs.pop(ticket)
+        self._unfinished.discard(reference)
         try:
             return self._ray.get(reference)
         except exceptions.RayTaskError as exc:
@@ -371,6 +436,7 @@ class RayPool(_Lifetime):
 
     def close(self) -> None:
         self._refs.clear()
+        self._unfinished.clear()
         if self._owned and self._ray.is_initialized():
             self._ray.shutdown()
         self._owned = False
