@@ -9,7 +9,8 @@ back-end's ``id mod shards`` rule), so each shard draws only its own blocks, ins
 (:meth:`~indexes.sharded.ShardedIndex.build_parts`). The data are the same for every shard
 count. Answers are checked against a float64 numpy brute force over the unsharded table; the
 latencies (medians over every query, repeated) and the ratios to the unsharded back-end are
-measured in the same run. Memory: what each shard's index declares and its process's resident
+measured in the same run, and so is a query's round trip to the shards without the scan (a
+call that does nothing on every shard at once, :meth:`~indexes.sharded.ShardedIndex.ping`). Memory: what each shard's index declares and its process's resident
 set, and what this (driver) process grew by.
 """
 
@@ -127,6 +128,17 @@ def _measure(index, queries, ids: np.ndarray, reference: list[tuple], k: int) ->
             "agreement": agree / queries.n_motions, "topk_refined_p50": float(np.median(refined))}
 
 
+def _roundtrip_ms(index, calls: int) -> float:
+    """Median milliseconds of :meth:`~indexes.sharded.ShardedIndex.ping`: a call to every shard
+    at once that does no work, what each query pays before any scan."""
+    times = []
+    for _ in range(calls):
+        started = time.perf_counter()
+        index.ping()
+        times.append(time.perf_counter() - started)
+    return percentile_ms(times, 50)
+
+
 def run_sharded_scale(sizes, shard_counts: list[int], *, inner: str = "fastscan", dim: int = 48, queries: int = 10,
                       k: int = 10, seed: int = 0, log=print, after_size=None) -> dict:
     """The measurements of the module docstring; returns the JSON-ready document."""
@@ -179,12 +191,14 @@ def run_sharded_scale(sizes, shard_counts: list[int], *, inner: str = "fastscan"
                    "memory_per_shard_mb": max(m["index_bytes"] for m in memory) / 2**20,
                    "rss_per_shard_mb": max(m["rss_bytes"] for m in memory) / 2**20,
                    "driver_rss_growth_mb": (_rss_bytes() - rss_before) / 2**20, "raw_mb": raw / 2**20,
-                   "shard_cpus": sharded.options["shard_cpus"], **_measure(sharded, query_set, ids, reference, k)}
+                   "shard_cpus": sharded.options["shard_cpus"], **_measure(sharded, query_set, ids, reference, k),
+                   "roundtrip_ms_p50": _roundtrip_ms(sharded, queries * REPEATS)}
             row["topk_vs_unsharded"] = row["topk_ms_p50"] / baseline["topk_ms_p50"]
             row["radius_vs_unsharded"] = row["radius_ms_p50"] / baseline["radius_ms_p50"]
             rows.append(row)
             log(f"N={n}: {shards} shard(s) built in {row['build_s']:.0f} s (wall {wall_s:.0f} s), top-{k} p50"
-                f" {row['topk_ms_p50']:.1f} ms ({row['topk_vs_unsharded']:.2f}x unsharded), radius p50"
+                f" {row['topk_ms_p50']:.1f} ms ({row['topk_vs_unsharded']:.2f}x unsharded; round trip"
+                f" {row['roundtrip_ms_p50']:.2f} ms), radius p50"
                 f" {row['radius_ms_p50']:.1f} ms, {row['rss_per_shard_mb']:.0f} MB a shard, agreement"
                 f" {row['agreement']:.3f}")
             sharded.close()

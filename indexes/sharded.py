@@ -84,15 +84,24 @@ def _part_token(token: str, shard: int, shards: int) -> str:
     return f"{token}#part {shard} of {shards}"
 
 
+def at_normal_priority() -> None:
+    """This process at normal priority (nice 0). Ray starts its workers at nice 15, below
+    everything else on a machine, so a shard, or an ingest task (issue 18), would wait for any
+    other program. Where that is not allowed, start the cluster with ``RAY_worker_niceness=0``
+    (docs/scaling.md)."""
+    try:
+        if os.getpriority(os.PRIO_PROCESS, 0) > 0:
+            os.setpriority(os.PRIO_PROCESS, 0, 0)
+    except OSError:  # lowering one's niceness needs CAP_SYS_NICE: left as Ray started it
+        pass
+
+
 # -- the shard: one Ray actor ---------------------------------------------------------------
 class ShardWorker:
     """What runs inside a shard's actor: an inner index of its part, and the calls on it."""
 
     def __init__(self, threads: int) -> None:
-        try:  # Ray starts workers at nice 15, below everything else on a machine; a shard's scan is
-            os.setpriority(os.PRIO_PROCESS, 0, 0)  # a query's critical path: normal priority
-        except OSError:  # not allowed here: start the cluster with RAY_worker_niceness=0 (docs/scaling.md)
-            pass
+        at_normal_priority()  # a shard's scan is a query's critical path
         try:  # a shard's scan is one query at a time: as many BLAS threads as reserved CPUs
             from threadpoolctl import threadpool_limits
 
@@ -149,6 +158,9 @@ class ShardWorker:
         self.index.build_arrays(motion_ids, vectors, offsets)
         del vectors
         return {"make_s": made - started, "build_s": time.perf_counter() - made, **self.held_counts()}
+
+    def pid(self) -> int:
+        return os.getpid()
 
     def held_counts(self) -> dict:
         return {"motions": self.index.n_motions, "codewords": len(self.index)}
@@ -383,7 +395,15 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
             raise ShardUnavailableError("this sharded index is closed: its shards were given back")
         chosen = list(range(self.shards)) if shards is None else list(shards)
         pending = [getattr(self.actors[s], method).remote(*args) for s in chosen]
-        return [self._result(ray, s, ref, method, args) for s, ref in zip(chosen, pending)]
+        try:
+            return ray.get(pending)  # one wait for all: the shards answer together
+        except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError):
+            return [self._result(ray, s, ref, method, args) for s, ref in zip(chosen, pending)]
+
+    def ping(self) -> list[int]:
+        """Every shard's process id, asked of all at once: a query's round trip to the shards
+        without its scan (``bench scale --backends sharded`` measures it)."""
+        return self._call_all("pid")
 
     def _result(self, ray, shard: int, ref, method: str, args: tuple):
         for attempt in (1, 2):

@@ -343,7 +343,11 @@ def _same_engine() -> dict:
 
 
 def _run_pinned(function: Callable[[Any], Any], payload: Any) -> Any:
-    """A Ray task: ``function(payload)`` on one BLAS thread."""
+    """A Ray task: ``function(payload)`` on one BLAS thread, at normal priority (Ray starts
+    its workers at nice 15, where any other program on the machine would starve the ingest)."""
+    from indexes.sharded import at_normal_priority
+
+    at_normal_priority()
     with blas_threads(WORKER_THREADS):
         return function(payload)
 

@@ -155,6 +155,43 @@ def test_ray_pool_answers_like_the_others(ray_cluster):
         RayPool("auto")
 
 
+def niceness(_):
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="raising a worker's priority back to nice 0 needs CAP_SYS_NICE")
+def test_ray_tasks_run_at_normal_priority(ray_cluster):
+    """Ray starts its workers at nice 15: an ingest task would wait for any other program."""
+    with RayPool() as pool:
+        assert pool.result(pool.submit(niceness, None)) == 0
+
+
+def test_idle_shards_holding_every_cpu_do_not_starve_a_ray_ingest(tmp_path, synthetic_files, ray_cluster):
+    """A dropped sharded index's actors stay, idle, for the next one, holding the Ray's 2 CPUs:
+    a Ray ingest gives them back first, so its tasks get CPUs (else they would wait forever)."""
+    import threading
+    import time
+
+    from indexes.sharded import ShardedIndex
+
+    ShardedIndex(4, shards=2, shard_cpus=1.0).close()
+    deadline = time.monotonic() + 10
+    while ray_cluster.available_resources().get("CPU", 0.0) >= 1 and time.monotonic() < deadline:
+        time.sleep(0.05)  # Ray's view of the CPUs the shards hold catches up
+    assert ray_cluster.available_resources().get("CPU", 0.0) < 1
+    reports = []
+
+    def ingest_on_ray():
+        with MotionDatabase.open(tmp_path / "m.db", create=True) as db, RayPool() as pool:
+            reports.append(db.add_files(synthetic_files[:4], executor=pool))
+
+    worker = threading.Thread(target=ingest_on_ray, daemon=True)
+    worker.start()
+    worker.join(120)  # a starved ingest never ends: fail, do not hang
+    assert not worker.is_alive(), "the Ray ingest waited for CPUs that idle shards held"
+    assert reports and reports[0].ids == [1, 2, 3, 4]
+
+
 def test_a_worker_that_dies_costs_only_its_own_work():
     with ProcessPool(2) as pool:
         tickets = {value: pool.submit(die_on_three, value) for value in range(8)}
