@@ -9,8 +9,10 @@ back-end's ``id mod shards`` rule), so each shard draws only its own blocks, ins
 (:meth:`~indexes.sharded.ShardedIndex.build_parts`). The data are the same for every shard
 count. Answers are checked against a float64 numpy brute force over the unsharded table; the
 latencies (medians over every query, repeated) and the ratios to the unsharded back-end are
-measured in the same run, and so is a query's round trip to the shards without the scan (a
-call that does nothing on every shard at once, :meth:`~indexes.sharded.ShardedIndex.ping`). Memory: what each shard's index declares and its process's resident
+measured in the same run, and so are a query's round trip to the shards without the scan (a
+call that does nothing on every shard at once, :meth:`~indexes.sharded.ShardedIndex.ping`) and
+the slowest shard's own search time of each top-k (``last_scan_s``): what a query costs beyond
+those two is the wait for a core. Memory: what each shard's index declares and its process's resident
 set, and what this (driver) process grew by.
 """
 
@@ -104,7 +106,7 @@ def _reference(queries, ids: np.ndarray, vectors: np.ndarray, offsets: np.ndarra
 
 def _measure(index, queries, ids: np.ndarray, reference: list[tuple], k: int) -> dict:
     distance = get_distance("hausdorff")
-    topk_s, radius_s, agree, refined = [], [], 0, []
+    topk_s, radius_s, agree, refined, scan_s = [], [], 0, [], []
     for i in range(queries.n_motions):
         q = queries.codebook(i)
         exact, order = reference[i]
@@ -114,6 +116,8 @@ def _measure(index, queries, ids: np.ndarray, reference: list[tuple], k: int) ->
             t = time.perf_counter()
             best = index.top_k(q, k, distance, stats=stats)
             topk_s.append(time.perf_counter() - t)
+            if hasattr(index, "last_scan_s"):  # sharded: the slowest shard's own search
+                scan_s.append(max(index.last_scan_s))
             t = time.perf_counter()
             near = index.within(q, radius, distance)
             radius_s.append(time.perf_counter() - t)
@@ -125,7 +129,8 @@ def _measure(index, queries, ids: np.ndarray, reference: list[tuple], k: int) ->
                                    ids[want_near], rtol=1e-6))
     return {"topk_ms_p50": percentile_ms(topk_s, 50), "topk_ms_p95": percentile_ms(topk_s, 95),
             "radius_ms_p50": percentile_ms(radius_s, 50), "radius_ms_p95": percentile_ms(radius_s, 95),
-            "agreement": agree / queries.n_motions, "topk_refined_p50": float(np.median(refined))}
+            "agreement": agree / queries.n_motions, "topk_refined_p50": float(np.median(refined)),
+            **({"topk_shard_scan_ms_p50": percentile_ms(scan_s, 50)} if scan_s else {})}
 
 
 def _roundtrip_ms(index, calls: int) -> float:
@@ -197,8 +202,8 @@ def run_sharded_scale(sizes, shard_counts: list[int], *, inner: str = "fastscan"
             row["radius_vs_unsharded"] = row["radius_ms_p50"] / baseline["radius_ms_p50"]
             rows.append(row)
             log(f"N={n}: {shards} shard(s) built in {row['build_s']:.0f} s (wall {wall_s:.0f} s), top-{k} p50"
-                f" {row['topk_ms_p50']:.1f} ms ({row['topk_vs_unsharded']:.2f}x unsharded; round trip"
-                f" {row['roundtrip_ms_p50']:.2f} ms), radius p50"
+                f" {row['topk_ms_p50']:.1f} ms ({row['topk_vs_unsharded']:.2f}x unsharded; shard scan"
+                f" {row['topk_shard_scan_ms_p50']:.2f} ms, round trip {row['roundtrip_ms_p50']:.2f} ms), radius p50"
                 f" {row['radius_ms_p50']:.1f} ms, {row['rss_per_shard_mb']:.0f} MB a shard, agreement"
                 f" {row['agreement']:.3f}")
             sharded.close()

@@ -179,13 +179,14 @@ class ShardWorker:
     def codewords(self, motion_id: int) -> np.ndarray:
         return np.array(self.index.codewords(motion_id))
 
-    def top_k(self, query, k, distance, exclude) -> tuple[list[Match], SearchStats]:
-        stats = SearchStats()
-        return self.index.top_k(query, k, distance, exclude, stats), stats
+    def top_k(self, query, k, distance, exclude) -> tuple[list[Match], SearchStats, float]:
+        """The inner index's exact top ``k``, its work, and the seconds it took here."""
+        stats, started = SearchStats(), time.perf_counter()
+        return self.index.top_k(query, k, distance, exclude, stats), stats, time.perf_counter() - started
 
-    def within(self, query, radius, distance, exclude) -> tuple[list[Match], SearchStats]:
-        stats = SearchStats()
-        return self.index.within(query, radius, distance, exclude, stats), stats
+    def within(self, query, radius, distance, exclude) -> tuple[list[Match], SearchStats, float]:
+        stats, started = SearchStats(), time.perf_counter()
+        return self.index.within(query, radius, distance, exclude, stats), stats, time.perf_counter() - started
 
     def seeds(self, query, count) -> np.ndarray:
         return self.index.seeds(query, count)
@@ -373,6 +374,9 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         super().__init__(dim, inner=inner, shards=count, address=address, shard_cpus=cpus,
                          inner_options=dict(inner_options))
         self._sizes: dict[int, int] = {}  # motion id -> codewords held (its shard is the rule's)
+        self.last_scan_s: list[float] = []
+        """Seconds each shard spent in its inner search for the last top-k or radius query: the
+        rest of the query's time is the round trip and the wait for a core (bench scale)."""
         self._codewords = 0
         self._source: CodebookSource | None = None
         connect(address)
@@ -619,6 +623,7 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         if not self._sizes:
             return []
         answers = self._call_all("top_k", query, int(k), distance, frozenset(exclude))
+        self.last_scan_s = [seconds for _, _, seconds in answers]
         return _merged(answers, stats)[: int(k)]
 
     def within(self, query: np.ndarray, radius: float, distance: SetDistance, exclude: frozenset[int] = frozenset(),
@@ -628,7 +633,9 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         radius = _check_radius(radius)
         if not self._sizes:
             return []
-        return _merged(self._call_all("within", query, radius, distance, frozenset(exclude)), stats)
+        answers = self._call_all("within", query, radius, distance, frozenset(exclude))
+        self.last_scan_s = [seconds for _, _, seconds in answers]
+        return _merged(answers, stats)
 
     # -- codeword queries --
     def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
@@ -738,10 +745,10 @@ def _is_exact(name: str) -> bool:
         return False
 
 
-def _merged(answers: list[tuple[list[Match], SearchStats]], stats: SearchStats | None) -> list[Match]:
+def _merged(answers: list[tuple[list[Match], SearchStats, float]], stats: SearchStats | None) -> list[Match]:
     """The shards' hits ranked by (distance, id), their work added to ``stats``."""
     if stats is not None:
-        for _, shard_stats in answers:
+        for _, shard_stats, _ in answers:
             stats.candidates += shard_stats.candidates
             stats.refined += shard_stats.refined
-    return sorted((m for found, _ in answers for m in found), key=lambda m: (m.distance, m.motion_id))
+    return sorted((m for found, _, _ in answers for m in found), key=lambda m: (m.distance, m.motion_id))

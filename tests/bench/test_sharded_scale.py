@@ -37,6 +37,8 @@ def test_a_small_run_agrees_with_brute_force_beside_the_unsharded_back_end():
     assert all(r["agreement"] == 1.0 for r in rows.values())
     assert rows["sharded-2"]["memory_per_shard_mb"] < rows["sharded-1"]["memory_per_shard_mb"]
     assert rows["sharded-2"]["topk_vs_unsharded"] > 0
+    for row in (rows["sharded-1"], rows["sharded-2"]):  # a query's time: the shards' scan, inside it
+        assert 0 < row["topk_shard_scan_ms_p50"] < row["topk_ms_p50"] and row["roundtrip_ms_p50"] > 0
 
 
 def test_sharded_runs_alone_and_its_flags_are_checked(capsys):
