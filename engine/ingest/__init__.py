@@ -370,7 +370,7 @@ READ_AHEAD_BYTES = DEFAULT_MAX_BYTES
 before it waits for the oldest rather than read the next: the size limit of one file, so the
 read-ahead at most doubles what a serial ingest holds. Files of a few MB make that hundreds of
 files, so that while the writer waits for one long file the other workers go on with the
-files behind it (the files of a studio range over 80x in size, the shared BVH files do)."""
+files behind it (the shared BVH files range over 80x in size; one takes half their work)."""
 
 
 @dataclass

@@ -183,8 +183,9 @@ class ProcessPool(_Lifetime):
     milliseconds with the engine already imported; spawned where fork is missing). Each has its
     own task queue, so the parent never blocks handing out work, and its own answer pipe, so
     the parent knows which worker answered and which died. Work is handed to a worker only
-    when it has fewer than :data:`QUEUED_PER_WORKER` items, the rest waits in the pool's
-    backlog: an item never sits behind a long one on a busy worker while another is free."""
+    while it has fewer than :data:`QUEUED_PER_WORKER` items; the rest waits in the pool's
+    backlog for whichever worker frees a place first, so at most one item waits behind a
+    long one."""
 
     def __init__(self, workers: int) -> None:
         self.workers = check_workers(workers)

@@ -155,6 +155,26 @@ def test_ray_pool_answers_like_the_others(ray_cluster):
         RayPool("auto")
 
 
+def nap(seconds):
+    import time
+
+    time.sleep(seconds)
+    return seconds
+
+
+def test_a_long_item_holds_up_at_most_one_item_behind_it():
+    """The rest of the work goes to the free worker while one runs a long item."""
+    with ProcessPool(2) as pool:
+        slow = pool.submit(nap, 3.0)
+        quick = [pool.submit(square, value) for value in range(6)]
+        assert pool.wants_work() is False  # more is queued than keeps 2 workers busy
+        while not pool.ready(slow):
+            pool.wait_any()
+        assert sum(pool.ready(ticket) for ticket in quick) >= len(quick) - 1
+        assert [pool.result(ticket) for ticket in quick] == [v * v for v in range(6)]
+        assert pool.wants_work()
+
+
 def niceness(_):
     return os.getpriority(os.PRIO_PROCESS, 0)
 
