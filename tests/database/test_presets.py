@@ -142,3 +142,19 @@ def test_the_mocap_preset_searches_exactly_on_every_exact_backend(backend):
             assert np.allclose([h.distance for h in got], [m.distance for m in want], rtol=1e-12)
             near = db.query_id(query, radius="auto").hits
             assert [h.id for h in near] == [m.motion_id for m in want if m.distance <= radius]
+
+
+def test_the_recipe_check_remembers_only_what_it_checked(tmp_path):
+    """check_recipe is checked once for the same settings and recorded recipe (a parallel
+    ingest asks before every file), never past a recipe that changed meanwhile."""
+    from engine.database import recipe
+
+    with MotionDatabase.open(tmp_path / "m.db", create=True) as db:
+        db.add(synthetic.named_set("30motions")[0])
+        db.check_recipe()
+        db.check_recipe()  # the same settings and text: accepted again
+        other = json.loads(db.store.meta(recipe.RECIPE_KEY))
+        other["quantizer"]["method"] = "lbg"
+        db.store.set_meta(recipe.RECIPE_KEY, json.dumps(other, sort_keys=True))  # as another writer would
+        with pytest.raises(ConfigError, match="holds codebooks made with"):
+            db.check_recipe()
