@@ -84,15 +84,24 @@ def _part_token(token: str, shard: int, shards: int) -> str:
     return f"{token}#part {shard} of {shards}"
 
 
+def at_normal_priority() -> None:
+    """This process at normal priority (nice 0). Ray starts its workers at nice 15, below
+    everything else on a machine, so a shard, or an ingest task (issue 18), would wait for any
+    other program. Where that is not allowed, start the cluster with ``RAY_worker_niceness=0``
+    (docs/scaling.md)."""
+    try:
+        if os.getpriority(os.PRIO_PROCESS, 0) > 0:
+            os.setpriority(os.PRIO_PROCESS, 0, 0)
+    except OSError:  # lowering one's niceness needs CAP_SYS_NICE: left as Ray started it
+        pass
+
+
 # -- the shard: one Ray actor ---------------------------------------------------------------
 class ShardWorker:
     """What runs inside a shard's actor: an inner index of its part, and the calls on it."""
 
     def __init__(self, threads: int) -> None:
-        try:  # Ray starts workers at nice 15, below everything else on a machine; a shard's scan is
-            os.setpriority(os.PRIO_PROCESS, 0, 0)  # a query's critical path: normal priority
-        except OSError:  # not allowed here: start the cluster with RAY_worker_niceness=0 (docs/scaling.md)
-            pass
+        at_normal_priority()  # a shard's scan is a query's critical path
         try:  # a shard's scan is one query at a time: as many BLAS threads as reserved CPUs
             from threadpoolctl import threadpool_limits
 
@@ -150,6 +159,9 @@ class ShardWorker:
         del vectors
         return {"make_s": made - started, "build_s": time.perf_counter() - made, **self.held_counts()}
 
+    def pid(self) -> int:
+        return os.getpid()
+
     def held_counts(self) -> dict:
         return {"motions": self.index.n_motions, "codewords": len(self.index)}
 
@@ -167,13 +179,14 @@ class ShardWorker:
     def codewords(self, motion_id: int) -> np.ndarray:
         return np.array(self.index.codewords(motion_id))
 
-    def top_k(self, query, k, distance, exclude) -> tuple[list[Match], SearchStats]:
-        stats = SearchStats()
-        return self.index.top_k(query, k, distance, exclude, stats), stats
+    def top_k(self, query, k, distance, exclude) -> tuple[list[Match], SearchStats, float]:
+        """The inner index's exact top ``k``, its work, and the seconds it took here."""
+        stats, started = SearchStats(), time.perf_counter()
+        return self.index.top_k(query, k, distance, exclude, stats), stats, time.perf_counter() - started
 
-    def within(self, query, radius, distance, exclude) -> tuple[list[Match], SearchStats]:
-        stats = SearchStats()
-        return self.index.within(query, radius, distance, exclude, stats), stats
+    def within(self, query, radius, distance, exclude) -> tuple[list[Match], SearchStats, float]:
+        stats, started = SearchStats(), time.perf_counter()
+        return self.index.within(query, radius, distance, exclude, stats), stats, time.perf_counter() - started
 
     def seeds(self, query, count) -> np.ndarray:
         return self.index.seeds(query, count)
@@ -361,6 +374,9 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         super().__init__(dim, inner=inner, shards=count, address=address, shard_cpus=cpus,
                          inner_options=dict(inner_options))
         self._sizes: dict[int, int] = {}  # motion id -> codewords held (its shard is the rule's)
+        self.last_scan_s: list[float] = []
+        """Seconds each shard spent in its inner search for the last top-k or radius query: the
+        rest of the query's time is the round trip and the wait for a core (bench scale)."""
         self._codewords = 0
         self._source: CodebookSource | None = None
         connect(address)
@@ -383,7 +399,15 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
             raise ShardUnavailableError("this sharded index is closed: its shards were given back")
         chosen = list(range(self.shards)) if shards is None else list(shards)
         pending = [getattr(self.actors[s], method).remote(*args) for s in chosen]
-        return [self._result(ray, s, ref, method, args) for s, ref in zip(chosen, pending)]
+        try:
+            return ray.get(pending)  # one wait for all: the shards answer together
+        except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError):
+            return [self._result(ray, s, ref, method, args) for s, ref in zip(chosen, pending)]
+
+    def ping(self) -> list[int]:
+        """Every shard's process id, asked of all at once: a query's round trip to the shards
+        without its scan (``bench scale --backends sharded`` measures it)."""
+        return self._call_all("pid")
 
     def _result(self, ray, shard: int, ref, method: str, args: tuple):
         for attempt in (1, 2):
@@ -599,6 +623,7 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         if not self._sizes:
             return []
         answers = self._call_all("top_k", query, int(k), distance, frozenset(exclude))
+        self.last_scan_s = [seconds for _, _, seconds in answers]
         return _merged(answers, stats)[: int(k)]
 
     def within(self, query: np.ndarray, radius: float, distance: SetDistance, exclude: frozenset[int] = frozenset(),
@@ -608,7 +633,9 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         radius = _check_radius(radius)
         if not self._sizes:
             return []
-        return _merged(self._call_all("within", query, radius, distance, frozenset(exclude)), stats)
+        answers = self._call_all("within", query, radius, distance, frozenset(exclude))
+        self.last_scan_s = [seconds for _, _, seconds in answers]
+        return _merged(answers, stats)
 
     # -- codeword queries --
     def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
@@ -718,10 +745,10 @@ def _is_exact(name: str) -> bool:
         return False
 
 
-def _merged(answers: list[tuple[list[Match], SearchStats]], stats: SearchStats | None) -> list[Match]:
+def _merged(answers: list[tuple[list[Match], SearchStats, float]], stats: SearchStats | None) -> list[Match]:
     """The shards' hits ranked by (distance, id), their work added to ``stats``."""
     if stats is not None:
-        for _, shard_stats in answers:
+        for _, shard_stats, _ in answers:
             stats.candidates += shard_stats.candidates
             stats.refined += shard_stats.refined
-    return sorted((m for found, _ in answers for m in found), key=lambda m: (m.distance, m.motion_id))
+    return sorted((m for found, _, _ in answers for m in found), key=lambda m: (m.distance, m.motion_id))
