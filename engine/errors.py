@@ -67,7 +67,24 @@ class DatabaseError(MotionError):
 
 
 class DatabaseNotFoundError(DatabaseError, FileNotFoundError):
-    """The database file does not exist (and creating it was not asked for)."""
+    """The database file does not exist (and creating it was not asked for); on a server, the
+    database does not exist or holds no motion database yet."""
+
+    exit_code = 2
+
+
+class BadLocationError(DatabaseError):
+    """A database location that cannot be used as given (a malformed ``postgresql://`` URL)."""
+
+    exit_code = 2
+
+
+class DatabaseUnreachableError(DatabaseError):
+    """The database server cannot be reached (refused, unknown host, timed out, connection lost)."""
+
+
+class DatabaseAuthError(DatabaseError):
+    """The database server refused the login (unknown role, wrong or missing password)."""
 
     exit_code = 2
 
@@ -82,6 +99,20 @@ class SchemaVersionError(DatabaseError):
     """The database was written by a newer (or unknown) version of the schema."""
 
     exit_code = 2
+
+
+class DuplicateMotionError(MotionError):
+    """A motion whose content hash is stored already (perhaps by another writer a moment ago):
+    nothing was stored; :attr:`motion_id` is the stored one."""
+
+    def __init__(self, message: str, motion_id: int) -> None:
+        super().__init__(message)
+        self.motion_id = motion_id
+
+
+class SourceUnavailableError(MotionError, FileNotFoundError):
+    """A motion's source file cannot be handed out: its bytes were not kept in the database and
+    the file at its recorded path is gone or holds other bytes now."""
 
 
 class DatabaseBusyError(DatabaseError):

@@ -4,8 +4,9 @@ A store keeps motions after the paper's E-R model (an ``animation`` row per moti
 ``representation`` codewords, its ``codebook``, the shared ``skeleton`` rows and a ``meta``
 table), writes each change in one transaction, and keeps a write *generation* and a
 *codebook digest* so an index file saved beside it can tell whether it is current.
-:class:`engine.store.sqlite.SQLiteStore` is the one implementation today; a server database
-implements the same protocol (nothing outside ``engine/store`` names SQL, PRAGMAs or URIs).
+:class:`engine.store.sqlite.SQLiteStore` (a file) and :class:`engine.store.postgres.PostgresStore`
+(a server) implement it on the shared logic of :mod:`engine.store.sql` (nothing outside
+``engine/store`` names SQL, PRAGMAs or URIs).
 
 ``biped check`` reads a store through a :class:`Snapshot`: one consistent committed state
 with typed accessors that hand out the stored values as they are (bytes, text, numbers),
@@ -91,6 +92,9 @@ class MotionRecord:
     """The clip's rig and its canonical mapping (:meth:`Rig.to_dict
     <engine.body.canonical.Rig.to_dict>`; rig-free features only, schema 2); :meth:`MotionStore.get`
     leaves it None (read it with :meth:`MotionStore.rig_of`)."""
+    source_bytes: bytes | None = None
+    """The source file's bytes, kept in the database when ``store.keep_files`` is on (schema
+    3); :meth:`MotionStore.get` leaves it None (read it with :meth:`MotionStore.source`)."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +108,17 @@ class MotionRow:
     n_keyframes: int
     n_codewords: int
     added_at: str
+
+
+@dataclass(frozen=True)
+class StoredSource:
+    """Where a stored motion came from: its source path as given, its content hash (the
+    SHA-256 of the file's bytes for a file ingest) and the bytes when they were kept."""
+
+    id: int
+    file: str
+    content_hash: str
+    data: bytes | None
 
 
 @dataclass(frozen=True)
@@ -149,6 +164,9 @@ class Snapshot(Protocol):
     """One consistent committed state of a store, read as stored (what ``biped check`` scans).
     Every accessor raises :class:`SnapshotReadError` for what cannot be read."""
 
+    system: str
+    """The database system read ("SQLite", "PostgreSQL"), for messages."""
+
     def integrity(self, limit: int = 20) -> list[str]:
         """The store's own integrity check: ``["ok"]``, or at most ``limit`` messages."""
         ...
@@ -180,6 +198,10 @@ class Snapshot(Protocol):
         """Motions that have a ``rig`` row but no ``animation`` row."""
         ...
 
+    def orphan_sources(self) -> list[int]:
+        """Motions that have a kept file (a ``source`` row) but no ``animation`` row."""
+        ...
+
 
 # -- the contract ------------------------------------------------------------------------------
 @runtime_checkable
@@ -188,7 +210,7 @@ class MotionStore(Protocol):
     one transaction; errors come out as :class:`~engine.errors.DatabaseError` s."""
 
     path: str
-    """Where the store is, as given to open it (what messages show)."""
+    """Where the store is, as messages show it (a server URL without its password)."""
     read_only: bool
     """True when this process may only read (writes raise DatabaseReadOnlyError)."""
     written_generation: int | None
@@ -245,6 +267,10 @@ class MotionStore(Protocol):
     def rows(self) -> list[MotionRow]: ...
 
     def get(self, motion_id: int) -> StoredMotion: ...
+
+    def source(self, motion_id: int) -> StoredSource:
+        """A motion's source path, content hash and, when kept, its file's bytes."""
+        ...
 
     def codebooks(self) -> Iterator[tuple[int, np.ndarray]]:
         """Every whole motion's codewords, in id order."""

@@ -13,6 +13,8 @@ Tables (docs/architecture.md draws them):
 * ``rig`` (schema 2) — per motion stored with the rig-free ``canonical`` feature: its rig's
   name and how its joints map onto the canonical body (JSON, :meth:`Rig.to_dict
   <engine.body.canonical.Rig.to_dict>`), gone with its ``animation`` row;
+* ``source`` (schema 3) — the bytes of a motion's source file, when ``store.keep_files`` kept
+  them, gone with its ``animation`` row;
 * ``meta`` — the database's id, its write generation (bumped by every write transaction, so an index file
   can tell it is stale), the layout every motion must share, and ``codebook_digest``
   (:mod:`engine.store.digest`), updated in the transaction of every add and remove.
@@ -24,14 +26,15 @@ read back as the same ``str``; names and labels are stored as shown (:func:`show
 needs) is opened read-only; writes to it raise :class:`DatabaseReadOnlyError`.
 
 Arrays are BLOBs (:mod:`engine.store.arrays`), never pickles. Every write is one ``BEGIN
-IMMEDIATE`` transaction: an error halfway leaves the file as it was. Files kept beside the
-database (index files, backups) are named ``DB.<suffix>`` (:meth:`SQLiteStore.sidecar_path`).
-Everything SQLite-specific (SQL, PRAGMAs, URIs, file paths) stays in this module.
+IMMEDIATE`` transaction (SQLite's one writer lock): an error halfway leaves the file as it was.
+Files kept beside the database (index files, backups) are named ``DB.<suffix>``
+(:meth:`SQLiteStore.sidecar_path`). The statements every SQL store shares are in
+:mod:`engine.store.sql`; what is SQLite's own (connecting, DDL and migrations, PRAGMAs, URIs,
+file paths, error texts) stays in this module.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import sqlite3
@@ -40,19 +43,18 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-import numpy as np
 
 from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseError, DatabaseNotFoundError,
-                           DatabaseReadOnlyError, NotADatabaseError, SchemaVersionError, UnknownMotionError)
-from engine.body.skeleton import Skeleton
-from engine.store.arrays import pack_array, unpack_array
-from engine.store.digest import DIGEST_KEY, DIGEST_MODULUS, digest_text, digest_value, motion_digest
-from engine.store.protocol import (Layout, MotionRecord, MotionRow, RawCodebook, RawMotion, SnapshotReadError,
-                                   StoredMotion)
+                           DatabaseReadOnlyError, NotADatabaseError, SchemaVersionError)
+from engine.store.digest import DIGEST_KEY, digest_text
+from engine.store.sql import Dialect, SQLSnapshot, SQLStore, path_bytes
+from engine.store.protocol import SnapshotReadError
 from engine.store.text import shown_text
 
-SCHEMA_VERSION = 2
-"""1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping, issue 14)."""
+SCHEMA_VERSION = 3
+"""1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping, issue 14);
+3: adds ``source`` (a motion's file bytes, kept on request) and makes the content hash unique
+(issue 17)."""
 APPLICATION_ID = 0x42495044  # "BIPD": marks the file as a motion database
 BUSY_TIMEOUT_MS = 5000
 
@@ -76,7 +78,7 @@ CREATE TABLE animation (
     content_hash     TEXT NOT NULL,
     added_at         TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%SZ', 'now'))
 );
-CREATE INDEX animation_by_hash ON animation(content_hash);
+CREATE UNIQUE INDEX animation_by_hash ON animation(content_hash);
 CREATE TABLE codebook (
     number_animation INTEGER PRIMARY KEY REFERENCES animation(number_animation) ON DELETE CASCADE,
     quantizer        TEXT NOT NULL,
@@ -99,36 +101,38 @@ CREATE TABLE rig (
     name             TEXT NOT NULL,
     mapping          TEXT NOT NULL
 );
+CREATE TABLE source (
+    number_animation INTEGER PRIMARY KEY REFERENCES animation(number_animation) ON DELETE CASCADE,
+    data             BLOB NOT NULL
+);
 """
 
-#: What schema 1 -> 2 adds (run on open, once, in one transaction: :meth:`SQLiteStore._migrate_1_to_2`).
-_MIGRATE_1_TO_2 = """
-CREATE TABLE IF NOT EXISTS rig (
+#: What each schema version adds to the one before (run on open, once, each step in one
+#: transaction: :meth:`SQLiteStore._migrate`). 2 -> 3 makes the content-hash index unique only
+#: when the rows already stored have no repeated hash (older versions allowed a repeat through
+#: the library); writes check for a stored hash inside their transaction either way.
+_MIGRATIONS = {
+    1: ["""CREATE TABLE IF NOT EXISTS rig (
     number_animation INTEGER PRIMARY KEY REFERENCES animation(number_animation) ON DELETE CASCADE,
     name             TEXT NOT NULL,
     mapping          TEXT NOT NULL
-)
-"""
+)"""],
+    2: ["""CREATE TABLE IF NOT EXISTS source (
+    number_animation INTEGER PRIMARY KEY REFERENCES animation(number_animation) ON DELETE CASCADE,
+    data             BLOB NOT NULL
+)""", "unique content hash"],
+}
 
 
 
 def _path_value(text: str) -> str | bytes:
-    """A source path as stored: TEXT when it is valid UTF-8, else a BLOB of its bytes."""
+    """A source path as stored: TEXT when it is valid UTF-8, else a BLOB of its bytes (read
+    back by :func:`engine.store.sql.path_text`)."""
     try:
         text.encode("utf-8")
         return text
     except UnicodeEncodeError:
-        try:
-            return text.encode("utf-8", "surrogateescape")
-        except UnicodeEncodeError:
-            return shown_text(text)
-
-
-def _path_text(value: object) -> str:
-    """Inverse of :func:`_path_value`: the stored source path as the ``str`` it was."""
-    if isinstance(value, bytes):
-        return value.decode("utf-8", "surrogateescape")
-    return str(value)
+        return path_bytes(text)
 
 
 def reader_uri(path: str | os.PathLike) -> str:
@@ -175,19 +179,13 @@ def sidecar_files(path: str | os.PathLike, pattern: str) -> dict[str, Path]:
             for file in sorted(path.parent.glob(f"{_glob_escape(path.name)}.{pattern}"))}
 
 
-class SQLiteStore:
+
+class SQLiteStore(SQLStore):
     """The motion store on one SQLite file (:class:`~engine.store.protocol.MotionStore`); every
     method is one statement or transaction."""
 
-    def __init__(self, connection: sqlite3.Connection, path: str) -> None:
-        self._db = connection
-        self.path = path
-        self.written_generation: int | None = None
-        """The generation this connection's last write committed (None before any write)."""
-        self.written_digest: str | None = None
-        """The codebook digest this connection's last write committed (None before any write)."""
-        self.read_only = False
-        """True when this process may only read the database (writes raise DatabaseReadOnlyError)."""
+    dialect = Dialect(placeholder="?", system="SQLite")
+    driver_errors = (sqlite3.Error,)
 
     # -- opening ----------------------------------------------------------------------------
     @classmethod
@@ -277,25 +275,41 @@ class SQLiteStore:
                 f"{self.path} has schema version {version}, newer than this program's {SCHEMA_VERSION}; upgrade the program")
         if version < 1:
             raise NotADatabaseError(f"{self.path} has no schema version; it is not a complete motion database")
-        if version == 1:
-            self._migrate_1_to_2()
+        if version < SCHEMA_VERSION:
+            self._migrate()
 
-    def _migrate_1_to_2(self) -> None:
-        """Schema 1 -> 2: add the ``rig`` table. A database this process cannot write stays
-        at version 1 and is read as it is (it has no rigs recorded)."""
+    def _migrate(self) -> None:
+        """Bring an older schema up to :data:`SCHEMA_VERSION`, one step (:data:`_MIGRATIONS`) a
+        transaction, each re-reading the version under the write lock (another process may have
+        migrated first). A database this process cannot write stays at its version and is read
+        as it is (what a newer table would hold is simply absent)."""
         try:
-            self._db.execute("BEGIN IMMEDIATE")
-            try:
-                if self._db.execute("PRAGMA user_version").fetchone()[0] == 1:
-                    self._db.execute(_MIGRATE_1_TO_2)
-                    self._db.execute("PRAGMA user_version = 2")
-                self._db.execute("COMMIT")
-            except BaseException:
-                self._rollback()
-                raise
+            while True:
+                self._db.execute("BEGIN IMMEDIATE")
+                try:
+                    version = self._db.execute("PRAGMA user_version").fetchone()[0]
+                    if version >= SCHEMA_VERSION:
+                        self._db.execute("COMMIT")
+                        return
+                    for statement in _MIGRATIONS[version]:
+                        if statement == "unique content hash":
+                            self._unique_hash_index()
+                        else:
+                            self._db.execute(statement)
+                    self._db.execute(f"PRAGMA user_version = {version + 1}")
+                    self._db.execute("COMMIT")
+                except BaseException:
+                    self._rollback()
+                    raise
         except sqlite3.OperationalError as exc:
             if not _read_only_failure(exc) and "readonly" not in str(exc) and "read-only" not in str(exc):
                 raise self._translate(exc) from None
+
+    def _unique_hash_index(self) -> None:
+        repeats = self._db.execute("SELECT count(*) - count(DISTINCT content_hash) FROM animation").fetchone()[0]
+        if repeats == 0:
+            self._db.execute("DROP INDEX IF EXISTS animation_by_hash")
+            self._db.execute("CREATE UNIQUE INDEX animation_by_hash ON animation(content_hash)")
 
     def _initialise(self) -> None:
         if self.path != ":memory:":
@@ -312,30 +326,9 @@ class SQLiteStore:
     def close(self) -> None:
         self._db.close()
 
-    # -- transactions -------------------------------------------------------------------
-    @contextmanager
-    def transaction(self) -> Iterator[sqlite3.Connection]:
-        """``BEGIN IMMEDIATE`` ... ``COMMIT``; any exception rolls everything back (an SQLite
-        error comes out as the project's :class:`DatabaseError` saying what it means)."""
-        if self.read_only:
-            raise self._read_only_error()
-        try:
-            self._db.execute("BEGIN IMMEDIATE")
-        except sqlite3.Error as exc:
-            raise self._translate(exc) from None
-        try:
-            yield self._db
-        except sqlite3.Error as exc:
-            self._rollback()
-            raise self._translate(exc) from None
-        except BaseException:
-            self._rollback()
-            raise
-        try:
-            self._db.execute("COMMIT")
-        except sqlite3.Error as exc:
-            self._rollback()
-            raise self._translate(exc) from None
+    # -- what SQLite supplies to the shared logic -----------------------------------------------
+    def _begin_write(self) -> None:
+        self._db.execute("BEGIN IMMEDIATE")
 
     def _rollback(self) -> None:
         # SQLite has already rolled back after some errors (corruption, I/O, full disk); a
@@ -346,11 +339,7 @@ class SQLiteStore:
             except sqlite3.Error:
                 pass  # the error being raised is the one that matters
 
-    def _read_only_error(self) -> DatabaseReadOnlyError:
-        return DatabaseReadOnlyError(f"database {self.path} is read-only (the file or its folder cannot be"
-                                     " written); nothing was changed")
-
-    def _translate(self, exc: sqlite3.Error) -> DatabaseError:
+    def _translate(self, exc: BaseException) -> DatabaseError:
         text = str(exc)
         if "locked" in text or "busy" in text:
             return DatabaseBusyError(f"database {self.path} is busy (another process is writing); tried for {BUSY_TIMEOUT_MS} ms")
@@ -363,279 +352,15 @@ class SQLiteStore:
             return NotADatabaseError(f"{self.path} is corrupt or not a motion database ({text})")
         return DatabaseError(f"database {self.path}: {text}")
 
-    def _execute(self, sql: str, params: tuple = ()) -> sqlite3.Cursor:
-        try:
-            return self._db.execute(sql, params)
-        except sqlite3.Error as exc:
-            raise self._translate(exc) from None
+    def _path_value(self, text: str) -> str | bytes:
+        return _path_value(text)
 
-    def _fetch(self, sql: str, params: tuple = ()) -> list[tuple]:
-        """Every row of one statement, SQLite errors (also those met while stepping) translated."""
-        try:
-            return self._db.execute(sql, params).fetchall()
-        except sqlite3.Error as exc:
-            raise self._translate(exc) from None
+    def _has_table(self, db: sqlite3.Connection, name: str) -> bool:
+        """Whether table ``name`` exists (a read-only file of an older schema may lack one)."""
+        return _has_table(db, name)
 
-    def _fetch_one(self, sql: str, params: tuple = ()) -> tuple | None:
-        rows = self._fetch(sql, params)
-        return rows[0] if rows else None
-
-    # -- meta ---------------------------------------------------------------------------
-    def meta(self, key: str) -> str | None:
-        row = self._fetch_one("SELECT value FROM meta WHERE key = ?", (key,))
-        return None if row is None else row[0]
-
-    def set_meta(self, key: str, value: str) -> None:
-        """Record a setting of the database itself (e.g. the preset it was created with), in
-        one transaction. It changes no motion, so the write generation stays."""
-        with self.transaction() as db:
-            db.execute("INSERT INTO meta(key, value) VALUES (?, ?)"
-                       " ON CONFLICT(key) DO UPDATE SET value = excluded.value", (key, value))
-
-    @property
-    def database_id(self) -> str:
-        return self.meta("database_id") or ""
-
-    @property
-    def generation(self) -> int:
-        return self._generation_of(self.meta("generation"))
-
-    def _bump(self, db: sqlite3.Connection, digest: int | None = None) -> None:
-        db.execute("UPDATE meta SET value = CAST(value AS INTEGER) + 1 WHERE key = 'generation'")
-        row = db.execute("SELECT value FROM meta WHERE key = 'generation'").fetchone()
-        if row is None:
-            raise NotADatabaseError(f"{self.path}: meta has no generation counter"
-                                    f" (repair it with: biped check {self.path} --repair); nothing was changed")
-        self.written_generation = int(row[0])
-        if digest is None:  # a writer that does not keep the running digest (repair): recompute it
-            digest = self._computed_digest(db)
-        self.written_digest = self._store_digest(db, digest)
-
-    # -- the codebook digest ------------------------------------------------------------
-    @staticmethod
-    def _computed_digest(db: sqlite3.Connection) -> int:
-        """The digest of the codebooks as stored now: every whole motion's :func:`motion_digest`."""
-        total, current, blobs = 0, None, []
-        for motion_id, blob in db.execute(
-                "SELECT number_animation, codeword FROM representation WHERE number_animation IN"
-                " (SELECT number_animation FROM codebook JOIN animation USING (number_animation))"
-                " ORDER BY number_animation, number_representation"):
-            if motion_id != current:
-                total += motion_digest(current, blobs) if current is not None else 0
-                current, blobs = motion_id, []
-            blobs.append(blob)
-        if current is not None:
-            total += motion_digest(current, blobs)
-        return total % DIGEST_MODULUS
-
-    def _digest_in(self, db: sqlite3.Connection) -> int:
-        """The recorded digest (inside a transaction); computed from the codebooks when the
-        database has none yet (made before the digest existed) or it is not valid."""
-        row = db.execute("SELECT value FROM meta WHERE key = ?", (DIGEST_KEY,)).fetchone()
-        value = None if row is None else digest_value(row[0])
-        return self._computed_digest(db) if value is None else value
-
-    @staticmethod
-    def _store_digest(db: sqlite3.Connection, digest: int) -> str:
-        text = digest_text(digest)
-        db.execute("INSERT INTO meta(key, value) VALUES (?, ?) ON CONFLICT(key) DO UPDATE SET value = excluded.value",
-                   (DIGEST_KEY, text))
-        return text
-
-    def state(self) -> tuple[int, str]:
-        """``(generation, codebook digest)`` of one committed state. A database without a
-        digest gets it computed from its codebooks (and recorded, when it can be written)."""
-        rows = dict(self._fetch("SELECT key, value FROM meta WHERE key IN ('generation', ?)", (DIGEST_KEY,)))
-        if digest_value(rows.get(DIGEST_KEY)) is not None:
-            return self._generation_of(rows.get("generation")), rows[DIGEST_KEY]
-        if not self.read_only:
-            try:
-                with self.transaction() as db:
-                    generation = db.execute("SELECT value FROM meta WHERE key = 'generation'").fetchone()
-                    return (self._generation_of(generation[0] if generation else None),
-                            self._store_digest(db, self._digest_in(db)))
-            except (DatabaseReadOnlyError, DatabaseBusyError):
-                pass  # compute it without recording it
-        try:
-            self._db.execute("BEGIN")
-            try:
-                generation = self._db.execute("SELECT value FROM meta WHERE key = 'generation'").fetchone()
-                digest = self._digest_in(self._db)
-            finally:
-                self._rollback()
-        except sqlite3.Error as exc:
-            raise self._translate(exc) from None
-        return self._generation_of(generation[0] if generation else None), digest_text(digest)
-
-    def _generation_of(self, value: object) -> int:
-        value = value or 0
-        try:
-            return int(value)
-        except (TypeError, ValueError):
-            raise NotADatabaseError(f"{self.path}: meta generation is {value!r}, not a number"
-                                    f" (repair it with: biped check {self.path} --repair)") from None
-
-    # -- writes -------------------------------------------------------------------------
-    def add(self, record: MotionRecord, *, layout: Layout | None = None) -> int:
-        """Store one motion with its codebook in one transaction; returns its id.
-        ``layout`` (skeleton layout hash, DOF and feature) is recorded on the first add."""
-        return self.add_many([record], layout=layout)[0]
-
-    def add_many(self, records: list[MotionRecord], *, layout: Layout | None = None) -> list[int]:
-        """Store several motions in one transaction: all or none."""
-        with self.transaction() as db:
-            digest = self._digest_in(db)
-            ids = []
-            for record in records:
-                motion_id, blobs = self._insert(db, record, layout)
-                ids.append(motion_id)
-                digest += motion_digest(motion_id, blobs)
-            self._bump(db, digest)
-            return ids
-
-    def _insert(self, db: sqlite3.Connection, record: MotionRecord, layout: Layout | None) -> tuple[int, list[bytes]]:
-        if layout is not None and self._layout(db) is None:
-            db.execute("INSERT INTO meta(key, value) VALUES ('layout', ?)", (layout.to_json(),))
-        definition = json.dumps(record.skeleton.to_dict(), sort_keys=True)
-        db.execute("INSERT OR IGNORE INTO skeleton(name, layout_hash, definition) VALUES (?, ?, ?)",
-                   (record.skeleton.name, record.skeleton.layout_hash, definition))
-        (skeleton_id,) = db.execute("SELECT skeleton_id FROM skeleton WHERE definition = ?", (definition,)).fetchone()
-        cursor = db.execute(
-            "INSERT INTO animation(file_animation, name, label, skeleton_id, feature, n_keyframes,"
-            " keyframe_times, state_vectors, content_hash) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            (_path_value(record.file), shown_text(record.name), shown_text(record.label), skeleton_id,
-             json.dumps(record.feature, sort_keys=True),
-             int(record.state_vectors.shape[0]), pack_array(np.asarray(record.times_s, dtype=np.float64)),
-             pack_array(np.asarray(record.state_vectors, dtype=np.float64)), record.content_hash))
-        motion_id = int(cursor.lastrowid)
-        db.execute("INSERT INTO codebook(number_animation, quantizer, n_codewords, distortion, index_sequence)"
-                   " VALUES (?, ?, ?, ?, ?)",
-                   (motion_id, json.dumps(record.quantizer, sort_keys=True), len(record.codewords),
-                    float(record.distortion), pack_array(np.asarray(record.index_sequence, dtype=np.int32))))
-        codewords = np.asarray(record.codewords, dtype=np.float32)
-        blobs = [pack_array(vector) for vector in codewords]
-        db.executemany("INSERT INTO representation(number_animation, number_representation, codeword) VALUES (?, ?, ?)",
-                       [(motion_id, number, blob) for number, blob in enumerate(blobs)])
-        if record.rig is not None:  # schema 2: the clip's rig and mapping
-            db.execute("INSERT INTO rig(number_animation, name, mapping) VALUES (?, ?, ?)",
-                       (motion_id, shown_text(str(record.rig.get("rig", record.skeleton.name))),
-                        json.dumps(record.rig, sort_keys=True)))
-        return motion_id, blobs
-
-    def remove(self, motion_id: int) -> None:
-        """Delete a motion and (by cascade) its codebook and codewords."""
-        with self.transaction() as db:
-            digest = self._digest_in(db)
-            whole = db.execute("SELECT 1 FROM codebook JOIN animation USING (number_animation)"
-                               " WHERE number_animation = ?", (int(motion_id),)).fetchone()
-            if whole is not None:
-                blobs = [b for (b,) in db.execute("SELECT codeword FROM representation WHERE number_animation = ?"
-                                                  " ORDER BY number_representation", (int(motion_id),))]
-                digest -= motion_digest(int(motion_id), blobs)
-            deleted = db.execute("DELETE FROM animation WHERE number_animation = ?", (int(motion_id),)).rowcount
-            if not deleted:
-                raise UnknownMotionError(f"no motion with id {motion_id} in {self.path}")
-            self._bump(db, digest)
-
-    # -- reads --------------------------------------------------------------------------
-    @staticmethod
-    def _layout(db: sqlite3.Connection) -> Layout | None:
-        row = db.execute("SELECT value FROM meta WHERE key = 'layout'").fetchone()
-        if row is None:
-            return None
-        try:
-            return Layout.from_json(row[0])
-        except ValueError:
-            raise NotADatabaseError(f"the database's meta layout is not valid: {str(row[0])[:60]!r}"
-                                    " (repair it with: biped check DB --repair)") from None
-
-    def layout(self) -> Layout | None:
-        """The skeleton layout and feature all motions share (None while empty)."""
-        try:
-            return self._layout(self._db)
-        except sqlite3.Error as exc:
-            raise self._translate(exc) from None
-
-    def count(self) -> int:
-        return int(self._fetch_one("SELECT count(*) FROM animation")[0])
-
-    def rigs(self) -> dict[str, int]:
-        """Skeleton (rig) name -> number of motions stored with it."""
-        rows = self._fetch("SELECT s.name, count(*) FROM animation a JOIN skeleton s USING (skeleton_id)"
-                           " GROUP BY s.name ORDER BY s.name")
-        return {str(name): int(n) for name, n in rows}
-
-    def rig_of(self, motion_id: int) -> dict | None:
-        """The rig and mapping recorded with a motion (None: not recorded, or schema 1)."""
-        try:
-            row = self._fetch_one("SELECT mapping FROM rig WHERE number_animation = ?", (int(motion_id),))
-        except DatabaseError:
-            return None
-        return None if row is None else json.loads(row[0])
-
-    def find_by_hash(self, content_hash: str) -> int | None:
-        row = self._fetch_one("SELECT number_animation FROM animation WHERE content_hash = ? LIMIT 1",
-                              (content_hash,))
-        return None if row is None else int(row[0])
-
-    def rows(self) -> list[MotionRow]:
-        """Every whole motion's summary; ``file`` is the source path as it was given (see
-        :func:`shown_text` to print it)."""
-        rows = self._fetch(
-            "SELECT a.number_animation, a.name, a.label, a.file_animation, a.n_keyframes, c.n_codewords, a.added_at"
-            " FROM animation a JOIN codebook c USING (number_animation) ORDER BY a.number_animation")
-        return [MotionRow(i, name, label, _path_text(file), *rest) for i, name, label, file, *rest in rows]
-
-    def get(self, motion_id: int) -> StoredMotion:
-        row = self._fetch_one(
-            "SELECT a.name, a.label, a.file_animation, s.definition, a.feature, a.keyframe_times, a.state_vectors,"
-            " a.content_hash, c.index_sequence, c.distortion, c.quantizer"
-            " FROM animation a JOIN skeleton s USING (skeleton_id) JOIN codebook c USING (number_animation)"
-            " WHERE a.number_animation = ?", (int(motion_id),))
-        if row is None:
-            raise UnknownMotionError(f"no motion with id {motion_id} in {self.path}")
-        name, label, file, definition, feature, times, vectors, content_hash, sequence, distortion, quantizer = row
-        codewords = self._codewords_of(int(motion_id))
-        record = MotionRecord(name, label, _path_text(file), Skeleton.from_dict(json.loads(definition)), json.loads(feature),
-                              unpack_array(times), unpack_array(vectors), content_hash, codewords,
-                              unpack_array(sequence), float(distortion), json.loads(quantizer))
-        return StoredMotion(int(motion_id), record)
-
-    def _codewords_of(self, motion_id: int) -> np.ndarray:
-        blobs = self._fetch("SELECT codeword FROM representation WHERE number_animation = ?"
-                            " ORDER BY number_representation", (motion_id,))
-        return np.stack([unpack_array(b) for (b,) in blobs]) if blobs else np.empty((0, 0), dtype=np.float32)
-
-    def codebooks(self) -> Iterator[tuple[int, np.ndarray]]:
-        """Every motion's codewords, in id order, read in one pass. Codeword rows of a motion
-        that is gone or has no codebook row (outside SQL can leave such orphans) are left
-        out: an index must hold only motions a query can name."""
-        cursor = self._execute("SELECT number_animation, codeword FROM representation WHERE number_animation IN"
-                               " (SELECT number_animation FROM codebook JOIN animation USING (number_animation))"
-                               " ORDER BY number_animation, number_representation")
-        current, vectors = None, []
-        while True:
-            try:  # stepping the cursor reads pages: a damaged one fails here
-                row = next(cursor, None)
-            except sqlite3.Error as exc:
-                raise self._translate(exc) from None
-            if row is None:
-                break
-            motion_id, blob = row
-            if motion_id != current:
-                if current is not None:
-                    yield current, np.stack(vectors)
-                current, vectors = motion_id, []
-            vectors.append(unpack_array(blob))
-        if current is not None:
-            yield current, np.stack(vectors)
-
-    def sequences(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
-        """Every motion's ``(id, state vectors, index sequence)``, in id order (issue 13)."""
-        rows = self._fetch("SELECT a.number_animation, a.state_vectors, c.index_sequence FROM animation a"
-                           " JOIN codebook c USING (number_animation) ORDER BY a.number_animation")
-        for motion_id, vectors, sequence in rows:
-            yield int(motion_id), unpack_array(vectors), unpack_array(sequence)
+    def _run_many(self, db: sqlite3.Connection, sql: str, rows: list[tuple]) -> None:
+        db.executemany(sql, rows)
 
     # -- files beside the database --------------------------------------------------------
     def sidecar_path(self, suffix: str) -> Path | None:
@@ -665,7 +390,7 @@ class SQLiteStore:
             except sqlite3.Error as exc:
                 raise DatabaseError(f"cannot read database {self.path}: {exc}") from None
             try:
-                yield SQLiteSnapshot(db)
+                yield SQLiteSnapshot(db, self)
             except sqlite3.Error as exc:
                 raise DatabaseError(f"cannot read database {self.path}: {exc}") from None
             if db.in_transaction:
@@ -684,11 +409,8 @@ class SQLiteStore:
         """The repair's write transaction (:meth:`transaction`), yielding a snapshot of the state
         it acts on, read under the write lock."""
         with self.transaction() as db:
-            yield SQLiteSnapshot(db)
+            yield SQLiteSnapshot(db, self)
 
-    # -- repair (used by engine/database/check.py) --
-    # Each write below must be called inside ``with store.transaction():`` (the one repair
-    # transaction); none commits on its own, so an error anywhere rolls the whole repair back.
     def repair_backup(self, target: str | Path) -> None:
         """Copy the database to ``target`` (a new, empty file) with SQLite's online backup API.
 
@@ -708,65 +430,14 @@ class SQLiteStore:
         finally:
             source.close()
 
-    def repair_set_meta(self, key: str, value: str) -> None:
-        self._db.execute("INSERT INTO meta(key, value) VALUES (?, ?)"
-                         " ON CONFLICT(key) DO UPDATE SET value = excluded.value", (key, value))
 
-    def repair_delete_meta(self, key: str) -> None:
-        self._db.execute("DELETE FROM meta WHERE key = ?", (key,))
-
-    def repair_skeleton_hash(self, skeleton_id: int, layout_hash: str) -> None:
-        """Store the layout hash a skeleton row's definition gives (it is derived from it)."""
-        self._db.execute("UPDATE skeleton SET layout_hash = ? WHERE skeleton_id = ?", (layout_hash, int(skeleton_id)))
-
-    def repair_replace_codebook(self, motion_id: int, *, quantizer: dict, codewords: np.ndarray,
-                                index_sequence: np.ndarray, distortion: float) -> None:
-        """Replace a motion's codebook row and codewords, written as :meth:`_insert` writes them."""
-        db, motion_id = self._db, int(motion_id)
-        db.execute("DELETE FROM representation WHERE number_animation = ?", (motion_id,))
-        db.execute("DELETE FROM codebook WHERE number_animation = ?", (motion_id,))
-        db.execute("INSERT INTO codebook(number_animation, quantizer, n_codewords, distortion, index_sequence)"
-                   " VALUES (?, ?, ?, ?, ?)",
-                   (motion_id, json.dumps(quantizer, sort_keys=True), len(codewords), float(distortion),
-                    pack_array(np.asarray(index_sequence, dtype=np.int32))))
-        db.executemany("INSERT INTO representation(number_animation, number_representation, codeword) VALUES (?, ?, ?)",
-                       [(motion_id, number, pack_array(vector))
-                        for number, vector in enumerate(np.asarray(codewords, dtype=np.float32))])
-
-    def repair_remove_motion(self, motion_id: int) -> None:
-        """Delete a motion and every row of it (explicitly: the rows may predate foreign keys)."""
-        for statement in ("DELETE FROM representation WHERE number_animation = ?",
-                          "DELETE FROM codebook WHERE number_animation = ?",
-                          *(("DELETE FROM rig WHERE number_animation = ?",) if _has_rig_table(self._db) else ()),
-                          "DELETE FROM animation WHERE number_animation = ?"):
-            self._db.execute(statement, (int(motion_id),))
-
-    def repair_remove_orphans(self, motion_id: int) -> None:
-        """Delete the codebook, codeword and rig rows of a motion that does not exist."""
-        self._db.execute("DELETE FROM codebook WHERE number_animation = ?", (int(motion_id),))
-        self._db.execute("DELETE FROM representation WHERE number_animation = ?", (int(motion_id),))
-        if _has_rig_table(self._db):
-            self._db.execute("DELETE FROM rig WHERE number_animation = ?", (int(motion_id),))
-
-    def repair_bump_generation(self) -> None:
-        """The repair is a write like any other: saved indexes become stale."""
-        self._bump(self._db)
+def _has_table(db: sqlite3.Connection, name: str) -> bool:
+    return db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)).fetchone() is not None
 
 
-_RIG_TABLE = "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'rig'"
-
-
-def _has_rig_table(db: sqlite3.Connection) -> bool:
-    """Whether the ``rig`` table exists (schema 2; a read-only schema-1 file has none)."""
-    return db.execute(_RIG_TABLE).fetchone() is not None
-
-
-class SQLiteSnapshot:
+class SQLiteSnapshot(SQLSnapshot):
     """The :class:`~engine.store.protocol.Snapshot` of one SQLite read (or repair) transaction:
     the stored values as they are; a damaged page raises :class:`SnapshotReadError`."""
-
-    def __init__(self, connection: sqlite3.Connection) -> None:
-        self._db = connection
 
     def _rows(self, sql: str, params: tuple = ()) -> list[tuple]:
         try:
@@ -774,41 +445,9 @@ class SQLiteSnapshot:
         except sqlite3.DatabaseError as exc:
             raise SnapshotReadError(str(exc)) from None
 
+    def _has_table(self, name: str) -> bool:
+        return bool(self._rows("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)))
+
     def integrity(self, limit: int = 20) -> list[str]:
         rows = [str(row[0]) for row in self._rows(f"PRAGMA integrity_check({int(limit)})")]
         return [line for row in rows for line in row.splitlines() if not line.startswith("***")]
-
-    def meta(self) -> dict[str, object]:
-        return {str(key): value for key, value in self._rows("SELECT key, value FROM meta")}
-
-    def motions(self) -> list[RawMotion]:
-        rows = self._rows(
-            "SELECT a.number_animation, a.name, a.feature, a.n_keyframes, a.keyframe_times, a.state_vectors,"
-            " s.definition, s.layout_hash, s.skeleton_id FROM animation a LEFT JOIN skeleton s USING (skeleton_id)"
-            " ORDER BY a.number_animation")
-        return [RawMotion(*row) for row in rows]
-
-    def codebook(self, motion_id: int) -> RawCodebook | None:
-        rows = self._rows("SELECT quantizer, n_codewords, distortion, index_sequence FROM codebook"
-                          " WHERE number_animation = ?", (int(motion_id),))
-        return RawCodebook(*rows[0]) if rows else None
-
-    def codeword_blobs(self, motion_id: int) -> list[tuple[object, object]]:
-        return self._rows("SELECT number_representation, codeword FROM representation WHERE number_animation = ?"
-                          " ORDER BY number_representation", (int(motion_id),))
-
-    def orphan_codebooks(self) -> list[int]:
-        return [int(m) for (m,) in self._rows("SELECT number_animation FROM codebook WHERE number_animation NOT IN"
-                                              " (SELECT number_animation FROM animation) ORDER BY 1")]
-
-    def orphan_codewords(self) -> list[tuple[int, int]]:
-        return [(int(m), int(n)) for m, n in self._rows(
-            "SELECT number_animation, count(*) FROM representation WHERE"
-            " number_animation NOT IN (SELECT number_animation FROM animation)"
-            " GROUP BY number_animation ORDER BY 1")]
-
-    def orphan_rigs(self) -> list[int]:
-        if not self._rows(_RIG_TABLE):
-            return []  # schema 1, read as it is
-        return [int(m) for (m,) in self._rows("SELECT number_animation FROM rig WHERE number_animation NOT IN"
-                                              " (SELECT number_animation FROM animation) ORDER BY 1")]

@@ -298,7 +298,7 @@ def test_bandai_and_cmu_in_one_database():
 
 
 def test_v1_database_is_migrated_on_open_and_answers(tmp_path):
-    """A schema-1 file (today's tables without ``rig``, user_version 1) opens, is migrated to 2
+    """A schema-1 file (today's tables without ``rig``, user_version 1) opens, is migrated to the current schema
     and answers the same as before."""
     import sqlite3
 
@@ -315,7 +315,7 @@ def test_v1_database_is_migrated_on_open_and_answers(tmp_path):
         assert db.query_id(ids[0], k=3).hits == before
         assert db.info()["rigs"] == {"biped-36": 4}
     connection = sqlite3.connect(path)
-    assert connection.execute("PRAGMA user_version").fetchone()[0] == 2
+    assert connection.execute("PRAGMA user_version").fetchone()[0] == 3
     assert connection.execute("SELECT count(*) FROM sqlite_master WHERE name = 'rig'").fetchone()[0] == 1
     connection.close()
 

@@ -30,7 +30,7 @@ def test_schema_follows_the_papers_entities(filled):
         columns = {t: [r[1] for r in db.execute(f"PRAGMA table_info({t})")]
                    for t in ("animation", "representation", "codebook", "skeleton", "meta")}
         assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-        assert db.execute("PRAGMA user_version").fetchone()[0] == 2  # schema 2: rigs (docs/rigs.md)
+        assert db.execute("PRAGMA user_version").fetchone()[0] == 3  # schema 3: rigs (docs/rigs.md), kept source files
     assert columns["animation"][:3] == ["number_animation", "file_animation", "name"]
     assert {"label", "skeleton_id", "n_keyframes", "state_vectors", "keyframe_times"} <= set(columns["animation"])
     assert columns["representation"] == ["number_animation", "number_representation", "codeword"]
@@ -189,7 +189,7 @@ def test_a_newer_schema_is_refused(filled):
     with sqlite3.connect(filled) as db:
         db.execute("PRAGMA user_version = 99")
     before = snapshot(filled)
-    with pytest.raises(SchemaVersionError, match="schema version 99, newer than this program's 2"):
+    with pytest.raises(SchemaVersionError, match="schema version 99, newer than this program's 3"):
         MotionDatabase.open(filled)
     assert snapshot(filled) == before
 

@@ -428,7 +428,7 @@ def test_sql_takes_values_only_through_placeholders():
                 problems.append(f"{path.relative_to(ROOT)}: {match.group(0)[:90]!r}")
         problems += [f"{path.relative_to(ROOT)}: {m.group(0)[:90]!r}" for m in concatenated.finditer(text)]
     assert not problems, problems
-    assert pragmas == 3  # busy_timeout, application_id, user_version: the scan does see f-strings
+    assert pragmas == 4  # busy_timeout, application_id, user_version (create and migrate): the scan does see f-strings
 
 
 def test_quotes_and_sql_in_names_are_only_data(tmp_path):
