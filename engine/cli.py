@@ -42,6 +42,9 @@ def _positive_int(text: str) -> int:
     return value
 
 
+_DB_HELP = "a database file, or a PostgreSQL database: postgresql://USER@HOST:PORT/DATABASE"
+
+
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help="TOML settings file (default: $BIPED_CONFIG)")
     parser.add_argument("--backend", metavar="NAME", help="codeword search back-end (default: fastscan)")
@@ -77,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     init = commands.add_parser("init", help="create an empty motion database")
-    init.add_argument("db", metavar="DB")
+    init.add_argument("db", metavar="DB", help=_DB_HELP)
     _common(init)
 
     add = commands.add_parser("add", help="add motion files (BVH, Milkshape 3D ASCII) or generated clips",
@@ -85,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
                               " that fails is reported on stderr as 'FILE: reason' and the others go on; a"
                               " file whose bytes are already stored is skipped. Exit code 0 when no file"
                               " failed, 1 when some did.")
-    add.add_argument("db", metavar="DB")
+    add.add_argument("db", metavar="DB", help=_DB_HELP)
     add.add_argument("files", nargs="*", metavar="FILE",
                      help="motion files (the format is told by content), folders (their .bvh and .txt"
                           " files) or quoted glob patterns")
@@ -102,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     _common(add)
 
     query = commands.add_parser("query", help="find the motions nearest to a query motion")
-    query.add_argument("db", metavar="DB")
+    query.add_argument("db", metavar="DB", help=_DB_HELP)
     query.add_argument("file", nargs="*", metavar="FILE",
                        help="query with a motion file (BVH, Milkshape 3D ASCII, AMC); several files, a folder or a"
                             " quoted glob pattern: one query each, one table")
@@ -146,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--quiet", action="store_true", help="no progress bars")
 
     listing = commands.add_parser("list", help="list the stored motions")
-    listing.add_argument("db", metavar="DB")
+    listing.add_argument("db", metavar="DB", help=_DB_HELP)
     listing.add_argument("--label", help="only the motions with this label")
     shown = listing.add_mutually_exclusive_group()
     shown.add_argument("--json", action="store_true")
@@ -154,12 +157,12 @@ def build_parser() -> argparse.ArgumentParser:
     _common(listing)
 
     info = commands.add_parser("info", help="counts, layout and settings of a database")
-    info.add_argument("db", metavar="DB")
+    info.add_argument("db", metavar="DB", help=_DB_HELP)
     info.add_argument("--json", action="store_true")
     _common(info)
 
     remove = commands.add_parser("remove", help="delete a motion")
-    remove.add_argument("db", metavar="DB")
+    remove.add_argument("db", metavar="DB", help=_DB_HELP)
     remove.add_argument("id", type=int, metavar="ID")
     _common(remove)
 
@@ -177,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
         " codebooks again, removes motions that cannot be made whole and orphan rows, rebuilds index"
         " files, and checks again. Exit code 0 when no problem is left, 1 when some is (notes, such as a"
         " stale index that the next open rebuilds, do not count), 2 when DB is not a motion database.")
-    check.add_argument("db", metavar="DB")
+    check.add_argument("db", metavar="DB", help=_DB_HELP)
     check.add_argument("--repair", action="store_true", help="fix what can be fixed, saying what was done")
     check.add_argument("--dry-run", action="store_true",
                        help="with --repair: print what the repair would do, and change nothing")
@@ -265,8 +268,8 @@ def _run(args: argparse.Namespace) -> int:
     settings = load_settings(args.config, backend=args.backend, preset=args.preset,
                              fallback_preset=_stored_preset(args))
     if args.command == "init":
-        MotionDatabase.open(args.db, _feature_overrides(settings, args), create=True).close()
-        print(f"created {args.db}")
+        with MotionDatabase.open(args.db, _feature_overrides(settings, args), create=True) as db:
+            print(f"created {db.store.path}")  # a server URL without its password
         return 0
     if args.command == "check":  # works on the file itself: no session, no index built first
         return _check(args, _feature_overrides(settings, args))
@@ -299,13 +302,15 @@ def _rig(args: argparse.Namespace) -> int:
 
 
 def _stored_preset(args: argparse.Namespace) -> str | None:
-    """The preset an existing database was created with (None for init or a missing file:
-    opening it later says what is wrong)."""
+    """The preset an existing database (a file or a server URL) was created with (None for init
+    or a missing file: opening it later says what is wrong)."""
     from pathlib import Path
 
     from engine.database import stored_preset
 
-    if args.command == "init" or args.db == ":memory:" or not Path(args.db).is_file():
+    from engine.store import is_server_location
+
+    if args.command == "init" or args.db == ":memory:" or not (is_server_location(args.db) or Path(args.db).is_file()):
         return None
     return stored_preset(args.db)
 
@@ -548,6 +553,10 @@ def _render(args: argparse.Namespace) -> int:
     else:
         from engine.ingest import load_motion
 
+        from engine.store import is_server_location
+
+        if is_server_location(args.source):
+            raise _usage(f"{args.source.split('@')[-1]} is a database: give the ID of the motion to draw")
         source = Path(args.source)
         if source.is_file() and source.open("rb").read(16) == b"SQLite format 3\x00":
             raise _usage(f"{source} is a database: give the ID of the motion to draw (biped list {source})")
@@ -612,8 +621,8 @@ def _check(args: argparse.Namespace, settings) -> int:
         print(json.dumps(report.to_dict()))
         return 0 if report.healthy else 1
     integrity = "ok" if report.integrity == ["ok"] else "FAILED"
-    print(f"{args.db}: {report.motions} motion(s), {report.codewords} codeword(s), generation {report.generation};"
-          f" SQLite integrity check {integrity}")
+    print(f"{report.path}: {report.motions} motion(s), {report.codewords} codeword(s), generation {report.generation};"
+          f" {report.system} integrity check {integrity}")
     for finding in report.findings:
         print(f"{finding.severity}: {finding.message}")
     for action in report.actions:
@@ -627,7 +636,7 @@ def _check(args: argparse.Namespace, settings) -> int:
     if not problems:
         print("healthy" + (" after repair" if args.repair and report.actions else ""))
     else:
-        print(f"{problems} problem(s)" + ("" if args.repair else f"; to fix what can be fixed: biped check {args.db} --repair"))
+        print(f"{problems} problem(s)" + ("" if args.repair else f"; to fix what can be fixed: biped check {report.path} --repair"))
     return 0 if report.healthy else 1
 
 

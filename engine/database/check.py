@@ -2,9 +2,11 @@
 
 :func:`check_database` reads the file in one snapshot and reports :class:`Finding` s:
 
-* **integrity** — SQLite's own ``PRAGMA integrity_check`` (pages, b-trees, table indexes);
+* **integrity** — the store's own check: SQLite's ``PRAGMA integrity_check`` (pages, b-trees,
+  table indexes); on PostgreSQL the schema's tables and constraints, and b-trees by
+  ``amcheck`` where installed (:meth:`engine.store.postgres.PostgresSnapshot.integrity`);
 * **whole motions** — every ``animation`` row has its skeleton, its ``codebook`` row and its
-  codewords numbered 0..n-1; no ``codebook``, ``representation`` or ``rig`` row belongs to a
+  codewords numbered 0..n-1; no ``codebook``, ``representation``, ``rig`` or ``source`` row belongs to a
   motion that does not exist (orphans, which outside SQL with foreign keys off can leave);
 * **shapes and dtypes** — keyframe times float64 (n,) strictly increasing, state vectors
   float64 (n, D) with D the layout's dimension, codewords float32 (D,), the index sequence
@@ -62,7 +64,8 @@ from engine.database.index_cache import (index_file, index_files, leftover_files
                                          saved_leftovers)
 from engine.errors import ConfigError, IndexFileError, MotionError, NotADatabaseError
 from engine.features import FeatureSpec
-from engine.store import MotionStore, Snapshot, SnapshotReadError, open_store, pack_array, unpack_array
+from engine.store import (MotionStore, Snapshot, SnapshotReadError, is_server_location, open_store, pack_array,
+                          shown_location, unpack_array)
 
 __all__ = ["CheckReport", "Finding", "check_database", "index_files", "leftover_files"]
 
@@ -98,6 +101,8 @@ class CheckReport:
     """What :func:`check_database` found, what a repair did, and what is still wrong."""
 
     path: str
+    system: str = "SQLite"
+    """The database system checked ("SQLite", "PostgreSQL")."""
     motions: int = 0
     codewords: int = 0
     generation: int | None = None
@@ -149,6 +154,8 @@ class _Scan:
     orphan_codebooks: list[int] = field(default_factory=list)
     orphan_codewords: list[int] = field(default_factory=list)
     orphan_rigs: list[int] = field(default_factory=list)
+    orphan_sources: list[int] = field(default_factory=list)
+    system: str = "SQLite"
     codebooks: dict[int, np.ndarray] = field(default_factory=dict)  # what an index built now would hold
     recipe: QuantizerParams | None = None      # issue 15: the quantizer of the database's recorded recipe
 
@@ -205,7 +212,7 @@ def _codewords(blobs: list[tuple[int, bytes]], dim: int) -> np.ndarray:
 
 def _scan(db: Snapshot) -> _Scan:
     """Every check of the module docstring on one snapshot of the store."""
-    scan = _Scan()
+    scan = _Scan(system=getattr(db, "system", "SQLite"))
     try:
         scan.integrity = db.integrity(20)
     except SnapshotReadError as exc:
@@ -213,9 +220,9 @@ def _scan(db: Snapshot) -> _Scan:
     if not scan.integrity_ok:
         shown = 5
         for message in scan.integrity[:shown]:
-            scan.problem("integrity", f"SQLite integrity check: {message}")
+            scan.problem("integrity", f"{scan.system} integrity check: {message}")
         if len(scan.integrity) > shown:
-            scan.problem("integrity", f"SQLite integrity check: {len(scan.integrity) - shown} more message(s)")
+            scan.problem("integrity", f"{scan.system} integrity check: {len(scan.integrity) - shown} more message(s)")
     try:
         _scan_meta(db, scan)
         scan.recipe = _recipe_quantizer(db, scan)
@@ -502,6 +509,9 @@ def _scan_orphans(db: Snapshot, scan: _Scan) -> None:
     for motion_id in db.orphan_rigs():
         scan.orphan_rigs.append(int(motion_id))
         scan.problem("orphan", f"a rig row belongs to motion {motion_id}, which does not exist", motion_id)
+    for motion_id in db.orphan_sources():
+        scan.orphan_sources.append(int(motion_id))
+        scan.problem("orphan", f"a kept source file belongs to motion {motion_id}, which does not exist", motion_id)
 
 
 # -- index files ------------------------------------------------------------------------------
@@ -587,8 +597,8 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
     Parameters
     ----------
     path
-        A database file. A missing file, or one that is not a motion database, raises the
-        error :func:`~engine.store.open_store` raises; nothing is created or changed then.
+        A database file or server URL. A missing one, or one that is not a motion database,
+        raises the error :func:`~engine.store.open_store` raises; nothing is created or changed then.
     repair
         Fix what the module docstring lists, saying what was done in
         :attr:`CheckReport.actions`.
@@ -609,9 +619,9 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
     settings = settings or Settings()
     if str(path) == ":memory:":
         raise MotionError("biped check needs a database file; an in-memory database has nothing to check")
-    path = Path(path)
+    path = str(path) if is_server_location(path) else Path(path)
     store = open_store(path)  # refuses what is not a motion database, changing nothing
-    report = CheckReport(str(path))
+    report = CheckReport(shown_location(path))
     try:
         first = _snapshot_scan(store)
         if repair and dry_run:
@@ -637,6 +647,7 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
         store.close()
     again = check_database(path, settings=settings)
     report.remaining = again.findings
+    report.system = again.system
     report.motions, report.codewords, report.generation = again.motions, again.codewords, again.generation
     return report
 
@@ -649,6 +660,7 @@ def _snapshot_scan(store: MotionStore) -> _Scan:
 
 
 def _fill(report: CheckReport, scan: _Scan, store: MotionStore) -> None:
+    report.system = scan.system
     report.motions, report.codewords, report.generation = scan.motions, scan.codewords, scan.generation
     report.integrity = scan.integrity
     report.findings = list(scan.findings)
@@ -716,7 +728,7 @@ def _repair_database(store: MotionStore, scan: _Scan, settings: Settings, report
         report.actions.append(f"nothing was removed or changed: cannot decide the database layout ({scan.refuse})")
         return
     changed = False
-    if scan.remove or scan.orphan_codebooks or scan.orphan_codewords or scan.orphan_rigs:
+    if scan.remove or scan.orphan_codebooks or scan.orphan_codewords or scan.orphan_rigs or scan.orphan_sources:
         # before anything is deleted: a copy of the state the repair acts on
         target = _write_backup(store) if write else _backup_path(store)
         report.backup = str(target)
@@ -763,7 +775,8 @@ def _repair_database(store: MotionStore, scan: _Scan, settings: Settings, report
         report.actions.append(f"quantized {what} again ({len(book.codewords)} codewords, "
                               + ("its stored parameters)" if params else "the configured parameters: its own were lost)"))
         changed = True
-    for motion_id in sorted(set(scan.orphan_codebooks) | set(scan.orphan_codewords) | set(scan.orphan_rigs)):
+    for motion_id in sorted(set(scan.orphan_codebooks) | set(scan.orphan_codewords) | set(scan.orphan_rigs)
+                            | set(scan.orphan_sources)):
         if write:
             store.repair_remove_orphans(motion_id)
         report.actions.append(f"deleted the orphan rows of missing motion {motion_id}")
@@ -806,7 +819,7 @@ def _predict_files(store: MotionStore, scan: _Scan, backends: tuple[str, ...], r
             report.actions.append(f"{'rebuilt' if state else 'built'} {file.name} from the database")
 
 
-def _repair_files(store: MotionStore, path: Path, settings: Settings, backends: tuple[str, ...],
+def _repair_files(store: MotionStore, path: Path | str, settings: Settings, backends: tuple[str, ...],
                   report: CheckReport) -> None:
     """Rebuild every index file that is not current and equal to the database (and any of
     ``backends`` that is missing); remove old leftovers of interrupted saves."""
@@ -836,7 +849,7 @@ def _repair_files(store: MotionStore, path: Path, settings: Settings, backends: 
                                              existed=state is not None))
 
 
-def _rebuild_index(path: Path, settings: Settings, options: dict, shown: str, *, existed: bool) -> str:
+def _rebuild_index(path: Path | str, settings: Settings, options: dict, shown: str, *, existed: bool) -> str:
     """Build one back-end's index from the database and save it; what happened, in words."""
     from engine.database.api import MotionDatabase
 

@@ -135,6 +135,23 @@ def _path_value(text: str) -> str | bytes:
         return path_bytes(text)
 
 
+def stored_path(text: str) -> str | bytes:
+    """A source path as this store keeps it in ``file_animation`` (:func:`_path_value`)."""
+    return _path_value(text)
+
+
+def schema_statements() -> list[str]:
+    """The statements that make today's tables in an empty SQLite file."""
+    return [statement for statement in _SCHEMA.split(";") if statement.strip()]
+
+
+def mark_as_motion_database(db: sqlite3.Connection) -> None:
+    """Mark a file whose tables were just made (inside their transaction) as a motion database
+    of today's schema version."""
+    db.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+    db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+
 def reader_uri(path: str | os.PathLike) -> str:
     """The SQLite URI of a read-only connection to the database file at ``path`` (what
     ``biped check`` reads through): ``mode=ro``, and ``immutable=1`` when the folder cannot
@@ -315,13 +332,11 @@ class SQLiteStore(SQLStore):
         if self.path != ":memory:":
             self._db.execute("PRAGMA journal_mode = WAL")
         with self.transaction() as db:
-            for statement in _SCHEMA.split(";"):
-                if statement.strip():
-                    db.execute(statement)
+            for statement in schema_statements():
+                db.execute(statement)
             db.execute("INSERT INTO meta(key, value) VALUES ('database_id', ?), ('generation', '0'), (?, ?)",
                        (uuid.uuid4().hex, DIGEST_KEY, digest_text(0)))
-            db.execute(f"PRAGMA application_id = {APPLICATION_ID}")
-            db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+            mark_as_motion_database(db)
 
     def close(self) -> None:
         self._db.close()
