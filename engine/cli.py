@@ -101,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     labels.add_argument("--label-pattern", metavar="REGEX",
                         help="label = first group of REGEX searched in each file's name (no match: that file fails)")
     _features(add)
+    add.add_argument("--keep-files", action="store_true", default=None,
+                     help="keep each file's bytes in the database, so it can be handed out later"
+                          " (default from config: [store] keep_files)")
     add.add_argument("--json", action="store_true", help="print the result as JSON")
     _common(add)
 
@@ -255,6 +258,8 @@ def _check_sources(args: argparse.Namespace) -> None:
         raise _usage("give motion FILEs or --synthetic KIND" + (", not both" if args.files else ""))
     if args.command == "add":
         _file_flags_only(args, bool(args.files), "generated clips come with their keyframes")
+        if args.keep_files and not args.files:
+            raise _usage("--keep-files is for motion files; generated clips have no file to keep")
     if args.command == "query":
         _file_flags_only(args, bool(args.file), "--id and --synthetic query with motions already keyframed")
 
@@ -351,6 +356,8 @@ def _feature_overrides(settings, args: argparse.Namespace):
         settings = settings.with_overrides(distance=args.distance)
     if getattr(args, "joint_map", None):
         settings = replace(settings, joint_map=args.joint_map)
+    if getattr(args, "keep_files", None):  # issue 17
+        settings = replace(settings, keep_files=True)
     changes = {}
     if getattr(args, "keyframes", None):
         changes["rule"] = args.keyframes
@@ -553,10 +560,10 @@ def _render(args: argparse.Namespace) -> int:
     else:
         from engine.ingest import load_motion
 
-        from engine.store import is_server_location
+        from engine.store import is_server_location, shown_location
 
         if is_server_location(args.source):
-            raise _usage(f"{args.source.split('@')[-1]} is a database: give the ID of the motion to draw")
+            raise _usage(f"{shown_location(args.source)} is a database: give the ID of the motion to draw")
         source = Path(args.source)
         if source.is_file() and source.open("rb").read(16) == b"SQLite format 3\x00":
             raise _usage(f"{source} is a database: give the ID of the motion to draw (biped list {source})")

@@ -32,6 +32,9 @@ Precedence is flag > environment > config file > preset > defaults. A config fil
     step_s = 0.1667             # seconds between keyframes (fixed; the budget of adaptive)
     max_keyframes = 1000
 
+    [store]
+    keep_files = false          # keep each added file's bytes in the database (docs/server-store.md)
+
 Environment: ``BIPED_CONFIG`` (a config file path), ``BIPED_PRESET`` and ``BIPED_BACKEND``. Unknown sections,
 keys and values are errors that list the valid ones (docs/configuration.md has them all).
 """
@@ -138,6 +141,9 @@ class Settings:
     threshold: bool = False
     """Issue 15: a query given neither k nor a radius is a threshold query by ``radius`` (a
     config file's ``search.radius``, or ``with_overrides(radius=...)``), not a top-k one."""
+    keep_files: bool = False
+    """Issue 17 (``[store] keep_files``): keep the bytes of every file added in the database, so
+    a server on another machine can hand the file out (:meth:`MotionDatabase.source_file`)."""
 
     def __post_init__(self) -> None:
         if self.distance not in DISTANCES and self.distance not in TRANSPORT_DISTANCES:  # issue 13: emd
@@ -152,6 +158,8 @@ class Settings:
             raise ConfigError(f"radius_quantile must be a number between 0 and 1 (exclusive), got {quantile!r}")
         if not isinstance(self.threshold, bool):
             raise ConfigError(f"setting threshold must be true or false, got {self.threshold!r}")
+        if not isinstance(self.keep_files, bool):
+            raise ConfigError(f"[store] keep_files must be true or false, got {self.keep_files!r}")
         if self.preset not in PRESETS:
             raise ConfigError(f"unknown preset {self.preset!r}; valid: {', '.join(PRESETS)}")
         if not isinstance(self.backend, str) or not self.backend:
@@ -196,6 +204,7 @@ _SECTIONS = {
     "search": {"distance", "k", "radius", "radius_quantile"},
     "features": {"kind", "params", "keyframes", "joint_map"},
     "cascade": set(CASCADE_KEYS),  # issue 13
+    "store": {"keep_files"},  # issue 17
 }
 
 
@@ -244,6 +253,7 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
             joint_map=_joint_map_path(features.get("joint_map")),
             cascade=CascadeSpec.from_mapping(dict(data.get("cascade", {}))),  # issue 13
             threshold="radius" in user_search,  # issue 15: the file's radius makes threshold queries
+            keep_files=data.get("store", {}).get("keep_files", False),  # issue 17
         )
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None

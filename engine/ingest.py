@@ -26,7 +26,7 @@ import numpy as np
 
 from engine.body.rotations import matrices_to_euler_deg
 from engine.body.skeleton import Skeleton
-from engine.errors import CorruptDatabaseError, DatabaseReadOnlyError, FormatError, MotionError
+from engine.errors import CorruptDatabaseError, DatabaseReadOnlyError, DuplicateMotionError, FormatError, MotionError
 from engine.features import FeatureSpec, state_vectors
 from engine.features import trajectory
 from engine.features.keyframes import KeyframeSpec, select_keyframes
@@ -332,12 +332,16 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
             else:
                 motion_label = label_from_name(path, pattern) if pattern is not None else (label or "")
                 loaded = read_motion_file(path, data=data, amc_fps=amc_fps)
+                kept = data if db.settings.keep_files else None  # issue 17: store.keep_files
                 del data
                 motion = motion_from_clip(loaded.clip, keyframes=keyframes, feature=db.feature(),
                                           key_times_s=loaded.key_times_s,
                                           key_rotations_deg=loaded.key_rotations_deg,
                                           label=motion_label, source=str(path))
-                report.added.append((shown, db.add(motion, content_hash=digest)))
+                try:
+                    report.added.append((shown, db.add(motion, content_hash=digest, source_bytes=kept)))
+                except DuplicateMotionError as exc:  # another writer stored the same bytes since the look-up
+                    report.duplicates.append((shown, exc.motion_id))
         except (DatabaseReadOnlyError, CorruptDatabaseError):
             raise  # no file can be stored: one line for the run, not one per file
         except Exception as exc:  # noqa: BLE001 - one file's failure must cost no other file

@@ -16,9 +16,10 @@ the index only once it is committed.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -29,7 +30,8 @@ from engine.codebook.distances import get_distance, occupancy
 from engine.codebook.quantize import Codebook, quantize
 from engine.body.canonical import with_joint_map
 from engine.config import Settings
-from engine.errors import MotionError, CorruptDatabaseError, InvalidMotionError, SkeletonMismatchError, UnknownMotionError
+from engine.errors import (MotionError, CorruptDatabaseError, DuplicateMotionError, InvalidMotionError,
+                           SkeletonMismatchError, SourceUnavailableError, UnknownMotionError)
 from engine.features import FeatureSpec, state_vectors
 from engine.motion import Motion
 from engine.store import Layout, MotionRow, MotionStore, StoredMotion, open_store
@@ -55,6 +57,23 @@ class Hit:
         if self.stage:  # issue 13
             found["stage"] = self.stage
         return found
+
+
+@dataclass(frozen=True)
+class SourceFile:
+    """A stored motion's source file (issue 17): its recorded path, its bytes, and where they
+    came from: ``"database"`` (kept with ``store.keep_files``) or ``"path"`` (read from the
+    recorded path, whose bytes still hash to the stored content hash)."""
+
+    motion_id: int
+    path: str
+    data: bytes
+    origin: str
+
+    @property
+    def name(self) -> str:
+        """The file's base name (what a download is called)."""
+        return Path(self.path).name
 
 
 @dataclass(frozen=True)
@@ -204,24 +223,32 @@ class MotionDatabase:
         """The codebook of a motion under this database's quantizer settings."""
         return encoding.codebook_of(motion, self.settings, self.feature(motion))
 
-    def add(self, motion: Motion, *, content_hash: str | None = None) -> int:
+    def add(self, motion: Motion, *, content_hash: str | None = None, source_bytes: bytes | None = None) -> int:
         """Store one motion and its codebook; returns its id (``number_animation``).
 
         ``content_hash`` is what recognises a re-import (:meth:`find`): by default a digest
-        of the motion itself; a file ingest passes the SHA-256 of the file's bytes."""
-        return self.add_many([motion], content_hashes=None if content_hash is None else [content_hash])[0]
+        of the motion itself; a file ingest passes the SHA-256 of the file's bytes. A motion
+        whose content hash is stored already raises DuplicateMotionError (naming the stored
+        one), also when another writer stored it a moment ago. ``source_bytes``: the file's
+        bytes, kept in the database (what a file ingest passes when ``keep_files`` is on)."""
+        return self.add_many([motion], content_hashes=None if content_hash is None else [content_hash],
+                             source_bytes=None if source_bytes is None else [source_bytes])[0]
 
     @limited
     def add_many(self, motions: Iterable[Motion], *, progress: Callable[[int], None] | None = None,
-                 content_hashes: Iterable[str | None] | None = None) -> list[int]:
+                 content_hashes: Iterable[str | None] | None = None,
+                 source_bytes: Iterable[bytes | None] | None = None) -> list[int]:
         """Store several motions in one transaction (all or none); returns their ids.
-        ``content_hashes``, one per motion (None for the default), as in :meth:`add`."""
+        ``content_hashes`` and ``source_bytes``, one per motion (None for none), as in :meth:`add`."""
         motions = [self.with_joint_map(m) for m in motions]  # the user's joint map (docs/rigs.md)
         if not motions:
             return []
         digests = [None] * len(motions) if content_hashes is None else list(content_hashes)
         if len(digests) != len(motions):
             raise InvalidMotionError(f"{len(digests)} content hashes for {len(motions)} motions")
+        kept = [None] * len(motions) if source_bytes is None else list(source_bytes)
+        if len(kept) != len(motions):
+            raise InvalidMotionError(f"{len(kept)} source files for {len(motions)} motions")
         first = motions[0]
         empty = self.store.count() == 0
         self._check_layout(first, f"motion {first.name!r}" if isinstance(first, Motion) else "motion")
@@ -230,12 +257,13 @@ class MotionDatabase:
         feature = self.feature(first)
         layout = self.store.layout() or encoding.layout_of(first, feature)
         records = []
-        for motion, digest in zip(motions, digests):
+        for motion, digest, data in zip(motions, digests, kept):
             self._check_layout(motion, f"motion {motion.name!r}" if isinstance(motion, Motion) else "motion")
             if feature.kind != "canonical" and \
                     encoding.layout_of(motion, self.feature(motion)).layout_hash != layout.layout_hash:
                 raise SkeletonMismatchError(f"motion {motion.name!r} uses a skeleton layout that differs from the others in this batch")
-            records.append(encoding.record_of(motion, digest, feature, self.settings))
+            record = encoding.record_of(motion, digest, feature, self.settings)
+            records.append(record if data is None else replace(record, source_bytes=bytes(data)))
             if progress:
                 progress(1)
         cache = self.index_cache
@@ -265,13 +293,18 @@ class MotionDatabase:
         """Store one motion file (read, keyframes, features by the database's recipe) and
         return its id; a file whose bytes are already stored is not stored again: the id of
         the stored one is returned. A file that cannot be read raises its error."""
-        from engine.ingest import read_limited_digest
+        from engine.ingest import read_limited
 
-        existing = self.find(content_hash=read_limited_digest(path))
+        data = read_limited(path)
+        digest = hashlib.sha256(data).hexdigest()
+        existing = self.find(content_hash=digest)
         if existing is not None:
             return existing
         motion, digest = self.load_file(path, label=label or "", amc_fps=amc_fps)
-        return self.add(motion, content_hash=digest)
+        try:
+            return self.add(motion, content_hash=digest, source_bytes=data if self.settings.keep_files else None)
+        except DuplicateMotionError as exc:  # another writer stored the same bytes since the look-up
+            return exc.motion_id
 
     def add_files(self, paths: Iterable[str | Path], *, label: str | None = None, label_pattern: str | None = None,
                   amc_fps: float | None = None):
@@ -317,6 +350,31 @@ class MotionDatabase:
     def get(self, motion_id: int) -> StoredMotion:
         """One stored motion with its state vectors and codebook."""
         return self.store.get(int(motion_id))
+
+    def source_file(self, motion_id: int) -> SourceFile:
+        """The source file of a stored motion (issue 17): the bytes kept in the database
+        (``store.keep_files``), else the file at its recorded path when its bytes still hash to
+        the stored content hash. UnknownMotionError for an id not stored;
+        SourceUnavailableError when neither is there (a generated motion has no file)."""
+        source = self.store.source(int(motion_id))
+        if source.data is not None:
+            return SourceFile(source.id, source.file, source.data, "database")
+        from engine.ingest import read_limited
+        from engine.store import shown_text
+
+        shown = shown_text(source.file) or "(none)"
+        hint = "; add files with store.keep_files on to keep their bytes in the database"
+        try:
+            data = read_limited(source.file) if source.file else None
+        except (MotionError, OSError):
+            data = None
+        if data is None:
+            raise SourceUnavailableError(f"motion {source.id} has no source file to hand out: its bytes were not kept"
+                                         f" and its recorded path {shown} cannot be read{hint}")
+        if hashlib.sha256(data).hexdigest() != source.content_hash:
+            raise SourceUnavailableError(f"motion {source.id}'s source file {shown} holds other bytes than when it was"
+                                         f" stored, and its bytes were not kept{hint}")
+        return SourceFile(source.id, source.file, data, "path")
 
     @limited
     def query(self, motion: Motion, *, k: int | None = None, radius: float | str | None = None) -> QueryResult:
