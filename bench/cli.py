@@ -25,6 +25,7 @@ BENCHMARKS = {
     "accuracy": ("bench.accuracy", "leave-one-out retrieval on a folder of labelled files, with DTW and mean-pose baselines"),
     "scale": ("bench.scale", "the back-ends as the database grows to a million motions"),
     "cascade": ("bench.cascade", "a preset's cascade against full and lower-bounded DTW scans on synthetic clips"),
+    "stores": ("bench.stores", "add throughput and query latency, SQLite against PostgreSQL on the same motions"),
 }
 
 

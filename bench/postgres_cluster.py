@@ -45,10 +45,13 @@ class PostgresCluster:
     """A cluster made with ``initdb`` in a temporary folder and run with ``pg_ctl`` on a free
     loopback port (its unix socket in the folder too), password login on TCP. As root (initdb
     refuses root) the cluster belongs to an unprivileged user (``postgres``, else ``nobody``)
-    and its commands run through ``runuser``."""
+    and its commands run through ``runuser``. ``durable`` false turns ``fsync`` off (a test's
+    cluster: a crash loses nothing anyone keeps); a benchmark keeps it on, as a real server and
+    the SQLite store (which syncs every commit) do."""
 
-    def __init__(self, binaries: Path) -> None:
+    def __init__(self, binaries: Path, *, durable: bool = False) -> None:
         self.binaries = binaries
+        self.durable = durable
         self.root = Path(tempfile.mkdtemp(prefix="biped-pg-"))
         self.owner = None
         if os.geteuid() == 0:
@@ -81,8 +84,9 @@ class PostgresCluster:
             os.chown(secret, entry.pw_uid, entry.pw_gid)
         self._run("initdb", "-D", str(self.data), "-U", POSTGRES_USER, f"--pwfile={secret}", "--auth-local=trust",
                   "--auth-host=scram-sha-256", "-E", "UTF8", "--no-sync", "--locale=C")
-        # fsync off: a throwaway cluster (a crash loses nothing a test keeps)
-        options = f"-c listen_addresses=127.0.0.1 -p {self.port} -k {self.root} -c fsync=off -c max_connections=60"
+        options = f"-c listen_addresses=127.0.0.1 -p {self.port} -k {self.root} -c max_connections=60"
+        if not self.durable:
+            options += " -c fsync=off"
         self._run("pg_ctl", "-D", str(self.data), "-l", str(self.log), "-w", "-t", "60", "-o", options, "start")
 
     def stop(self) -> None:
