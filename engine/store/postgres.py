@@ -48,7 +48,7 @@ from engine.errors import (BadLocationError, CorruptDatabaseError, DatabaseAuthE
                            DatabaseError, DatabaseNotFoundError, DatabaseReadOnlyError, DatabaseUnreachableError,
                            NotADatabaseError, SchemaVersionError)
 from engine.store.digest import DIGEST_KEY, digest_text
-from engine.store.sql import STREAM_BATCH_ROWS, Dialect, SQLSnapshot, SQLStore, path_bytes, path_text
+from engine.store.sql import Dialect, SQLSnapshot, SQLStore, path_bytes, path_text
 from engine.store.text import shown_text
 
 SCHEMA_VERSION = 3
@@ -357,14 +357,7 @@ class PostgresStore(SQLStore):
         except psycopg.Error as exc:
             raise self._translate(exc) from None
         try:
-            while True:
-                try:
-                    batch = cursor.fetchmany(STREAM_BATCH_ROWS)
-                except psycopg.Error as exc:
-                    raise self._translate(exc) from None
-                if not batch:
-                    return
-                yield from batch
+            yield from self._batches(cursor)
         finally:
             try:
                 cursor.close()

@@ -28,7 +28,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from engine.body.skeleton import Skeleton
-from engine.errors import (DatabaseError, DatabaseReadOnlyError, DuplicateMotionError, NotADatabaseError,
+from engine.errors import (DatabaseBusyError, DatabaseError, DatabaseReadOnlyError, DuplicateMotionError, NotADatabaseError,
                            SkeletonMismatchError, UnknownMotionError)
 from engine.store.arrays import pack_array, unpack_array
 from engine.store.digest import DIGEST_KEY, DIGEST_MODULUS, digest_text, digest_value, motion_digest
@@ -254,8 +254,6 @@ class SQLStore:
         if digest_value(rows.get(DIGEST_KEY)) is not None:
             return self._generation_of(rows.get("generation")), rows[DIGEST_KEY]
         if not self.read_only:
-            from engine.errors import DatabaseBusyError
-
             try:
                 with self.transaction() as db:
                     generation = self._run(db, "SELECT value FROM meta WHERE key = 'generation'").fetchone()
@@ -440,7 +438,10 @@ class SQLStore:
 
     def _stream(self, sql: str, params: tuple = ()) -> Iterator[tuple]:
         """The rows of one statement, read a batch at a time (a system may override how)."""
-        cursor = self._execute(sql, params)
+        yield from self._batches(self._execute(sql, params))
+
+    def _batches(self, cursor: Any) -> Iterator[tuple]:
+        """Every row of an executed cursor, :data:`STREAM_BATCH_ROWS` at a time."""
         while True:
             try:  # stepping the cursor reads pages: a damaged one fails here
                 batch = cursor.fetchmany(STREAM_BATCH_ROWS)

@@ -103,3 +103,41 @@ def test_writers_and_a_reader_at_once_lose_nothing(location, tmp_path):
         want = [hausdorff(query, codebooks[i]) for i in answer["ids"]]
         np.testing.assert_allclose(answer["distances"], want, rtol=1e-12)
         assert answer["distances"] == sorted(answer["distances"])
+
+
+def steady_writer(location: str, out: str) -> None:
+    """Add motions one transaction each until killed, acknowledging each id once committed."""
+    with MotionDatabase.open(location) as db, open(out, "a") as acks:
+        for n in range(10_000):
+            motion_id = db.add(own_motion(9, n))
+            acks.write(f"{motion_id}\n")
+            acks.flush()
+
+
+def test_a_writer_killed_mid_write_leaves_every_acknowledged_motion_whole(location, tmp_path):
+    import os
+    import signal
+    import time
+
+    with MotionDatabase.open(location, create=True) as db:
+        db.add(generate("walk", 1))
+    acks = tmp_path / "acks.txt"
+    acks.touch()
+    process = multiprocessing.get_context("fork").Process(target=steady_writer, args=(location, str(acks)))
+    process.start()
+    deadline = time.monotonic() + 60
+    while len(acks.read_text().split()) < 5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    os.kill(process.pid, signal.SIGKILL)  # most likely inside a transaction: writes never pause
+    process.join(30)
+    acknowledged = [int(line) for line in acks.read_text().split()]
+    assert len(acknowledged) >= 5
+    report = check_database(location)
+    assert report.healthy, [f.message for f in report.problems]
+    with MotionDatabase.open(location) as db:
+        stored = {row.id for row in db.list()}
+        assert set(acknowledged) <= stored and stored - set(acknowledged) - {1} <= {max(stored)}
+        assert db.store.generation == len(stored)  # one step per committed add, none for the killed one
+        for motion_id in stored:
+            assert len(db.get(motion_id).record.codewords) > 0
+        db.add(generate("run", 3))  # the killed writer's lock is gone
