@@ -67,6 +67,7 @@ CONFIG_CASES = {
     "cascade.fusion": '[cascade]\ncandidates = 3\nfusion = ["mean_pose"]',
     "cascade.pairs": '[cascade]\ncandidates = 3\npairs = 1\n[search]\nradius = "auto"',
     "cascade.seed": '[cascade]\ncandidates = 3\npairs = 2\nseed = 9\n[search]\nradius = "auto"',
+    "store.keep_files": "[store]\nkeep_files = true",  # issue 17: info counts the kept files
 }
 #: A key whose documented value in the table is the only valid one (nothing else to set it to):
 #: its case sets it to that value together with the key it belongs to, and the comparison is
@@ -201,7 +202,8 @@ FLAG_CASES = {
         "--feature": ["--feature", "positions"], "--keyframes": ["--keyframes", "adaptive"],
         "--step": ["--step", "0.05"], "--joint-map": ["--joint-map", "MISSING"], "--amc-fps": ["--amc-fps", "30"],
         "--json": None, "--config": ["--config", "CONFIG_MOCAP"], "--backend": ["--backend", "nope"],
-        "--preset": ["--preset", "mocap"], "--quiet": None}),
+        "--preset": ["--preset", "mocap"], "--quiet": None,
+        "--keep-files": ["--keep-files"]}),  # refused with --synthetic (tests/database/test_stores_agree.py: files)
     "biped query": (["DB", "--id", "1", "--json"], {
         "--id": ["--id", "2"], "--synthetic": ["--synthetic", "run"], "--seed": ["--synthetic", "run", "--seed", "3"],
         "-k": ["-k", "1"], "--radius": ["--radius", "1e6"], "--distance": ["--distance", "emd"],

@@ -522,6 +522,7 @@ class MotionDatabase:
             "preset": self.store.meta("preset"), "backend": self.settings.backend,
             "index": index.describe() if index is not None else f"{self.settings.backend}: empty",
             "index_file": str(path) if path else None, "index_status": self.index_status,
+            "kept_files": dict(zip(("count", "bytes"), self.store.kept_files())),  # issue 17: store.keep_files
         }
 
 

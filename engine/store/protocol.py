@@ -272,6 +272,10 @@ class MotionStore(Protocol):
         """A motion's source path, content hash and, when kept, its file's bytes."""
         ...
 
+    def kept_files(self) -> tuple[int, int]:
+        """How many source files the store keeps, and their bytes in all."""
+        ...
+
     def codebooks(self) -> Iterator[tuple[int, np.ndarray]]:
         """Every whole motion's codewords, in id order."""
         ...

@@ -430,6 +430,13 @@ class SQLStore:
         file, content_hash, data = row
         return StoredSource(int(motion_id), path_text(file), str(content_hash), None if data is None else bytes(data))
 
+    def kept_files(self) -> tuple[int, int]:
+        """How many source files are kept (``source`` rows), and their bytes in all."""
+        if not self._has_table(self._db, "source"):
+            return 0, 0
+        count, size = self._fetch_one("SELECT count(*), coalesce(sum(length(data)), 0) FROM source")
+        return int(count), int(size)
+
     def _codewords_of(self, motion_id: int) -> np.ndarray:
         blobs = self._fetch("SELECT codeword FROM representation WHERE number_animation = ?"
                             " ORDER BY number_representation", (motion_id,))
