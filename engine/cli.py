@@ -177,7 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     check = commands.add_parser(
         "check", help="check a database and its index files; --repair fixes what it can",
-        description="Run SQLite's integrity check and the database's own consistency checks (whole"
+        description="Run the store's integrity check (SQLite's, or PostgreSQL's schema and constraints) and"
+        " the database's own consistency checks (whole"
         " motions, no orphan rows, array shapes and dtypes, codebook parameters, index files current and"
         " equal to the database by content) and report problems and notes. --repair quantizes broken"
         " codebooks again, removes motions that cannot be made whole and orphan rows, rebuilds index"

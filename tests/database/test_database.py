@@ -1,17 +1,19 @@
-"""The motion database: schema, round trips, transactions, and every kind of bad input."""
+"""The motion database: schema, round trips, transactions, and every kind of bad input. The
+tests that hold for any store run on both (``location``: a SQLite file, a PostgreSQL database)."""
 
 import sqlite3
 
 import numpy as np
 import pytest
-from support import snapshot
+from support import snapshot, store_contents
 
 from engine import MotionDatabase, Settings
 from engine.errors import (DatabaseNotFoundError, InvalidMotionError, NotADatabaseError, SchemaVersionError,
                            SkeletonMismatchError, UnknownBackendError, UnknownMotionError)
 from engine.motion import Motion
 from engine.body.skeleton import Joint, Skeleton, default_biped
-from engine.store import SQLiteStore, pack_array, unpack_array
+from engine.store import pack_array, unpack_array
+from engine.store.sql import SQLStore
 from engine.synthetic import generate
 from indexes.search import brute_force
 
@@ -23,6 +25,14 @@ def filled(db_path, thirty):
     with MotionDatabase.open(db_path, create=True) as db:
         db.add_many(thirty[:10])
     return db_path
+
+
+@pytest.fixture
+def filled_anywhere(location, thirty):
+    """Ten motions on each store (tests/conftest.py: ``location``)."""
+    with MotionDatabase.open(location, create=True) as db:
+        db.add_many(thirty[:10])
+    return location
 
 
 def test_schema_follows_the_papers_entities(filled):
@@ -37,12 +47,12 @@ def test_schema_follows_the_papers_entities(filled):
     assert {"quantizer", "index_sequence", "distortion", "n_codewords"} <= set(columns["codebook"])
 
 
-def test_motion_round_trips_with_its_codebook(db_path):
+def test_motion_round_trips_with_its_codebook(location):
     motion = generate("kick", 4)
     settings = Settings().with_overrides(seed=9)
-    with MotionDatabase.open(db_path, settings, create=True) as db:
+    with MotionDatabase.open(location, settings, create=True) as db:
         motion_id = db.add(motion)
-    with MotionDatabase.open(db_path, settings) as db:
+    with MotionDatabase.open(location, settings) as db:
         stored = db.get(motion_id).record
         book = db.codebook(motion)
         assert stored.name == motion.name and stored.label == "kick" and stored.file == motion.source
@@ -67,10 +77,11 @@ def test_arrays_are_blobs_with_dtype_and_shape_and_malformed_blobs_are_refused()
         unpack_array(b"pickle-me")
 
 
-def test_a_failure_halfway_through_a_batch_leaves_the_database_as_it_was(filled, thirty, monkeypatch):
-    before = snapshot(filled)
+def test_a_failure_halfway_through_a_batch_leaves_the_database_as_it_was(filled_anywhere, thirty, monkeypatch):
+    filled = filled_anywhere
+    before = store_contents(filled)
     calls = {"n": 0}
-    original = SQLiteStore._insert
+    original = SQLStore._insert
 
     def failing(self, db, record, layout):
         calls["n"] += 1
@@ -78,12 +89,12 @@ def test_a_failure_halfway_through_a_batch_leaves_the_database_as_it_was(filled,
             raise RuntimeError("disk on fire")
         return original(self, db, record, layout)
 
-    monkeypatch.setattr(SQLiteStore, "_insert", failing)
+    monkeypatch.setattr(SQLStore, "_insert", failing)
     with MotionDatabase.open(filled) as db:
         with pytest.raises(RuntimeError, match="disk on fire"):
             db.add_many(thirty[10:15])
         assert len(db) == 10 and db.index.n_motions == 10
-    assert snapshot(filled) == before
+    assert store_contents(filled) == before
 
 
 def test_remove_deletes_codewords_and_keeps_the_index_consistent(filled, thirty):
@@ -103,7 +114,8 @@ def test_remove_deletes_codewords_and_keeps_the_index_consistent(filled, thirty)
             np.testing.assert_allclose([h.distance for h in got], [m.distance for m in want], rtol=1e-12)
 
 
-def test_reopen_rebuilds_the_index_from_the_database(filled):
+def test_reopen_rebuilds_the_index_from_the_database(filled_anywhere):
+    filled = filled_anywhere
     with MotionDatabase.open(filled) as db:
         first = db.query_id(1, k=5).hits
     with MotionDatabase.open(filled) as db:
@@ -152,13 +164,16 @@ def test_a_skeleton_that_does_not_match_is_refused_and_nothing_changes(filled):
     assert snapshot(filled) == before
 
 
-def test_unknown_motion_ids(filled):
-    before = snapshot(filled)
+def test_unknown_motion_ids(filled_anywhere):
+    filled = filled_anywhere
+    with MotionDatabase.open(filled):
+        pass  # the index is saved: what follows must change nothing
+    before = store_contents(filled)
     with MotionDatabase.open(filled) as db:
         for call in (lambda: db.query_id(999), lambda: db.remove(999), lambda: db.get(999)):
             with pytest.raises(UnknownMotionError, match="no motion with id 999"):
                 call()
-    assert snapshot(filled) == before
+    assert store_contents(filled) == before
 
 
 def test_missing_database_is_not_created(tmp_path):
@@ -240,7 +255,8 @@ def test_stale_or_corrupt_index_is_rebuilt_with_a_message(filled, thirty, caplog
     assert "checksum mismatch" in caplog.text
 
 
-def test_a_second_connection_sees_writes_of_the_first(filled, thirty):
+def test_a_second_connection_sees_writes_of_the_first(filled_anywhere, thirty):
+    filled = filled_anywhere
     with MotionDatabase.open(filled) as reader, MotionDatabase.open(filled) as writer:
         new_id = writer.add(thirty[25])
         assert reader.query_id(new_id, k=1).hits  # the reader re-syncs on the changed generation
