@@ -26,6 +26,9 @@ BENCHMARKS = {
     "scale": ("bench.scale", "the back-ends as the database grows to a million motions"),
     "cascade": ("bench.cascade", "a preset's cascade against full and lower-bounded DTW scans on synthetic clips"),
     "stores": ("bench.stores", "add throughput and query latency, SQLite against PostgreSQL on the same motions"),
+    "segments": ("bench.segments", "segment search in long takes: planted ground truth, then a million windows"),
+    "ingest": ("bench.ingest", "clips per second of the file ingest: serial, local processes and Ray"),
+    "serve": ("bench.serve", "biped serve under concurrent queries, a writer, and SIGKILL during writes"),
 }
 
 

@@ -43,12 +43,18 @@ class ScaleConfig:
     dim: int = 48
     queries: int = 20
     k: int = 10
-    backends: list[str] = field(default_factory=available_backends)
+    backends: list[str] = field(default_factory=lambda: unsharded_backends())
     budget_s: float = 600.0
     threads: int = 1
     seed: int = 0
     latent: int = LATENT        # the synthetic codebooks' spectrum (bench/codebooks.py); no flag yet
     smallest: float = SMALLEST
+
+
+def unsharded_backends() -> list[str]:
+    """Every back-end but ``sharded``, which ``--backends sharded`` measures in a run of its own
+    (bench/sharded_scale.py): beside its inner back-end, at sizes no process can hold twice."""
+    return [name for name in available_backends() if name != "sharded"]
 
 
 def _rss_bytes() -> int:
@@ -80,6 +86,22 @@ def _brute_force(query: np.ndarray, data, squared_norms: np.ndarray, dtype, chun
     return out
 
 
+def references(data, queries) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[float]]:
+    """Per query: the float64 brute-force distance to every stored codebook and their order
+    (by distance, then id), and the time the float32 brute force took (what speed-ups are
+    measured against)."""
+    norms = _squared_norms(data.vectors)
+    reference, brute_s = [], []
+    for i in range(queries.n_motions):
+        q = queries.codebook(i)
+        t = time.perf_counter()
+        _brute_force(q, data, norms, np.float32)
+        brute_s.append(time.perf_counter() - t)
+        exact = _brute_force(q, data, norms, np.float64)
+        reference.append((exact, np.lexsort((np.arange(data.n_motions), exact))))
+    return reference, brute_s
+
+
 def run_scale(config: ScaleConfig, log=print, after_size=None) -> dict:
     """Run the scaling benchmark; returns the JSON-ready document. ``after_size(document)`` is
     called with the results so far after every size, so a long run that is stopped keeps them."""
@@ -100,17 +122,8 @@ def run_scale(config: ScaleConfig, log=print, after_size=None) -> dict:
             world = dict(seed=config.seed, latent=config.latent, smallest=config.smallest)
             data = make_codebooks(n, config.dim, **world)
             queries = make_codebooks(config.queries, config.dim, stream=1, **world)
-            norms = _squared_norms(data.vectors)
             log(f"N={n}: {len(data.vectors)} codewords of {config.dim} dims generated in {time.perf_counter() - started:.1f} s")
-            reference, brute_s = [], []
-            for i in range(queries.n_motions):
-                q = queries.codebook(i)
-                t = time.perf_counter()
-                _brute_force(q, data, norms, np.float32)
-                brute_s.append(time.perf_counter() - t)
-                exact = _brute_force(q, data, norms, np.float64)
-                order = np.lexsort((np.arange(n), exact))
-                reference.append((exact, order))
+            reference, brute_s = references(data, queries)
             brute_p50 = percentile_ms(brute_s, 50)
             rows.append({"n": n, "backend": "numpy-brute-force", "exact": True, "build_s": 0.0,
                          "memory_mb": data.vectors.nbytes / 2**20, "memory_ratio": 1.0,
@@ -130,7 +143,7 @@ def run_scale(config: ScaleConfig, log=print, after_size=None) -> dict:
                 last[name] = row
                 log(f"N={n}: {name} built in {row['build_s']:.2f} s, top-{config.k} p50 {row['topk_ms_p50']:.2f} ms"
                     f" ({row['speedup_topk']:.1f}x brute force), agreement {row['agreement']:.3f}")
-            del data, norms, reference
+            del data, reference
             gc.collect()
             if after_size is not None:
                 after_size(_document(config, rows, skipped))
@@ -156,6 +169,18 @@ def _too_slow(previous: dict | None, n: int, config: ScaleConfig) -> str | None:
     return None
 
 
+def threshold_radius(exact: np.ndarray, order: np.ndarray) -> float:
+    """The radius of the threshold query: halfway between the 30th distance and the next one
+    that differs from it (to a relative 1e-6), so no motion sits on the boundary even where
+    distances tie (overlapping windows often share the pair of codewords that decides it)."""
+    if len(order) <= THRESHOLD_HITS:
+        return float(exact.max()) * 1.01
+    boundary = float(exact[order[THRESHOLD_HITS - 1]])
+    later = exact[order[THRESHOLD_HITS:]]
+    beyond = later[later > boundary * (1 + 1e-6)]
+    return (boundary + float(beyond[0])) / 2 if len(beyond) else float(exact.max()) * 1.01
+
+
 def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute_p50: float) -> dict:
     gc.collect()
     rss_before = _rss_bytes()
@@ -174,17 +199,17 @@ def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute
         best = index.top_k(q, config.k, distance, stats=stats)
         topk_s.append(time.perf_counter() - t)
         work.append((stats.candidates, stats.refined))
-        # halfway between the 30th and 31st distances, so no motion sits on the boundary
-        if len(order) > THRESHOLD_HITS:
-            radius = float(exact[order[THRESHOLD_HITS - 1]] + exact[order[THRESHOLD_HITS]]) / 2
-        else:
-            radius = float(exact.max()) * 1.01
+        radius = threshold_radius(exact, order)
         t = time.perf_counter()
         near = index.within(q, radius, distance)
         radius_s.append(time.perf_counter() - t)
         want_top = order[: config.k]
         want_near = order[exact[order] <= radius]
-        ok_top = same_ranking([m.distance for m in best], [m.motion_id for m in best], exact[want_top], want_top + 1, rtol=1e-6)
+        following = order[config.k: config.k + 64]  # a run of equal distances the cut at k may split
+        tied = following[np.isclose(exact[following], exact[want_top[-1]], rtol=1e-6, atol=0)] if len(want_top) \
+            else following[:0]
+        ok_top = same_ranking([m.distance for m in best], [m.motion_id for m in best], exact[want_top], want_top + 1,
+                              rtol=1e-6, tied_after=tied + 1)
         ok_near = same_ranking([m.distance for m in near], [m.motion_id for m in near], exact[want_near], want_near + 1, rtol=1e-6)
         agree += ok_top and ok_near
         found += len({m.motion_id for m in best} & set((want_top + 1).tolist()))
@@ -250,7 +275,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dim", type=int, default=48, help="codeword dimension (default 48)")
     parser.add_argument("--queries", type=int, default=20, help="queries per size (default 20)")
     parser.add_argument("-k", type=int, default=10, help="k of the top-k query (default 10)")
-    parser.add_argument("--backends", help=f"comma-separated (default all: {','.join(available_backends())})")
+    parser.add_argument("--backends", help=f"comma-separated (default all: {','.join(unsharded_backends())});"
+                        " 'sharded' alone runs the sharded back-end beside its inner one")
+    parser.add_argument("--shards", default="1,2,4", help="with --backends sharded: shard counts (default 1,2,4)")
+    parser.add_argument("--inner", default="fastscan", help="with --backends sharded: the inner back-end (default fastscan)")
     parser.add_argument("--budget-s", type=float, default=600.0,
                         help="skip a back-end whose estimated time at a size exceeds this (default 600)")
     parser.add_argument("--threads", type=int, default=1, help="BLAS/OpenMP threads per query (default 1)")
@@ -258,15 +286,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print only the JSON document")
 
 
+def parse_sizes(text: str) -> tuple[int, ...]:
+    """``--sizes``: comma-separated integers, sorted (MotionError otherwise)."""
+    try:
+        return tuple(sorted(int(s) for s in text.split(",") if s))
+    except ValueError:
+        raise MotionError(f"--sizes must be comma-separated integers, got {text!r}") from None
+
+
 def command(args: argparse.Namespace) -> int:
     """Run ``bench scale`` from parsed flags; returns the exit code."""
-    try:
-        sizes = tuple(sorted(int(s) for s in args.sizes.split(",") if s))
-    except ValueError:
-        raise MotionError(f"--sizes must be comma-separated integers, got {args.sizes!r}") from None
+    sizes = parse_sizes(args.sizes)
     if not sizes or min(sizes) < 1 or args.queries < 1 or args.k < 1 or args.dim < 1 or args.threads < 1:
         raise MotionError("--sizes, --queries, -k, --dim and --threads must be positive")
-    backends = args.backends.split(",") if args.backends else available_backends()
+    backends = args.backends.split(",") if args.backends else unsharded_backends()
+    if "sharded" in backends:
+        return _sharded_command(args, sizes, backends)
     config = ScaleConfig(sizes=sizes, dim=args.dim, queries=args.queries, k=args.k, backends=backends,
                          budget_s=args.budget_s, threads=args.threads)
     quiet_log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
@@ -290,3 +325,47 @@ def command(args: argparse.Namespace) -> int:
         print(f"bench: error: exact back-end(s) {', '.join(failed)} disagreed with brute force", flush=True)
         return 1
     return 0
+
+
+def _sharded_command(args: argparse.Namespace, sizes: tuple[int, ...], backends: list[str]) -> int:
+    """``bench scale --backends sharded``: bench/sharded_scale.py's run, written and printed."""
+    from bench.sharded_scale import plot_sharded, run_sharded_scale
+
+    if backends != ["sharded"]:
+        raise MotionError("--backends sharded runs alone (beside its inner back-end, --inner); got"
+                          f" {','.join(backends)}")
+    try:
+        shards = sorted({int(s) for s in args.shards.split(",") if s})
+    except ValueError:
+        raise MotionError(f"--shards must be comma-separated integers, got {args.shards!r}") from None
+    if not shards or min(shards) < 1 or args.threads != 1:
+        raise MotionError("--shards must be positive, and --threads 1 (each shard searches on one thread)")
+    if min(sizes) <= THRESHOLD_HITS:
+        raise MotionError(f"--sizes must exceed {THRESHOLD_HITS} with --backends sharded (the radius query's hits)")
+    quiet_log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
+    document = run_sharded_scale(sizes, shards, inner=args.inner, dim=args.dim, queries=args.queries, k=args.k,
+                                 log=quiet_log, after_size=lambda partial: write_results(partial, args.out))
+    written = write_results(document, args.out)
+    plot = plot_sharded(document, args.out / "sharded-latency.png")
+    if plot:
+        written.append(plot)
+    if args.json:
+        print(strict_json(document))
+    else:
+        print(f"bench scale --backends sharded: synthetic codebooks, D={args.dim}, {args.queries} queries,"
+              f" inner {args.inner}, local Ray of {document['ray_cpus']:g} CPUs")
+        print(format_table(SHARDED_COLUMNS, document["rows"]))
+        print(f"results written to {args.out}/ ({', '.join(p.name for p in written)})")
+    if any(r["agreement"] < 1.0 for r in document["rows"]):
+        print("bench: error: the sharded or inner back-end disagreed with brute force", flush=True)
+        return 1
+    return 0
+
+
+SHARDED_COLUMNS = [
+    ("n", "N", ""), ("backend", "backend", ""), ("build_s", "build s", ".1f"), ("make_s", "draw s", ".1f"),
+    ("memory_per_shard_mb", "MB/shard", ".0f"), ("rss_per_shard_mb", "RSS MB/shard", ".0f"),
+    ("driver_rss_growth_mb", "driver +MB", ".0f"), ("topk_ms_p50", "top-k p50 ms", ".2f"),
+    ("radius_ms_p50", "radius p50 ms", ".2f"), ("topk_vs_unsharded", "top-k x", ".2f"),
+    ("radius_vs_unsharded", "radius x", ".2f"), ("agreement", "agree", ".3f"),
+]

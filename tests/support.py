@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from bench.ingest import stored_content  # noqa: F401 - issue 18: what two ingests must agree on
+
 ROOT = Path(__file__).resolve().parent.parent
 SHARED_DATA = ROOT.parent / "shared" / "data"
 BANDAI = SHARED_DATA / "bandai-namco-1" / "data"
@@ -21,6 +23,110 @@ def snapshot(path: Path) -> list[str]:
     """Everything the database holds, as SQL (independent of page layout)."""
     with closing(sqlite3.connect(path)) as db:
         return list(db.iterdump())
+
+
+#: What each older SQLite schema lacks of today's (engine/store/sqlite.py counts the versions):
+#: the statements that take it out of a file of the next version.
+_OLDER_SCHEMA = {
+    3: ["DROP TABLE source", "DROP INDEX animation_by_hash",  # schema 4 (issue 17): kept files, unique hash
+        "CREATE INDEX animation_by_hash ON animation(content_hash)"],
+    2: ["DROP TABLE motion_window", "DELETE FROM meta WHERE key = 'window_digest'"],  # schema 3 (issue 16)
+    1: ["DROP TABLE rig"],  # schema 2 (issue 14)
+}
+
+
+def older_schema_file(path: Path, version: int, motions) -> list[int]:
+    """A SQLite motion database holding ``motions`` as schema ``version`` (1, 2 or 3) left it:
+    made today, then with every later schema's additions taken out, newest first, and marked
+    with that version (what the older code wrote; migrations are tested from it). Returns the ids."""
+    from engine import MotionDatabase
+
+    with MotionDatabase.open(path, create=True) as db:
+        ids = db.add_many(motions)
+    with closing(sqlite3.connect(path)) as raw:
+        for step in sorted(_OLDER_SCHEMA, reverse=True):
+            if step >= version:
+                for statement in _OLDER_SCHEMA[step]:
+                    raw.execute(statement)
+        raw.execute(f"PRAGMA user_version = {int(version)}")
+        raw.commit()
+    return ids
+
+
+
+# -- a fork server with the engine imported (tests/robustness: crash and concurrency) ----------
+FORK_PRELOAD = ["engine.database", "engine.synthetic", "engine.database.check", "indexes.fastscan", "indexes.kdtree",
+                "indexes.rtree_index", "indexes.faiss_index"]
+"""What the fork server imports once, so a forked run costs milliseconds, not an interpreter start."""
+
+
+def fork_context():
+    """A fork-server context whose server has the engine imported (one thread per BLAS)."""
+    import multiprocessing
+    import os
+
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(FORK_PRELOAD)
+    saved = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    os.environ.update({k: "1" for k in saved})
+    try:
+        from multiprocessing import forkserver
+        forkserver.ensure_running()
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+    return context
+
+
+# -- docs/cli.md against the parsers (tests/test_docs.py, tests/test_settings_take_effect.py) ---
+def cli_subcommands():
+    """(program, command, its option strings) for every sub-command of ``biped`` and ``bench``."""
+    import argparse
+
+    from bench.cli import build_parser as bench_parser
+    from engine.cli import build_parser as biped_parser
+
+    found = []
+    for prog, parser in (("biped", biped_parser()), ("bench", bench_parser())):
+        action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        for name, sub in action.choices.items():
+            flags = {o for a in sub._actions for o in a.option_strings if o not in ("-h", "--help")}
+            found.append((prog, name, flags))
+    return found
+
+
+def cli_sections() -> dict[str, str]:
+    """Text of each ``## `prog command` `` section of docs/cli.md, by heading."""
+    import re
+
+    text = (ROOT / "docs" / "cli.md").read_text()
+    parts = re.split(r"^## ", text, flags=re.M)
+    return {part.split("\n", 1)[0].strip(): part for part in parts[1:]}
+
+
+def table_flags(section: str) -> set[str]:
+    """Flags named in the first cell of the section's table rows: | `--flag ARG` | ..."""
+    import re
+
+    flags = set()
+    for cell in re.findall(r"^\|\s*([^|]*)\|", section, flags=re.M):
+        flags.update(re.findall(r"`(-{1,2}[a-zA-Z][\w-]*)", cell))
+    return flags
+
+
+def run_cli(capsys, *argv) -> tuple[int, str, str]:
+    """``biped ARGV`` in this process: exit code, stdout, stderr."""
+    from engine.cli import main
+
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as stop:
+        code = stop.code
+    out, err = capsys.readouterr()
+    return code, out, err
 
 
 def files_beside(path: Path) -> dict[str, bytes]:
@@ -67,6 +173,58 @@ def store_contents(location) -> list:
         return snapshot(Path(location))
     import psycopg
 
-    tables = ("biped_schema", "skeleton", "animation", "codebook", "representation", "meta", "rig", "source")
+    tables = ("biped_schema", "skeleton", "animation", "codebook", "representation", "meta", "rig", "motion_window",
+              "source")
     with psycopg.connect(str(location)) as db:
-        return [(table, db.execute(f"SELECT * FROM {table} ORDER BY 1, 2").fetchall()) for table in tables]
+        return [(table, db.execute(f"SELECT * FROM {table} ORDER BY 1, 2").fetchall()) for table in tables
+                if db.execute("SELECT to_regclass(%s) IS NOT NULL", (table,)).fetchone()[0]]
+def long_take(kinds: list[str], seed: int, name: str = ""):
+    """Issue 16: one long motion made of generated clips of ``kinds`` played one after another
+    (each clip's keyframes shifted to follow the previous one by its mean keyframe gap)."""
+    import numpy as np
+
+    from engine.motion import Motion
+    from engine.synthetic import generate
+
+    clips = [generate(kind, seed * 100 + number) for number, kind in enumerate(kinds)]
+    times, angles, start = [], [], 0.0
+    for clip in clips:
+        local = clip.times_s - clip.times_s[0]
+        times.append(start + local)
+        angles.append(clip.angles_deg)
+        start += float(local[-1]) + float(np.mean(np.diff(local)))
+    return Motion(skeleton=clips[0].skeleton, times_s=np.concatenate(times), angles_deg=np.vstack(angles),
+                  name=name or f"take-{seed}", label="+".join(kinds))
+
+
+def bvh_library(folder: Path, count: int, seed: int = 12345) -> tuple[Path, list[Path]]:
+    """A database ``folder/library.db`` of ``count`` synthetic clips written as BVH files
+    (``bench.accuracy.render_synthetic``; labelled by kind), and the files: what a server test
+    serves, with real source files to download."""
+    from bench.accuracy import render_synthetic
+    from engine.cli import main
+
+    files = render_synthetic(folder / "clips", count, seed=seed)
+    db = folder / "library.db"
+    assert main(["init", str(db), "--quiet"]) == 0
+    assert main(["add", str(db), *map(str, files), "--label-pattern", r"synthetic_([a-z_]+?)_", "--quiet"]) == 0
+    return db, files
+
+
+def kill_shard(actor) -> None:
+    """Stop a shard's Ray actor and wait until it is dead (``ray.kill`` returns before it is)."""
+    import time
+
+    import ray
+
+    ray.kill(actor)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            ray.get(actor.held_counts.remote(), timeout=5)
+        except (ray.exceptions.RayActorError, ray.exceptions.GetTimeoutError):
+            return
+        except ray.exceptions.RayTaskError:  # alive, without an index: not dead yet
+            pass
+        time.sleep(0.05)
+    raise AssertionError("the shard did not die")

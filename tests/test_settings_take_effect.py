@@ -68,13 +68,18 @@ CONFIG_CASES = {
     "cascade.pairs": '[cascade]\ncandidates = 3\npairs = 1\n[search]\nradius = "auto"',
     "cascade.seed": '[cascade]\ncandidates = 3\npairs = 2\nseed = 9\n[search]\nradius = "auto"',
     "store.keep_files": "[store]\nkeep_files = true",  # issue 17: info counts the kept files
+    "segments.windows": "[segments]\nwindows = true",  # issue 16
+    "segments.window_s": "[segments]\nwindows = true\nwindow_s = 1.0",
+    "segments.hop_s": "[segments]\nwindows = true\nhop_s = 0.25",
+    "segments.per_motion": "[segments]\nper_motion = 3",
 }
 #: A key whose documented value in the table is the only valid one (nothing else to set it to):
 #: its case sets it to that value together with the key it belongs to, and the comparison is
 #: against that key alone.
 SAME_AS = {"cascade.alignment": "[cascade]\ncandidates = 3"}
 #: A key that refines another: compared with that one set alone.
-WITH_BASELINE = {"quantizer.max_iterations": '[quantizer]\nmethod = "lbg"\nsize = 12',
+WITH_BASELINE = {"segments.window_s": "[segments]\nwindows = true", "segments.hop_s": "[segments]\nwindows = true",
+                 "quantizer.max_iterations": '[quantizer]\nmethod = "lbg"\nsize = 12',
                  "quantizer.improvement_threshold": "[quantizer]\ntarget_distortion = 20.0\n[features.keyframes]\nstep_s = 0.0"}
 
 
@@ -170,11 +175,11 @@ def test_every_config_key_takes_effect_or_is_refused(key, clips, tmp_path):
 # -- flags --------------------------------------------------------------------------------------
 
 def documented_flags() -> dict[str, set[str]]:
-    from tests.test_docs import COMMANDS, cli_sections, table_flags
+    from support import cli_sections, cli_subcommands, table_flags
 
     sections = cli_sections()
     found = {}
-    for prog, command, flags in COMMANDS:
+    for prog, command, flags in cli_subcommands():
         common = table_flags(sections.get(f"Flags of every `{prog}` command", ""))
         found[f"{prog} {command}"] = (table_flags(sections[f"`{prog} {command}`"]) | common) & flags
     return found
@@ -203,7 +208,9 @@ FLAG_CASES = {
         "--step": ["--step", "0.05"], "--joint-map": ["--joint-map", "MISSING"], "--amc-fps": ["--amc-fps", "30"],
         "--json": None, "--config": ["--config", "CONFIG_MOCAP"], "--backend": ["--backend", "nope"],
         "--preset": ["--preset", "mocap"], "--quiet": None,
-        "--keep-files": ["--keep-files"]}),  # refused with --synthetic (tests/database/test_stores_agree.py: files)
+        "--keep-files": ["--keep-files"],  # refused with --synthetic (tests/database/test_stores_agree.py: files)
+        # issue 18: refused for generated clips; on files tests/ingest compares them with the serial path
+        "--workers": ["--workers", "2"], "--ray": ["--ray"]}),
     "biped query": (["DB", "--id", "1", "--json"], {
         "--id": ["--id", "2"], "--synthetic": ["--synthetic", "run"], "--seed": ["--synthetic", "run", "--seed", "3"],
         "-k": ["-k", "1"], "--radius": ["--radius", "1e6"], "--distance": ["--distance", "emd"],
@@ -211,8 +218,16 @@ FLAG_CASES = {
         "--keyframes": ["--keyframes", "adaptive"], "--step": ["--step", "0.05"],
         "--joint-map": ["--joint-map", "MISSING"], "--amc-fps": ["--amc-fps", "30"], "--json": None, "--csv": ["--csv"],
         "--config": ["--config", "CONFIG_MOCAP"], "--backend": ["--backend", "kdtree"],
-        "--preset": ["--preset", "mocap"], "--quiet": None}),
+        "--preset": ["--preset", "mocap"], "--quiet": None,
+        # issue 16: without windows in the database a segment query is refused, and the range and
+        # per-motion flags without --segments (tests/segments/test_segment_cli.py shows their effects)
+        "--segments": ["--segments"], "--from": ["--from", "0.1"], "--to": ["--to", "0.5"],
+        "--per-motion": ["--per-motion", "2"]}),
+    "biped windows": (["DB", "--json"], {"--window": ["--window", "0.5"], "--hop": ["--hop", "0.1"], "--json": None,
+                                         "--config": ["--config", "CONFIG_KDTREE"], "--backend": ["--backend", "kdtree"],
+                                         "--preset": ["--preset", "mocap"], "--quiet": None}),
     "biped render": (["DB", "1", "--out", "PIC", "--json"], {
+        "--from": ["--from", "0.3"], "--to": ["--to", "0.5"],
         "--out": ["--out", "PIC2"], "--gif": ["--gif"], "--frames": ["--frames", "3"], "--fps": ["--gif", "--fps", "5"],
         "--names": ["--names"], "--synthetic": ["--synthetic", "run"], "--seed": None,
         "--keyframes": ["--keyframes", "adaptive"], "--step": ["--step", "0.05"], "--json": None,
@@ -229,6 +244,11 @@ FLAG_CASES = {
     "biped check": (["DB", "--json"], {"--repair": ["--repair"], "--dry-run": ["--dry-run"], "--json": None,
                                        "--config": ["--config", "MISSING"], "--backend": ["--backend", "kdtree", "--repair"],
                                        "--preset": ["--preset", "nope"], "--quiet": None}),
+    # issue 17: a server runs until stopped, so its flags are tried from outside a real server in
+    # tests/serve/test_serve_security.py (each flag's effect, or its refusal) instead of here
+    "biped serve": (["DB"], {flag: None for flag in ("--host", "--port", "--token-file", "--read-token",
+                                                     "--max-upload-mb", "--amc-fps", "--config", "--backend",
+                                                     "--preset", "--quiet")}),
 }
 # --json is the base of every case (its effect: the JSON the others are compared by);
 # --quiet hides progress bars, which appear on a terminal only (tests/test_cli.py);

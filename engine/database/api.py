@@ -28,15 +28,16 @@ import numpy as np
 from engine.threads import limited
 from engine.codebook.distances import get_distance, occupancy
 from engine.codebook.quantize import Codebook, quantize
-from engine.body.canonical import with_joint_map
 from engine.config import Settings
 from engine.errors import (MotionError, CorruptDatabaseError, DuplicateMotionError, InvalidMotionError,
                            SkeletonMismatchError, SourceUnavailableError, UnknownMotionError)
 from engine.features import FeatureSpec, state_vectors
 from engine.motion import Motion
-from engine.store import Layout, MotionRow, MotionStore, StoredMotion, open_store
+from engine.store import Layout, MotionRecord, MotionRow, MotionStore, StoredMotion, open_store
 from engine.database import calibration, cascade, encoding, recipe
 from engine.database.index_cache import IndexCache
+from engine.segments.hits import SegmentResult
+from engine.segments.session import Segments
 from indexes import CodewordIndex
 from indexes.search import Match, SearchStats
 
@@ -109,6 +110,7 @@ class MotionDatabase:
         self._calibration = calibration.Calibration()
         self.index_cache = IndexCache(store, lambda: self.settings)
         self.index_cache.sync()
+        self.segments = Segments(self)  # issue 16: windows and segment search (engine/segments/)
 
     @classmethod
     def open(cls, path: str | Path, settings: Settings | None = None, *, create: bool = False) -> MotionDatabase:
@@ -137,6 +139,7 @@ class MotionDatabase:
         """Save the index beside the database if it changed, then close the file."""
         try:
             self.save_index()
+            self.segments.save()
         finally:
             self.store.close()
 
@@ -214,9 +217,7 @@ class MotionDatabase:
     def with_joint_map(self, motion: Motion) -> Motion:
         """``motion`` carrying the configured joint map (``settings.joint_map``, a TOML file:
         docs/rigs.md) in its meta, when one is set and the motion has none."""
-        if not self.settings.joint_map:
-            return motion
-        return with_joint_map(motion, self.settings.joint_map)
+        return encoding.joint_mapped(motion, self.settings)
 
     # -- writes -------------------------------------------------------------------------
     def codebook(self, motion: Motion) -> Codebook:
@@ -249,35 +250,51 @@ class MotionDatabase:
         kept = [None] * len(motions) if source_bytes is None else list(source_bytes)
         if len(kept) != len(motions):
             raise InvalidMotionError(f"{len(kept)} source files for {len(motions)} motions")
-        first = motions[0]
         empty = self.store.count() == 0
-        self._check_layout(first, f"motion {first.name!r}" if isinstance(first, Motion) else "motion")
+        self._check_layout(motions[0], encoding.described(motions[0]))
         if not empty:
             self.check_recipe()
-        feature = self.feature(first)
-        layout = self.store.layout() or encoding.layout_of(first, feature)
-        records = []
-        for motion, digest, data in zip(motions, digests, kept):
-            self._check_layout(motion, f"motion {motion.name!r}" if isinstance(motion, Motion) else "motion")
-            if feature.kind != "canonical" and \
-                    encoding.layout_of(motion, self.feature(motion)).layout_hash != layout.layout_hash:
-                raise SkeletonMismatchError(f"motion {motion.name!r} uses a skeleton layout that differs from the others in this batch")
-            record = encoding.record_of(motion, digest, feature, self.settings)
-            records.append(record if data is None else replace(record, source_bytes=bytes(data)))
-            if progress:
-                progress(1)
+        records, layout, feature = encoding.encode(motions, digests, self.settings, self.store.layout(),
+                                                   self.store.meta("preset"), progress)
+        records = [record if data is None else replace(record, source_bytes=bytes(data))
+                   for record, data in zip(records, kept)]
+        return self._store_records(records, layout, feature, empty)
+
+    def add_encoded(self, records: list[MotionRecord], layout: Layout, feature: FeatureSpec,
+                    encoded_for: Layout | None) -> list[int]:
+        """Store records that :func:`encoding.encode <engine.database.encoding.encode>` made
+        elsewhere (a worker of a parallel ingest, issue 18) for this database when its layout
+        was ``encoded_for``, in one transaction; returns their ids. Records encoded for
+        another state of the database (emptied and refilled meanwhile) are refused."""
+        if not records:
+            return []
+        stored = self.store.layout()
+        if stored != encoded_for:
+            raise InvalidMotionError("the database's layout changed while the motion was encoded; add it again")
+        empty = stored is None or self.store.count() == 0
+        if not empty:
+            self.check_recipe()
+        return self._store_records(records, layout, feature, empty)
+
+    def _store_records(self, records: list[MotionRecord], layout: Layout, feature: FeatureSpec,
+                       empty: bool) -> list[int]:
+        """One transaction for the records (and their windows, issue 16), then the indexes follow."""
+        records, window_spec = self.segments.with_windows(records)
+        windows_before = self.segments.before_write()
         cache = self.index_cache
         cache.check_fresh()
         previous = cache.generation
         if empty and not self.store.read_only:  # the first motion fixes the recipe (issue 15)
             self.store.set_meta(recipe.RECIPE_KEY, json.dumps(recipe.recipe_of(self.settings, feature), sort_keys=True))
-        ids = self.store.add_many(records, layout=layout)
+        ids = self.store.add_many(records, layout=layout, window_spec=window_spec)
 
         def change() -> None:
             for motion_id, record in zip(ids, records):
                 cache.add(motion_id, record.codewords)
 
         cache.committed(previous, change, f"motion(s) {', '.join(map(str, ids))} stored")
+        if window_spec is not None:
+            self.segments.after_add(windows_before, ids)
         return ids
 
     # -- files (issue 15: what the command line does) --------------------------------------
@@ -307,15 +324,20 @@ class MotionDatabase:
             return exc.motion_id
 
     def add_files(self, paths: Iterable[str | Path], *, label: str | None = None, label_pattern: str | None = None,
-                  amc_fps: float | None = None):
+                  amc_fps: float | None = None, workers: int = 1, executor=None):
         """Store many files, folders or glob patterns as ``biped add`` does, one transaction
         per file; returns the :class:`~engine.ingest.IngestReport` (added, duplicates,
-        failed, skipped: files of a folder that are no motion files)."""
+        failed, skipped: files of a folder that are no motion files).
+
+        Issue 18: ``workers`` local processes read and quantize the files (1: all in this
+        process), or ``executor``, a pool of :mod:`engine.ingest.pools` (``RayPool()`` for
+        Ray), which the caller closes; the database is the same as a serial ingest's, and
+        Ctrl-C raises :class:`~engine.ingest.IngestInterrupted` with what was stored."""
         from engine.ingest import expand_paths_found, ingest_files
 
         found = expand_paths_found([paths] if isinstance(paths, (str, Path)) else paths)
         return ingest_files(self, [p for p, _ in found], label=label, label_pattern=label_pattern, amc_fps=amc_fps,
-                            found_in_folder=[p for p, f in found if f])
+                            found_in_folder=[p for p, f in found if f], workers=workers, pool=executor)
 
     def query_file(self, path: str | Path, *, k: int | None = None, radius: float | str | None = None,
                    amc_fps: float | None = None) -> QueryResult:
@@ -325,10 +347,13 @@ class MotionDatabase:
     def remove(self, motion_id: int) -> None:
         """Delete one motion (its codebook and codewords go with it)."""
         cache = self.index_cache
+        windows_before = self.segments.before_write()  # issue 16: its windows go in the same transaction
+        window_ids = self.segments.window_ids(int(motion_id)) if windows_before is not None else []
         cache.check_fresh()
         previous = cache.generation
         self.store.remove(int(motion_id))
         cache.committed(previous, lambda: cache.discard(int(motion_id)), f"motion {int(motion_id)} removed")
+        self.segments.after_remove(windows_before, window_ids, int(motion_id))
 
     # -- reads --------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -411,6 +436,38 @@ class MotionDatabase:
             return self._cascade(state.vectors[motion_id], np.array(cache.codewords(motion_id)),
                                  state.weights[motion_id], k, radius, exclude, started)
         return self._search(np.array(cache.codewords(motion_id)), k, radius, exclude, started)
+
+    # -- segment search (issue 16: engine/segments/, docs/segments.md) --------------------------
+    @limited
+    def query_segments(self, motion: Motion, *, k: int | None = None, radius: float | None = None,
+                       start_s: float | None = None, end_s: float | None = None,
+                       per_motion: int | None = None) -> SegmentResult:
+        """The windows of stored motions nearest to ``motion`` (or to its keyframes from
+        ``start_s`` to ``end_s``): the top ``k`` hits or all within ``radius``, overlapping
+        windows of one motion merged into the best one (``per_motion``: how many
+        non-overlapping hits a motion may give; default ``[segments] per_motion``). Exact: the
+        windows a brute force over every window codebook ranks first, suppressed the same way."""
+        return self.segments.query_motion(motion, k=k, radius=radius, start_s=start_s, end_s=end_s,
+                                          per_motion=per_motion)
+
+    def query_segments_file(self, path: str | Path, *, k: int | None = None, radius: float | None = None,
+                            start_s: float | None = None, end_s: float | None = None, per_motion: int | None = None,
+                            amc_fps: float | None = None) -> SegmentResult:
+        """:meth:`query_segments` with the motion of a file, cut by the database's recipe."""
+        return self.query_segments(self.load_file(path, amc_fps=amc_fps)[0], k=k, radius=radius, start_s=start_s,
+                                   end_s=end_s, per_motion=per_motion)
+
+    @limited
+    def query_segments_id(self, motion_id: int, *, k: int | None = None, radius: float | None = None,
+                          start_s: float | None = None, end_s: float | None = None, per_motion: int | None = None,
+                          include_self: bool = False) -> SegmentResult:
+        """:meth:`query_segments` with a stored motion (its windows left out unless ``include_self``)."""
+        return self.segments.query_id(int(motion_id), k=k, radius=radius, start_s=start_s, end_s=end_s,
+                                      per_motion=per_motion, include_self=include_self)
+
+    def make_windows(self) -> int:
+        """Cut windows of every stored motion that has none (``[segments] windows = true``); returns how many."""
+        return self.segments.make_windows()
 
     @limited
     def calibrated_radius(self, quantile: float | None = None) -> float:
@@ -523,7 +580,16 @@ class MotionDatabase:
             "index": index.describe() if index is not None else f"{self.settings.backend}: empty",
             "index_file": str(path) if path else None, "index_status": self.index_status,
             "kept_files": dict(zip(("count", "bytes"), self.store.kept_files())),  # issue 17: store.keep_files
+            "segments": self._segments_info(),  # issue 16
         }
+
+    def _segments_info(self) -> dict:
+        """Windows kept (count and spec) and the segment-query settings, for :meth:`info`."""
+        spec = self.segments.recorded()
+        asked = self.settings.segments
+        return {"windows": self.store.window_count(), "window_spec": None if spec is None else spec.to_dict(),
+                "asked": {"windows": asked.windows, "window_s": asked.window_s, "hop_s": asked.hop_s,
+                          "per_motion": asked.per_motion}}
 
 
 def stored_preset(path: str | Path) -> str | None:

@@ -18,11 +18,12 @@ import json
 import logging
 import os
 import re
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -44,7 +45,8 @@ SEARCH_ATTEMPTS = 5
 _INDEX_SUFFIX = ".index"
 #: What a back-end name looks like (no dot): ``DB.backup-...`` files and their own indexes are not ours.
 _BACKEND_NAME = re.compile(r"[A-Za-z0-9_-]+")
-_LEFTOVER_NAME = re.compile(r"[A-Za-z0-9_-]+\.index(\.[^.]+)?\.tmp")  # what an index save's temporary file is named
+# what an index save's temporary file is named (issue 18: a sharded index's parts, ``.part-S-of-N``, too)
+_LEFTOVER_NAME = re.compile(r"[A-Za-z0-9_-]+\.index(\.part-\d+-of-\d+)?(\.[^.]+)?\.tmp")
 
 
 # -- the error seam ----------------------------------------------------------------------------
@@ -59,6 +61,8 @@ def translated(exc: index_layer.IndexLayerError) -> MotionError:
         return BackendUnavailableError(message)
     if isinstance(exc, index_layer.IndexFileError):
         return IndexFileError(message)
+    if isinstance(exc, index_layer.ShardUnavailableError):  # issue 18: a sharded index's Ray cluster
+        return BackendUnavailableError(message)
     if isinstance(exc, index_layer.UnknownMotionIdError):
         return UnknownMotionError(message)
     return InvalidMotionError(message)  # CodebookError, and any other
@@ -163,6 +167,8 @@ class SavedIndex:
     """The back-end options of the session that saved it (what a rebuild should use)."""
     vectors: np.ndarray | None
     ids: np.ndarray | None
+    content: str = ""
+    """The content digest it was saved for (issue 16: what ``biped check`` compares a window index with)."""
 
 
 def read_saved(file: Path) -> SavedIndex:
@@ -170,6 +176,7 @@ def read_saved(file: Path) -> SavedIndex:
     built into an index; IndexFileError when it cannot be read."""
     with index_errors():
         header, arrays = read_index_file(file)
+        vectors, ids = _saved_codewords(file, header, arrays)
     database_id, _, rest = str(header.get("token", "")).partition(":")
     generation, _, opened_with = rest.partition(":")
     try:
@@ -177,17 +184,50 @@ def read_saved(file: Path) -> SavedIndex:
         options = options if isinstance(options, dict) else {}
     except ValueError:
         options = {}
-    return SavedIndex(header.get("backend"), database_id, generation, options, arrays.get("vectors"),
-                      arrays.get("ids"))
+    return SavedIndex(header.get("backend"), database_id, generation, options, vectors, ids,
+                      str(header.get("content", "")))
+
+
+def _saved_codewords(file: Path, header: dict, arrays: dict) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The codeword table a file holds, read by its back-end (a sharded index's is in its parts)."""
+    try:
+        cls = backend_class(str(header.get("backend")))
+    except (index_layer.IndexOptionError, index_layer.BackendUnavailableError):
+        cls = CodewordIndex
+    return cls.saved_codewords(file, header, arrays)
+
+
+# -- what an index holds ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class IndexSource:
+    """What an index of a store holds and how to read it: the whole motions (:data:`MOTIONS`),
+    or issue 16's windows (:data:`engine.segments.index.WINDOWS`), each with its own file
+    (``DB.<backend><suffix>``), its own committed state (generation and content digest) and
+    its own rows (what names a hit). The lifecycle rules are the same for both."""
+
+    name: str
+    suffix: str
+    state: Callable[[MotionStore], tuple[int, str]]
+    count: Callable[[MotionStore], int]
+    codebooks: Callable[[MotionStore], Iterable[tuple[int, np.ndarray]]]
+    written_digest: Callable[[MotionStore], str | None]
+    rows: Callable[[MotionStore], dict]
+
+
+MOTIONS = IndexSource("motions", _INDEX_SUFFIX, lambda store: store.state(), lambda store: store.count(),
+                      lambda store: store.codebooks(), lambda store: store.written_digest,
+                      lambda store: {row.id: row for row in store.rows()})
+"""The whole motions: the index every query uses."""
 
 
 # -- the in-memory index -------------------------------------------------------------------------
 class IndexCache:
     """The in-memory index of one store under the settings ``settings()`` gives, kept current."""
 
-    def __init__(self, store: MotionStore, settings: Callable[[], Settings]) -> None:
+    def __init__(self, store: MotionStore, settings: Callable[[], Settings], source: IndexSource = MOTIONS) -> None:
         self.store = store
         self._settings = settings
+        self.source = source
         self.index: CodewordIndex | None = None
         self.status = ""
         """How the index came to be: "empty", "loaded", "built" or "rebuilt"."""
@@ -198,6 +238,7 @@ class IndexCache:
         self.content = ""
         """The codebook digest of the state the index holds (``MotionStore.state``)."""
         self._rows: dict[int, MotionRow] = {}
+        self._rows_lock = threading.Lock()
 
     @property
     def backend(self) -> str:
@@ -206,14 +247,20 @@ class IndexCache:
     @property
     def path(self) -> Path | None:
         """Where this back-end's index is saved (None when the store keeps no files)."""
-        return index_file(self.store, self.backend)
+        return self.store.sidecar_path(f"{self.backend}{self.source.suffix}")
 
     def token(self, generation: int) -> str:
         return _token(self.store.database_id, generation, self._settings().backend_options)
 
     def new_index(self, dim: int) -> CodewordIndex:
         settings = self._settings()
-        return new_index(settings.backend, settings.backend_options, dim)
+        return self._sourced(new_index(settings.backend, settings.backend_options, dim))
+
+    def _sourced(self, index: CodewordIndex) -> CodewordIndex:
+        """``index``, told where to read the stored codebooks again (issue 18: a sharded index
+        rebuilds a shard that died from them)."""
+        index.set_codebook_source(lambda: self.source.codebooks(self.store))
+        return index
 
     # -- loading and rebuilding --
     def sync(self) -> None:
@@ -221,9 +268,9 @@ class IndexCache:
         current and sound, otherwise rebuild it from the store (saying why)."""
         settings = self._settings()
         check_backend_options(settings.backend, settings.backend_options)
-        generation, content = self.store.state()
+        generation, content = self.source.state(self.store)
         layout = self.store.layout()
-        self._rows.clear()
+        self._rows = {}
         self.content = content
         if layout is None:
             self.new_index(1)  # validate the back-end name and options now, not at the first add
@@ -235,8 +282,8 @@ class IndexCache:
         if path is not None and path.exists():
             try:
                 with index_errors():
-                    index = cls.load(path, token=self.token(generation), content=content)
-                if index.dim != dimension or index.n_motions != self.store.count():
+                    index = self._sourced(cls.load(path, token=self.token(generation), content=content))
+                if index.dim != dimension or index.n_motions != self.source.count(self.store):
                     raise IndexFileError(f"index file {path} does not match the database")
                 self.index, self.generation, self.status = index, generation, "loaded"
                 self.dirty = False
@@ -249,13 +296,14 @@ class IndexCache:
         started = time.perf_counter()
         index = self.new_index(dimension)
         codebooks = []
-        with progress.progress(self.store.count(), f"reading codebooks for the {name} index") as bar:
-            for item in self.store.codebooks():
+        what = self.source.name
+        with progress.progress(self.source.count(self.store), f"reading codebooks for the {name} index of {what}") as bar:
+            for item in self.source.codebooks(self.store):
                 codebooks.append(item)
                 bar.update(1)
-        with progress.progress(None, f"building the {name} index of {len(codebooks)} motions"), index_errors():
+        with progress.progress(None, f"building the {name} index of {len(codebooks)} {what}"), index_errors():
             index.build(codebooks)
-        log.debug("built %s index over %d motions in %.1f ms", name, index.n_motions,
+        log.debug("built %s index over %d %s in %.1f ms", name, index.n_motions, what,
                   1e3 * (time.perf_counter() - started))
         self.index, self.generation = index, generation
         self.dirty = True
@@ -295,7 +343,7 @@ class IndexCache:
                         " before the next query", done, self.backend, type(exc).__name__, exc)
             self.index, self.generation, self.content = None, -1, ""
             self.dirty = False
-            self._rows.clear()
+            self._rows = {}
 
     def add(self, motion_id: int, codewords: np.ndarray) -> None:
         if self.index is None:
@@ -309,10 +357,10 @@ class IndexCache:
     def _after_write(self, previous_generation: int) -> None:
         """Our change is in the index; if another process wrote in between, re-sync."""
         self.dirty = True
-        self._rows.clear()
+        self._rows = {}
         if self.store.written_generation == previous_generation + 1:
             self.generation = self.store.written_generation
-            self.content = self.store.written_digest or ""
+            self.content = self.source.written_digest(self.store) or ""
         else:
             self.sync()
 
@@ -328,10 +376,16 @@ class IndexCache:
             return self.index.codewords(motion_id)
 
     def rows(self) -> dict[int, MotionRow]:
-        """The summary rows of the stored motions (read once per state)."""
-        if not self._rows:
-            self._rows = {row.id: row for row in self.store.rows()}
-        return self._rows
+        """The summary rows of the stored motions (read once per state). A new state gets a
+        new dict, never the old one cleared, so a search in another thread (``biped serve``)
+        keeps the rows it was handed; threads that find them missing at once read them once."""
+        rows = self._rows
+        if rows:
+            return rows
+        with self._rows_lock:
+            if not self._rows:
+                self._rows = self.source.rows(self.store)
+            return self._rows
 
     def search(self, codewords: np.ndarray, k: int | None, radius: float | None, distance: SetDistance,
                exclude: frozenset[int] = frozenset(), stats: SearchStats | None = None) -> list[Match]:
@@ -353,7 +407,7 @@ class IndexCache:
             matches = self.search(codewords, k, radius, distance, exclude, stats)
             rows = self.rows()
             if any(m.motion_id not in rows for m in matches):
-                self._rows.clear()  # names read before another process added a motion
+                self._rows = {}  # names read before another process added a motion
                 rows = self.rows()
             if all(m.motion_id in rows for m in matches):
                 return matches, stats, rows

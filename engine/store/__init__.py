@@ -1,7 +1,7 @@
 """Where motions are kept: the :class:`MotionStore` contract and the store for a location.
 
-:func:`open_store` gives the store of a location (today a SQLite file path or ``":memory:"``;
-server URLs land here later). Everything the engine asks of a store is in
+:func:`open_store` gives the store of a location (a SQLite file path, ``":memory:"``, or a
+``postgresql://`` URL). Everything the engine asks of a store is in
 :mod:`engine.store.protocol`; SQLite specifics stay in :mod:`engine.store.sqlite`.
 """
 
@@ -11,15 +11,15 @@ import os
 from pathlib import Path
 
 from engine.store.arrays import pack_array, unpack_array
-from engine.store.digest import DIGEST_KEY, motion_digest
+from engine.store.digest import DIGEST_KEY, WINDOW_DIGEST_KEY, motion_digest
 from engine.store.protocol import (Layout, MotionRecord, MotionRow, MotionStore, RawCodebook, RawMotion, Snapshot,
-                                   SnapshotReadError, StoredMotion, StoredSource)
+                                   SnapshotReadError, StoredMotion, StoredSource, WindowRow)
 from engine.store import sqlite
 from engine.store.sqlite import SQLiteStore
 from engine.store.text import shown_text
 
-__all__ = ["DIGEST_KEY", "Layout", "MotionRecord", "MotionRow", "MotionStore", "RawCodebook", "RawMotion",
-           "SQLiteStore", "Snapshot", "SnapshotReadError", "StoredMotion", "StoredSource", "is_server_location",
+__all__ = ["DIGEST_KEY", "WINDOW_DIGEST_KEY", "Layout", "MotionRecord", "MotionRow", "MotionStore", "RawCodebook", "RawMotion",
+           "SQLiteStore", "Snapshot", "SnapshotReadError", "StoredMotion", "StoredSource", "WindowRow", "is_server_location",
            "motion_digest", "open_store", "pack_array", "shown_location", "shown_text", "sidecar_files",
            "unpack_array"]
 

@@ -13,8 +13,9 @@ placeholders into its driver's (:meth:`SQLStore._q`).
 Write semantics (the same on every store): each write is one transaction that first takes
 the store's single writer lock, so writers queue and every read inside sees the latest
 committed state; the transaction bumps the ``generation`` counter in ``meta`` and keeps the
-running ``codebook_digest`` (:mod:`engine.store.digest`); a motion whose content hash is
-already stored is refused (:class:`~engine.errors.DuplicateMotionError`, naming the stored
+running ``codebook_digest`` (:mod:`engine.store.digest`), and ``window_digest`` over the
+windows of segment search (issue 16) when the database keeps them; a motion whose content hash
+is already stored is refused (:class:`~engine.errors.DuplicateMotionError`, naming the stored
 one), so two writers racing with the same file store it once.
 """
 
@@ -31,9 +32,9 @@ from engine.body.skeleton import Skeleton
 from engine.errors import (DatabaseBusyError, DatabaseError, DatabaseReadOnlyError, DuplicateMotionError, NotADatabaseError,
                            SkeletonMismatchError, UnknownMotionError)
 from engine.store.arrays import pack_array, unpack_array
-from engine.store.digest import DIGEST_KEY, DIGEST_MODULUS, digest_text, digest_value, motion_digest
+from engine.store.digest import DIGEST_KEY, DIGEST_MODULUS, WINDOW_DIGEST_KEY, digest_text, digest_value, motion_digest
 from engine.store.protocol import (Layout, MotionRecord, MotionRow, RawCodebook, RawMotion, SnapshotReadError,
-                                   StoredMotion, StoredSource)
+                                   StoredMotion, StoredSource, WindowRow)
 from engine.store.text import shown_text
 
 #: Motions whose codewords one read of :meth:`SQLStore.codebooks` holds at a time (bounded memory
@@ -41,6 +42,28 @@ from engine.store.text import shown_text
 STREAM_BATCH_ROWS = 4096
 
 _WHOLE_MOTIONS = "SELECT number_animation FROM codebook JOIN animation USING (number_animation)"
+
+WINDOWS_KEY = "windows"
+"""The ``meta`` key of the window spec (JSON ``{"window_s", "hop_s"}``) a database's windows were cut by."""
+
+_STORED_WINDOWS = "FROM motion_window WHERE number_animation IN (SELECT number_animation FROM animation)"
+
+#: :meth:`SQLStore.content`: each table's columns but ``added_at``, and meta but ``database_id``
+#: (the optional tables when present).
+_CONTENT_QUERIES = {
+    "skeleton": "SELECT skeleton_id, name, layout_hash, definition FROM skeleton ORDER BY skeleton_id",
+    "animation": "SELECT number_animation, file_animation, name, label, skeleton_id, feature, n_keyframes,"
+                 " keyframe_times, state_vectors, content_hash FROM animation ORDER BY number_animation",
+    "codebook": "SELECT number_animation, quantizer, n_codewords, distortion, index_sequence FROM codebook"
+                " ORDER BY number_animation",
+    "representation": "SELECT number_animation, number_representation, codeword FROM representation"
+                      " ORDER BY number_animation, number_representation",
+    "rig": "SELECT number_animation, name, mapping FROM rig ORDER BY number_animation",
+    "motion_window": "SELECT number_window, number_animation, start_s, end_s, first_keyframe, n_keyframes,"
+                     " codewords FROM motion_window ORDER BY number_window",
+    "source": "SELECT number_animation, data FROM source ORDER BY number_animation",
+    "meta": "SELECT key, value FROM meta WHERE key != 'database_id' ORDER BY key",
+}
 
 
 def path_text(value: object) -> str:
@@ -88,6 +111,8 @@ class SQLStore:
         """The codebook digest this connection's last write committed (None before any write)."""
         self.read_only = False
         """True when this process may only read the database (writes raise DatabaseReadOnlyError)."""
+        self.written_window_digest: str | None = None
+        """The window digest this connection's last write committed (None before any write)."""
 
     # -- what a system supplies ---------------------------------------------------------------
     def _begin_write(self) -> None:
@@ -219,6 +244,8 @@ class SQLStore:
         if digest is None:  # a writer that does not keep the running digest (repair): recompute it
             digest = self._computed_digest(db)
         self.written_digest = self._store_digest(db, digest)
+        if self._has_table(db, "motion_window"):  # issue 16: what a window index of this state must match
+            self.written_window_digest = digest_text(self._window_digest_in(db))
 
     # -- the codebook digest ------------------------------------------------------------------
     def _computed_digest(self, db: Any) -> int:
@@ -278,16 +305,24 @@ class SQLStore:
         ``layout`` (skeleton layout hash, DOF and feature) is recorded on the first add."""
         return self.add_many([record], layout=layout)[0]
 
-    def add_many(self, records: list[MotionRecord], *, layout: Layout | None = None) -> list[int]:
+    def add_many(self, records: list[MotionRecord], *, layout: Layout | None = None,
+                 window_spec: str | None = None) -> list[int]:
         """Store several motions in one transaction: all or none. A motion whose content hash
-        is stored already (also by another writer a moment ago) raises DuplicateMotionError."""
+        is stored already (also by another writer a moment ago) raises DuplicateMotionError.
+        Records that carry windows (issue 16) have them stored in the same transaction;
+        ``window_spec`` (JSON) is recorded as the database's window spec when it has none yet."""
         with self.transaction() as db:
             digest = self._digest_in(db)
             ids = []
+            windows = {}
             for record in records:
                 motion_id, blobs = self._insert(db, record, layout)
                 ids.append(motion_id)
                 digest += motion_digest(motion_id, blobs)
+                if record.windows is not None:
+                    windows[motion_id] = record.windows
+            if windows or window_spec is not None:
+                self._insert_windows(db, windows, window_spec)
             self._bump(db, digest)
             return ids
 
@@ -338,7 +373,7 @@ class SQLStore:
         return motion_id, blobs
 
     def remove(self, motion_id: int) -> None:
-        """Delete a motion and (by cascade) its codebook, codewords, rig and kept file."""
+        """Delete a motion and (by cascade) its codebook, codewords, rig, windows and kept file."""
         with self.transaction() as db:
             digest = self._digest_in(db)
             whole = self._run(db, f"{_WHOLE_MOTIONS} WHERE number_animation = ?", (int(motion_id),)).fetchone()
@@ -347,12 +382,140 @@ class SQLStore:
                                                             " number_animation = ? ORDER BY number_representation",
                                                         (int(motion_id),)).fetchall()]
                 digest -= motion_digest(int(motion_id), blobs)
+            windows = self._run(db, "SELECT number_window, codewords FROM motion_window WHERE number_animation = ?",
+                                (int(motion_id),)).fetchall() if self._has_table(db, "motion_window") else []
+            if windows:  # issue 16: the motion's windows go by cascade; the window digest follows
+                self._store_window_digest(db, self._window_digest_in(db)
+                                          - sum(motion_digest(int(w), [bytes(b)]) for w, b in windows))
             deleted = self._run(db, "DELETE FROM animation WHERE number_animation = ?", (int(motion_id),)).rowcount
             if not deleted:
                 raise UnknownMotionError(f"no motion with id {motion_id} in {self.path}")
             self._bump(db, digest)
 
+    # -- windows (issue 16: segment search) ------------------------------------------------------
+    def add_windows(self, windows: dict, window_spec: str) -> None:
+        """Store the windows of motions already stored (motion id -> window records) and record
+        ``window_spec``, in one transaction (a database that starts keeping windows)."""
+        with self.transaction() as db:
+            missing = [m for m in windows if self._run(db, "SELECT 1 FROM animation WHERE number_animation = ?",
+                                                       (int(m),)).fetchone() is None]
+            if missing:
+                raise UnknownMotionError(f"no motion with id {missing[0]} in {self.path}")
+            self._insert_windows(db, windows, window_spec)
+            self._bump(db, self._digest_in(db))
+
+    def _insert_windows(self, db: Any, windows: dict, window_spec: str | None) -> None:
+        if window_spec is not None:
+            row = self._run(db, "SELECT value FROM meta WHERE key = ?", (WINDOWS_KEY,)).fetchone()
+            if row is None:
+                self._put_meta(db, WINDOWS_KEY, window_spec)
+            elif row[0] != window_spec:
+                raise DatabaseError(f"database {self.path} keeps windows cut by {row[0]}, not {window_spec}")
+        total = self._window_digest_in(db)
+        for motion_id, records in windows.items():
+            for window in records:
+                blob = pack_array(np.asarray(window.codewords, dtype=np.float32))
+                (window_id,) = self._run(
+                    db, "INSERT INTO motion_window(number_animation, start_s, end_s, first_keyframe, n_keyframes,"
+                        " codewords) VALUES (?, ?, ?, ?, ?, ?) RETURNING number_window",
+                    (int(motion_id), float(window.start_s), float(window.end_s), int(window.first),
+                     int(window.count), blob)).fetchone()
+                total += motion_digest(int(window_id), [blob])
+        self._store_window_digest(db, total)
+
+    def _computed_window_digest(self, db: Any) -> int:
+        """The window digest as stored now: every window's :func:`motion_digest` of its id and blob."""
+        total = 0
+        for window_id, blob in self._run(db, f"SELECT number_window, codewords {_STORED_WINDOWS}").fetchall():
+            total += motion_digest(int(window_id), [bytes(blob)])
+        return total % DIGEST_MODULUS
+
+    def _window_digest_in(self, db: Any) -> int:
+        """The recorded window digest (inside a transaction); computed when there is none."""
+        row = self._run(db, "SELECT value FROM meta WHERE key = ?", (WINDOW_DIGEST_KEY,)).fetchone()
+        value = None if row is None else digest_value(row[0])
+        return self._computed_window_digest(db) if value is None else value
+
+    def _store_window_digest(self, db: Any, digest: int) -> None:
+        text = digest_text(digest)
+        self._put_meta(db, WINDOW_DIGEST_KEY, text)
+        self.written_window_digest = text
+
+    def window_spec(self) -> str | None:
+        """The recorded window spec (JSON), or None: the database keeps no windows."""
+        return self.meta(WINDOWS_KEY)
+
+    def window_state(self) -> tuple[int, str]:
+        """``(generation, window digest)`` of one committed state (what a window index file must match)."""
+        rows = dict(self._fetch("SELECT key, value FROM meta WHERE key IN ('generation', ?)", (WINDOW_DIGEST_KEY,)))
+        digest = rows.get(WINDOW_DIGEST_KEY)
+        if digest_value(digest) is None and not self._windowed():
+            digest = digest_text(0)
+        elif digest_value(digest) is None:
+            try:
+                digest = digest_text(self._computed_window_digest(self._db))
+            except self.driver_errors as exc:
+                raise self._translate(exc) from None
+        return self._generation_of(rows.get("generation")), digest
+
+    def _windowed(self) -> bool:
+        """Whether the ``motion_window`` table exists (a read-only file of schema 2 has none)."""
+        try:
+            return self._has_table(self._db, "motion_window")
+        except self.driver_errors as exc:
+            raise self._translate(exc) from None
+
+    def window_count(self) -> int:
+        if not self._windowed():
+            return 0
+        return int(self._fetch_one(f"SELECT count(*) {_STORED_WINDOWS}")[0])
+
+    def motions_without_windows(self) -> list[int]:
+        """Motions that have no window (stored before the database kept windows)."""
+        if not self._windowed():
+            return [int(m) for (m,) in self._fetch("SELECT number_animation FROM animation ORDER BY 1")]
+        return [int(m) for (m,) in self._fetch(
+            "SELECT number_animation FROM animation WHERE number_animation NOT IN"
+            " (SELECT number_animation FROM motion_window) ORDER BY 1")]
+
+    def window_rows(self) -> list[WindowRow]:
+        """Every window's id, motion, time range and keyframes, in id order."""
+        if not self._windowed():
+            return []
+        return [WindowRow(int(w), int(m), float(a), float(b), int(f), int(n)) for w, m, a, b, f, n in self._fetch(
+            f"SELECT number_window, number_animation, start_s, end_s, first_keyframe, n_keyframes {_STORED_WINDOWS}"
+            " ORDER BY number_window")]
+
+    def windows_of(self, motion_ids: list[int]) -> list[tuple[int, np.ndarray]]:
+        """``(window id, codewords)`` of the windows of the given motions, in id order."""
+        if not self._windowed() or not motion_ids:
+            return []
+        found = []
+        for motion_id in motion_ids:
+            found.extend((int(w), unpack_array(bytes(b))) for w, b in self._fetch(
+                "SELECT number_window, codewords FROM motion_window WHERE number_animation = ? ORDER BY 1",
+                (int(motion_id),)))
+        return sorted(found, key=lambda item: item[0])
+
+    def window_codebooks(self) -> Iterator[tuple[int, np.ndarray]]:
+        """Every window's codewords, in id order, read a batch at a time."""
+        if not self._windowed():
+            return
+        for window_id, blob in self._stream(f"SELECT number_window, codewords {_STORED_WINDOWS} ORDER BY number_window"):
+            yield int(window_id), unpack_array(bytes(blob))
+
     # -- reads --------------------------------------------------------------------------------
+    def content(self) -> dict[str, list[tuple]]:
+        """Issue 18: every stored row of every table, in key order, as stored (BLOBs as
+        ``bytes``), except the time each motion was added and the database's random identity:
+        what two ingests of the same files must agree on byte for byte (``bench ingest``,
+        tests/ingest). A table an older schema lacks is left out."""
+        return {table: [tuple(bytes(v) if isinstance(v, memoryview) else v for v in row)
+                        for row in self._fetch(query)]
+                for table, query in _CONTENT_QUERIES.items()
+                if table in ("meta", "skeleton", "animation", "codebook", "representation")
+                or self._has_table(self._db, table)}
+
     def _layout(self, db: Any) -> Layout | None:
         row = self._run(db, "SELECT value FROM meta WHERE key = 'layout'").fetchone()
         if row is None:
@@ -511,7 +674,8 @@ class SQLStore:
 
     def _motion_tables(self) -> list[str]:
         """The tables holding rows of a motion besides ``animation`` (the optional ones when present)."""
-        return ["representation", "codebook"] + [t for t in ("rig", "source") if self._has_table(self._db, t)]
+        return ["representation", "codebook"] + [t for t in ("rig", "motion_window", "source")
+                                                 if self._has_table(self._db, t)]
 
     def repair_remove_motion(self, motion_id: int) -> None:
         """Delete a motion and every row of it (explicitly: the rows may predate foreign keys)."""
@@ -519,13 +683,16 @@ class SQLStore:
             self._run(self._db, f"DELETE FROM {table} WHERE number_animation = ?", (int(motion_id),))
 
     def repair_remove_orphans(self, motion_id: int) -> None:
-        """Delete the codebook, codeword, rig and kept-file rows of a motion that does not exist."""
+        """Delete the codebook, codeword, rig, window and kept-file rows of a motion that does not exist."""
         for table in self._motion_tables():
             self._run(self._db, f"DELETE FROM {table} WHERE number_animation = ?", (int(motion_id),))
 
     def repair_bump_generation(self) -> None:
-        """The repair is a write like any other: saved indexes become stale."""
+        """The repair is a write like any other: saved indexes become stale (the window digest
+        is recomputed too: the repair may have deleted windows)."""
         self._bump(self._db)
+        if self._has_table(self._db, "motion_window"):
+            self._store_window_digest(self._db, self._computed_window_digest(self._db))
 
 
 class SQLSnapshot:
@@ -587,6 +754,15 @@ class SQLSnapshot:
 
     def orphan_rigs(self) -> list[int]:
         return self._orphans("rig")
+
+    def orphan_windows(self) -> list[tuple[int, int]]:
+        """``(motion id, window rows)`` of motions that have windows but no ``animation`` row (issue 16)."""
+        if not self._has_table("motion_window"):
+            return []  # an older schema, read as it is
+        return [(int(m), int(n)) for m, n in self._rows(
+            "SELECT number_animation, count(*) FROM motion_window WHERE"
+            " number_animation NOT IN (SELECT number_animation FROM animation)"
+            " GROUP BY number_animation ORDER BY 1")]
 
     def orphan_sources(self) -> list[int]:
         """Motions that have a kept file (``source`` row) but no ``animation`` row."""

@@ -13,8 +13,12 @@ Tables (docs/architecture.md draws them):
 * ``rig`` (schema 2) — per motion stored with the rig-free ``canonical`` feature: its rig's
   name and how its joints map onto the canonical body (JSON, :meth:`Rig.to_dict
   <engine.body.canonical.Rig.to_dict>`), gone with its ``animation`` row;
-* ``source`` (schema 3) — the bytes of a motion's source file, when ``store.keep_files`` kept
-  them, gone with its ``animation`` row;
+* ``motion_window`` (schema 3, issue 16) — the windows of segment search: per window its
+  motion, time range, keyframes and codebook (one BLOB), gone with its ``animation`` row; the
+  ``meta`` keys ``windows`` (the window spec) and ``window_digest`` (as ``codebook_digest``);
+* ``source`` (schema 4, issue 17) — the bytes of a motion's source file, when
+  ``store.keep_files`` kept them, gone with its ``animation`` row; since schema 4 the content
+  hash is unique;
 * ``meta`` — the database's id, its write generation (bumped by every write transaction, so an index file
   can tell it is stale), the layout every motion must share, and ``codebook_digest``
   (:mod:`engine.store.digest`), updated in the transaction of every add and remove.
@@ -51,10 +55,10 @@ from engine.store.sql import Dialect, SQLSnapshot, SQLStore, path_bytes
 from engine.store.protocol import SnapshotReadError
 from engine.store.text import shown_text
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping, issue 14);
-3: adds ``source`` (a motion's file bytes, kept on request) and makes the content hash unique
-(issue 17)."""
+3: adds ``motion_window`` (the windows of segment search, issue 16); 4: adds ``source`` (a
+motion's file bytes, kept on request) and makes the content hash unique (issue 17)."""
 APPLICATION_ID = 0x42495044  # "BIPD": marks the file as a motion database
 BUSY_TIMEOUT_MS = 5000
 
@@ -101,6 +105,16 @@ CREATE TABLE rig (
     name             TEXT NOT NULL,
     mapping          TEXT NOT NULL
 );
+CREATE TABLE motion_window (
+    number_window    INTEGER PRIMARY KEY AUTOINCREMENT,
+    number_animation INTEGER NOT NULL REFERENCES animation(number_animation) ON DELETE CASCADE,
+    start_s          REAL NOT NULL,
+    end_s            REAL NOT NULL CHECK (end_s >= start_s),
+    first_keyframe   INTEGER NOT NULL CHECK (first_keyframe >= 0),
+    n_keyframes      INTEGER NOT NULL CHECK (n_keyframes > 0),
+    codewords        BLOB NOT NULL
+);
+CREATE INDEX motion_window_by_motion ON motion_window(number_animation);
 CREATE TABLE source (
     number_animation INTEGER PRIMARY KEY REFERENCES animation(number_animation) ON DELETE CASCADE,
     data             BLOB NOT NULL
@@ -108,7 +122,7 @@ CREATE TABLE source (
 """
 
 #: What each schema version adds to the one before (run on open, once, each step in one
-#: transaction: :meth:`SQLiteStore._migrate`). 2 -> 3 makes the content-hash index unique only
+#: transaction: :meth:`SQLiteStore._migrate`). 3 -> 4 makes the content-hash index unique only
 #: when the rows already stored have no repeated hash (older versions allowed a repeat through
 #: the library); writes check for a stored hash inside their transaction either way.
 _MIGRATIONS = {
@@ -117,7 +131,8 @@ _MIGRATIONS = {
     name             TEXT NOT NULL,
     mapping          TEXT NOT NULL
 )"""],
-    2: ["""CREATE TABLE IF NOT EXISTS source (
+    2: [statement for statement in _SCHEMA.split(";") if "motion_window" in statement],
+    3: ["""CREATE TABLE IF NOT EXISTS source (
     number_animation INTEGER PRIMARY KEY REFERENCES animation(number_animation) ON DELETE CASCADE,
     data             BLOB NOT NULL
 )""", "unique content hash"],

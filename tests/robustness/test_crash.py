@@ -21,7 +21,6 @@ The counts are printed (``pytest -rP tests/robustness/test_crash.py``) and recor
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import random
 import signal
@@ -38,6 +37,7 @@ import engine.database.check
 from engine import MotionDatabase, Settings
 from engine.database.check import check_database, index_files, leftover_files
 from engine.store import SQLiteStore, pack_array, unpack_array
+from support import fork_context
 from indexes.persist import read_index_file
 from indexes.registry import backend_class
 
@@ -50,10 +50,6 @@ RUNS_PER_BACKEND = 5     # consecutive runs share a back-end, so its index file 
 SAVE_KILLS = 50  # kills that land inside an index save
 DIM = 36         # the synthetic biped's angles
 
-PRELOAD = ["engine.database", "engine.synthetic", "engine.database.check", "indexes.fastscan", "indexes.kdtree",
-           "indexes.rtree_index", "indexes.faiss_index"]
-
-
 def usable_backends() -> list[str]:
     names = []
     for name in ("fastscan", "kdtree", "rtree", "faiss"):
@@ -63,24 +59,6 @@ def usable_backends() -> list[str]:
         except Exception:  # a back-end whose library is missing is skipped, not tested
             pass
     return names
-
-
-def fork_context():
-    """A fork-server context whose server has the engine imported (one thread per BLAS)."""
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(PRELOAD)
-    saved = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-    os.environ.update({k: "1" for k in saved})
-    try:
-        from multiprocessing import forkserver
-        forkserver.ensure_running()
-    finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
-    return context
 
 
 # The scripts the killed processes run (exec'd with DB, LOG, READY and their parameters).
@@ -303,7 +281,9 @@ def test_killed_index_saves_never_leave_a_torn_file(tmp_path, monkeypatch):
     attempts = 0
     while counts["inside an index save"] < SAVE_KILLS:
         attempts += 1
-        assert attempts <= 3 * SAVE_KILLS, f"too few kills landed inside a save: {counts}"
+        # a bound on tries, not on luck: about a third of the kills land inside the save call
+        # on an idle machine (47 of 150 on CI after issue 16-18's merges), fewer under load
+        assert attempts <= 6 * SAVE_KILLS, f"too few kills landed inside a save: {counts}"
         backend = backends[attempts % len(backends)]
         lines = run_and_kill(context, SAVE_SCRIPT, rng.uniform(0.002, 0.06), wait_ready=True, DB=str(path),
                              LOG=str(tmp_path / "save.log"), BACKEND=backend, SEED=attempts % 3)

@@ -13,7 +13,7 @@ from support import POSTGRES_PASSWORD, free_loopback_port, store_contents
 
 from engine.cli import main
 from engine.errors import (BadLocationError, DatabaseAuthError, DatabaseNotFoundError, DatabaseReadOnlyError,
-                           DatabaseUnreachableError, NotADatabaseError)
+                           DatabaseUnreachableError, NotADatabaseError, SchemaVersionError)
 from engine.store import SQLiteStore, open_store, shown_location
 from engine.store import postgres
 from engine.synthetic import generate
@@ -71,25 +71,30 @@ def test_another_applications_tables_are_refused_and_left_alone(postgres_url):
     assert store_contents_public(postgres_url) == before
 
 
-def test_an_older_schema_is_migrated_once_on_open(postgres_url, monkeypatch):
-    open_store(postgres_url, create=True).close()
-    with psycopg.connect(postgres_url) as db:
-        db.execute("UPDATE biped_schema SET version = 2")
-        db.execute("DROP TABLE source")
-    # what a step 2 -> 3 looks like (today's tables came with version 3: no real step exists)
-    monkeypatch.setitem(postgres.MIGRATIONS, 2, (
-        "CREATE TABLE source (number_animation BIGINT PRIMARY KEY REFERENCES animation(number_animation)"
-        " ON DELETE CASCADE, data BYTEA NOT NULL)",))
+def test_a_schema_3_database_gains_the_windows_once_on_open(postgres_url):
+    """PostgreSQL schema 3 (the first one: today's tables without ``motion_window``) is brought
+    to 4 on open, in one transaction, and answers as before; a version no step leads from is
+    refused, unchanged."""
+    with MotionDatabase.open(postgres_url, create=True) as db:
+        ids = db.add_many([generate("walk", s) for s in range(3)])
+        before = db.query_id(ids[0], k=2).hits
+    with psycopg.connect(postgres_url) as db:  # what schema 3 held
+        db.execute("DROP TABLE motion_window")
+        db.execute("UPDATE biped_schema SET version = 3")
+    old = store_contents(postgres_url)
     with MotionDatabase.open(postgres_url) as db:
-        db.add(generate("walk", 1))
+        assert db.query_id(ids[0], k=2).hits == before and db.store.window_count() == 0
     with psycopg.connect(postgres_url) as db:
-        assert db.execute("SELECT version FROM biped_schema").fetchone()[0] == 3
-        assert db.execute("SELECT to_regclass('source') IS NOT NULL").fetchone()[0]
-    monkeypatch.delitem(postgres.MIGRATIONS, 2)
+        assert db.execute("SELECT version FROM biped_schema").fetchone()[0] == postgres.SCHEMA_VERSION == 4
+        assert db.execute("SELECT to_regclass('motion_window') IS NOT NULL").fetchone()[0]
+    assert [t for t in store_contents(postgres_url) if t[0] not in ("biped_schema", "motion_window")] == \
+        [t for t in old if t[0] not in ("biped_schema", "motion_window")]
     with psycopg.connect(postgres_url) as db:
         db.execute("UPDATE biped_schema SET version = 1")
-    with pytest.raises(Exception, match="schema version 1, which this program cannot migrate"):
+    unchanged = store_contents(postgres_url)
+    with pytest.raises(SchemaVersionError, match="schema version 1, which this program cannot migrate"):
         open_store(postgres_url)
+    assert store_contents(postgres_url) == unchanged
 
 
 def test_a_login_that_may_only_read_reads_and_refuses_writes_clearly(postgres_cluster, postgres_url):

@@ -166,7 +166,7 @@ def test_a_newer_schema_is_refused_and_left_as_it_is(location):
     open_store(location, create=True).close()
     set_schema_version(location, 99)
     before = store_contents(location)
-    with pytest.raises(SchemaVersionError, match="schema version 99, newer than this program's 3"):
+    with pytest.raises(SchemaVersionError, match="schema version 99, newer than this program's 4"):
         open_store(location)
     assert store_contents(location) == before
 
