@@ -112,7 +112,13 @@ class DuplicateMotionError(MotionError):
 
 class SourceUnavailableError(MotionError, FileNotFoundError):
     """A motion's source file cannot be handed out: its bytes were not kept in the database and
-    the file at its recorded path is gone or holds other bytes now."""
+    it names no file (a generated clip, an upload to the server), or the file at its recorded
+    path is gone (HTTP 404 from ``biped serve``)."""
+
+
+class SourceChangedError(SourceUnavailableError):
+    """A motion's source file cannot be handed out: its bytes were not kept and the file at its
+    recorded path holds other bytes now (HTTP 410 from ``biped serve``)."""
 
 
 class DatabaseBusyError(DatabaseError):

@@ -86,6 +86,9 @@ from engine.errors import ConfigError, SkeletonMismatchError
 from engine.motion import Motion
 from engine.body.skeleton import Skeleton, default_biped
 
+SYNTHETIC_PREFIX = "synthetic:"
+"""What a generated clip records as its source (``synthetic:KIND:SEED``): no file holds it."""
+
 __all__ = ["KINDS", "TRAVEL_KINDS", "TRAVEL_SET_KINDS", "KEYFRAME_RANGE", "NAMED_SETS", "THIRTY_MOTIONS_SEED", "THIRTY_MOTIONS_SIZES",
            "JOINT_LIMITS", "HYPEREXTENSION_DEG", "generate", "generate_many", "named_set"]
 
@@ -808,7 +811,7 @@ def generate(kind: str, seed: int, *, n_keyframes: int | None = None,
     meta = {key: value for key, value in params.items() if not (key[0] == "t" and key[1:].isdigit())}
     pelvis, heading = _trajectory(kind, params, times)  # issue 13: no random draw, angles unchanged
     return Motion(skeleton=skeleton, times_s=times, angles_deg=angles, name=f"{kind}-{seed:04d}",
-                  label=kind, source=f"synthetic:{kind}:{seed}", meta=meta, pelvis_positions=pelvis,
+                  label=kind, source=f"{SYNTHETIC_PREFIX}{kind}:{seed}", meta=meta, pelvis_positions=pelvis,
                   heading_deg=heading)
 
 

@@ -50,6 +50,23 @@ def postgres_url(postgres_cluster, tmp_path, monkeypatch):
     postgres_cluster.drop_database(url)
 
 
+@pytest.fixture(scope="module", params=["sqlite", "postgres"])
+def module_location(request, tmp_path_factory):
+    """Where a module's shared motion database goes, on each store (a SQLite file path, or a
+    new PostgreSQL database, dropped after the module); the store's files go to the module's
+    folder (also for server processes the module starts: they inherit the environment)."""
+    folder = tmp_path_factory.mktemp(f"store-{request.param}")
+    if request.param == "sqlite":
+        yield str(folder / "motions.db")
+        return
+    cluster = request.getfixturevalue("postgres_cluster")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("BIPED_CACHE_DIR", str(folder / "cache"))
+        url = cluster.create_database()
+        yield url
+        cluster.drop_database(url)
+
+
 @pytest.fixture(params=["sqlite", "postgres"])
 def location(request, tmp_path):
     """Where a new motion database goes, on each store: a SQLite file path, or a PostgreSQL URL."""

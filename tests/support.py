@@ -197,15 +197,16 @@ def long_take(kinds: list[str], seed: int, name: str = ""):
                   name=name or f"take-{seed}", label="+".join(kinds))
 
 
-def bvh_library(folder: Path, count: int, seed: int = 12345) -> tuple[Path, list[Path]]:
-    """A database ``folder/library.db`` of ``count`` synthetic clips written as BVH files
-    (``bench.accuracy.render_synthetic``; labelled by kind), and the files: what a server test
-    serves, with real source files to download."""
+def bvh_library(folder: Path, count: int, seed: int = 12345, location: str | None = None) -> tuple[str | Path, list[Path]]:
+    """A database of ``count`` synthetic clips written as BVH files (``bench.accuracy.render_synthetic``;
+    labelled by kind), and the files: what a server test serves, with real source files to
+    download. The database is ``folder/library.db``, or the empty one at ``location`` (a
+    PostgreSQL URL)."""
     from bench.accuracy import render_synthetic
     from engine.cli import main
 
     files = render_synthetic(folder / "clips", count, seed=seed)
-    db = folder / "library.db"
+    db = location or folder / "library.db"
     assert main(["init", str(db), "--quiet"]) == 0
     assert main(["add", str(db), *map(str, files), "--label-pattern", r"synthetic_([a-z_]+?)_", "--quiet"]) == 0
     return db, files

@@ -30,7 +30,7 @@ from engine.codebook.distances import get_distance, occupancy
 from engine.codebook.quantize import Codebook, quantize
 from engine.config import Settings
 from engine.errors import (MotionError, CorruptDatabaseError, DuplicateMotionError, InvalidMotionError,
-                           SkeletonMismatchError, SourceUnavailableError, UnknownMotionError)
+                           SkeletonMismatchError, SourceChangedError, SourceUnavailableError, UnknownMotionError)
 from engine.features import FeatureSpec, state_vectors
 from engine.motion import Motion
 from engine.store import Layout, MotionRecord, MotionRow, MotionStore, StoredMotion, open_store
@@ -38,6 +38,7 @@ from engine.database import calibration, cascade, encoding, recipe
 from engine.database.index_cache import IndexCache
 from engine.segments.hits import SegmentResult
 from engine.segments.session import Segments
+from engine.synthetic import SYNTHETIC_PREFIX
 from indexes import CodewordIndex
 from indexes.search import Match, SearchStats
 
@@ -58,6 +59,23 @@ class Hit:
         if self.stage:  # issue 13
             found["stage"] = self.stage
         return found
+
+
+UPLOAD_PREFIX = "upload:"
+"""What a motion uploaded to ``biped serve`` records as its source (``upload:NAME``): a name,
+not a path; no file of any machine holds it (:mod:`engine.serve.uploads`)."""
+
+
+def names_a_file(file: str) -> bool:
+    """Whether a motion's recorded source names a file (not a generated clip or an upload),
+    so the file at that path may be read back."""
+    return bool(file) and not file.startswith((UPLOAD_PREFIX, SYNTHETIC_PREFIX))
+
+
+def offers_source_file(row: MotionRow) -> bool:
+    """Whether :meth:`MotionDatabase.source_file` may hand out a motion's file: its bytes are
+    kept, or its source names a file (which must still hold the stored bytes)."""
+    return row.file_kept or names_a_file(row.file)
 
 
 @dataclass(frozen=True)
@@ -380,7 +398,10 @@ class MotionDatabase:
         """The source file of a stored motion (issue 17): the bytes kept in the database
         (``store.keep_files``), else the file at its recorded path when its bytes still hash to
         the stored content hash. UnknownMotionError for an id not stored;
-        SourceUnavailableError when neither is there (a generated motion has no file)."""
+        SourceUnavailableError when neither is there (a generated clip and an upload name no
+        file: their recorded source is never opened), SourceChangedError when the file at the
+        recorded path holds other bytes now. The one place that decides where a motion's file
+        comes from (``biped serve`` hands out what it returns)."""
         source = self.store.source(int(motion_id))
         if source.data is not None:
             return SourceFile(source.id, source.file, source.data, "database")
@@ -389,16 +410,19 @@ class MotionDatabase:
 
         shown = shown_text(source.file) or "(none)"
         hint = "; add files with store.keep_files on to keep their bytes in the database"
+        if not names_a_file(source.file):
+            why = "it was uploaded to the server" if source.file.startswith(UPLOAD_PREFIX) else \
+                "it was not read from a file"
+            raise SourceUnavailableError(f"motion {source.id} has no source file to hand out: {why}, and its bytes"
+                                         f" were not kept{hint}")
         try:
-            data = read_limited(source.file) if source.file else None
+            data = read_limited(source.file)
         except (MotionError, OSError):
-            data = None
-        if data is None:
             raise SourceUnavailableError(f"motion {source.id} has no source file to hand out: its bytes were not kept"
-                                         f" and its recorded path {shown} cannot be read{hint}")
+                                         f" and its recorded path {shown} cannot be read{hint}") from None
         if hashlib.sha256(data).hexdigest() != source.content_hash:
-            raise SourceUnavailableError(f"motion {source.id}'s source file {shown} holds other bytes than when it was"
-                                         f" stored, and its bytes were not kept{hint}")
+            raise SourceChangedError(f"motion {source.id}'s source file {shown} holds other bytes than when it was"
+                                     f" stored, and its bytes were not kept{hint}")
         return SourceFile(source.id, source.file, data, "path")
 
     @limited

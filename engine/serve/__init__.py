@@ -11,7 +11,6 @@ large dependency to describe what a short hand-written schema (:mod:`.openapi`) 
 * :mod:`.session` — one database shared by worker threads: reads together, writes alone;
 * :mod:`.security` — the bearer token, loopback binding, which requests need what;
 * :mod:`.uploads` — request bodies to motions in memory, within the upload limit;
-* :mod:`.sources` — a motion's source file for download;
 * :mod:`.poses` — keyframe poses as JSON for the page's stick figures;
 * :mod:`.openapi` — the API description; ``page.html`` — the web page (package data);
 * :mod:`.server` — binding the socket and running uvicorn.

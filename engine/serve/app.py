@@ -13,7 +13,7 @@ GET      ``/api/motions``            motions, ``label`` filter, ``offset``/``lim
 POST     ``/api/motions``            add an uploaded file (``label``, ``name``)          write
 GET      ``/api/motions/{id}``       one motion with its keyframe poses (``poses=0``: without) read
 DELETE   ``/api/motions/{id}``       remove one motion                                   write
-GET      ``/api/motions/{id}/file``  its source file (:mod:`.sources`)                   read
+GET      ``/api/motions/{id}/file``  its source file (``MotionDatabase.source_file``)    read
 GET      ``/api/query``              query by a stored motion: ``id``, ``k`` | ``radius`` read
 POST     ``/api/query``              query by an uploaded file: ``k`` | ``radius``       read
 (both)   ``/api/query?segments=1``   segment hits, ``from``/``to``/``per_motion``       read
@@ -33,8 +33,8 @@ for AMC, an ``asf`` part (:mod:`.uploads`).
 
 Errors are ``{"error": {"status": N, "message": "..."}}`` with the status: 400 bad input
 (a malformed file, a NaN parameter, a skeleton that does not fit), 401 no token, 403 wrong
-token or a request for another host, 404 no such motion or route, 405 method, 410 a source
-file that changed, 413 a body above the limit, 503 busy, 500 otherwise.
+token or a request for another host, 404 no such motion or route or no source file, 405
+method, 410 a source file that changed, 413 a body above the limit, 503 busy, 500 otherwise.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ import asyncio
 import logging
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from typing import Awaitable, Callable
 
@@ -55,10 +55,11 @@ from starlette.responses import HTMLResponse, JSONResponse, Response
 from starlette.routing import Route
 
 from engine import limits
-from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseReadOnlyError, InvalidMotionError,
-                           MotionError, UnknownMotionError)
+from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseReadOnlyError, DuplicateMotionError,
+                           InvalidMotionError, MotionError, SourceChangedError, SourceUnavailableError, UnknownMotionError)
 from engine.database import encoding
-from engine.serve import poses, sources, uploads
+from engine.database.api import offers_source_file
+from engine.serve import poses, uploads
 from engine.serve.security import Access
 from engine.serve.session import SharedDatabase
 from engine.store import shown_text
@@ -106,9 +107,9 @@ def status_of(exc: BaseException) -> int:
         return exc.status
     if isinstance(exc, uploads.TooLargeError):
         return 413
-    if isinstance(exc, sources.SourceChangedError):
+    if isinstance(exc, SourceChangedError):
         return 410
-    if isinstance(exc, UnknownMotionError):
+    if isinstance(exc, (UnknownMotionError, SourceUnavailableError)):
         return 404
     if isinstance(exc, DatabaseBusyError):
         return 503
@@ -329,7 +330,8 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
 
         def read(db):
             stored = db.get(wanted)
-            found = motion_of(stored)
+            row = db.index_cache.rows().get(wanted)  # the rows of the state read (file kept or not)
+            found = motion_of(stored, row is not None and offers_source_file(row))
             if with_poses:
                 found["poses"] = poses.stored_poses(stored)
             return found
@@ -339,9 +341,9 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
     async def download(request: Request) -> Response:
         Params(request, ())
         wanted = motion_id(request)
-        name, data = await shared.read(lambda db: sources.source_file(db, wanted))
-        quoted = name.encode("ascii", "replace").decode().replace('"', "_").replace("?", "_")
-        return Response(data, media_type="application/octet-stream",
+        found = await shared.read(lambda db: db.source_file(wanted))
+        quoted = found.name.encode("ascii", "replace").decode().replace('"', "_").replace("?", "_")
+        return Response(found.data, media_type="application/octet-stream",
                         headers={**SECURITY_HEADERS, "content-disposition": f'attachment; filename="{quoted}"'})
 
     def resolved(how: tuple[int | None, float | str | None]) -> tuple[int | None, float | str | None]:
@@ -409,7 +411,10 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
         It is encoded (features, quantization) in a worker thread with no lock held, for the
         database's layout read just before under the read lock; only the store's transaction
         and the index update take the write lock, so queries go on meanwhile. When the layout changed in between (the
-        database emptied and refilled), it is encoded again for the new one."""
+        database emptied and refilled), it is encoded again for the new one. With
+        ``store.keep_files`` the uploaded bytes are kept, so the upload can be downloaded. The
+        same bytes stored meanwhile by another process (the store refuses them inside its
+        transaction) are answered as a look-up that found them is: not added, ``duplicate_of``."""
         digest = upload.sha256
 
         def prepare(db):
@@ -426,6 +431,8 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
             motion, settings, layout, preset = prepared
             records, record_layout, feature = await run_in_threadpool(
                 encoding.encode, [motion], [digest], settings, layout, preset)
+            if settings.keep_files:  # issue 17: the upload's bytes, for its download
+                records = [replace(record, source_bytes=upload.data) for record in records]
 
             def add(db):
                 existing = db.find(content_hash=digest)  # the same bytes, added while this one encoded
@@ -433,7 +440,10 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
                     return existing, False
                 if db.store.layout() != layout or db.settings is not settings:
                     return None  # encoded for another state: encode again (add_encoded would refuse it)
-                return db.add_encoded(records, record_layout, feature, layout)[0], True
+                try:
+                    return db.add_encoded(records, record_layout, feature, layout)[0], True
+                except DuplicateMotionError as exc:  # another process stored the same bytes since the look-up
+                    return exc.motion_id, False
 
             outcome = await shared.write(add)
             if outcome is not None:
@@ -514,13 +524,14 @@ def row_of(row) -> dict:
     """A listing row as JSON (the file shown as text)."""
     return {"id": row.id, "name": row.name, "label": row.label, "file": shown_text(row.file),
             "keyframes": row.n_keyframes, "codewords": row.n_codewords, "added_at": row.added_at,
-            "downloadable": sources.has_source_file(row.file)}
+            "downloadable": offers_source_file(row)}
 
 
-def motion_of(stored) -> dict:
-    """One stored motion as JSON, without its arrays but its keyframe times."""
+def motion_of(stored, downloadable: bool) -> dict:
+    """One stored motion as JSON, without its arrays but its keyframe times; ``downloadable``:
+    whether its source file may be handed out (:func:`~engine.database.api.offers_source_file`)."""
     record = stored.record
     return {"id": stored.id, "name": record.name, "label": record.label, "file": shown_text(record.file),
-            "downloadable": sources.has_source_file(record.file), "skeleton": record.skeleton.name,
+            "downloadable": downloadable, "skeleton": record.skeleton.name,
             "feature": record.feature.get("kind"), "keyframes": int(len(record.times_s)),
             "codewords": int(len(record.codewords)), "times_s": [float(t) for t in record.times_s]}

@@ -17,6 +17,7 @@ import re
 from dataclasses import dataclass
 from pathlib import PurePosixPath
 
+from engine.database.api import UPLOAD_PREFIX  # what an upload records as its source
 from engine.errors import FormatError
 from engine.formats.detect import detect_format
 
@@ -28,9 +29,6 @@ MAX_NAME_CHARS = 255
 #: Parts a multipart body may have: the motion, its ASF skeleton, and nothing else.
 MAX_PARTS = 2
 _CONTROL = re.compile(r"[\x00-\x1f\x7f]")
-#: What an upload is stored under as its ``file`` (a name, not a path: no file on this machine
-#: holds it, so :func:`engine.serve.sources.source_file` never opens it).
-UPLOAD_PREFIX = "upload:"
 
 
 class TooLargeError(FormatError):

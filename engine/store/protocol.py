@@ -123,6 +123,8 @@ class MotionRow:
     n_keyframes: int
     n_codewords: int
     added_at: str
+    file_kept: bool = False
+    """Issue 17: whether the store keeps the source file's bytes (``store.keep_files``)."""
 
 
 @dataclass(frozen=True)

@@ -460,8 +460,13 @@ class SQLStore:
 
     def _windowed(self) -> bool:
         """Whether the ``motion_window`` table exists (a read-only file of schema 2 has none)."""
+        return self._present("motion_window")
+
+    def _present(self, table: str) -> bool:
+        """Whether ``table`` exists (a read-only file of an older schema may lack one), driver
+        errors translated."""
         try:
-            return self._has_table(self._db, "motion_window")
+            return self._has_table(self._db, table)
         except self.driver_errors as exc:
             raise self._translate(exc) from None
 
@@ -514,7 +519,7 @@ class SQLStore:
                         for row in self._fetch(query)]
                 for table, query in _CONTENT_QUERIES.items()
                 if table in ("meta", "skeleton", "animation", "codebook", "representation")
-                or self._has_table(self._db, table)}
+                or self._present(table)}
 
     def _layout(self, db: Any) -> Layout | None:
         row = self._run(db, "SELECT value FROM meta WHERE key = 'layout'").fetchone()
@@ -558,11 +563,15 @@ class SQLStore:
     def rows(self) -> list[MotionRow]:
         """Every whole motion's summary; ``file`` is the source path as it was given (see
         :func:`shown_text` to print it)."""
+        kept = self._present("source")
         rows = self._fetch(
-            "SELECT a.number_animation, a.name, a.label, a.file_animation, a.n_keyframes, c.n_codewords, a.added_at"
-            " FROM animation a JOIN codebook c USING (number_animation) ORDER BY a.number_animation")
-        return [MotionRow(int(i), name, label, path_text(file), int(n), int(m), str(added))
-                for i, name, label, file, n, m, added in rows]
+            "SELECT a.number_animation, a.name, a.label, a.file_animation, a.n_keyframes, c.n_codewords, a.added_at, "
+            + ("s.number_animation IS NOT NULL FROM animation a JOIN codebook c USING (number_animation)"
+               " LEFT JOIN source s USING (number_animation)" if kept else
+               "0 FROM animation a JOIN codebook c USING (number_animation)")
+            + " ORDER BY a.number_animation")
+        return [MotionRow(int(i), name, label, path_text(file), int(n), int(m), str(added), bool(has_file))
+                for i, name, label, file, n, m, added, has_file in rows]
 
     def get(self, motion_id: int) -> StoredMotion:
         row = self._fetch_one(
@@ -583,7 +592,7 @@ class SQLStore:
     def source(self, motion_id: int) -> StoredSource:
         """Where a motion came from (its source path and content hash) and the file's bytes
         when they were kept (``store.keep_files``); UnknownMotionError for an id not stored."""
-        keeps = self._has_table(self._db, "source")
+        keeps = self._present("source")
         row = self._fetch_one("SELECT a.file_animation, a.content_hash"
                               + (", s.data FROM animation a LEFT JOIN source s USING (number_animation)" if keeps
                                  else ", NULL FROM animation a")
@@ -595,7 +604,7 @@ class SQLStore:
 
     def kept_files(self) -> tuple[int, int]:
         """How many source files are kept (``source`` rows), and their bytes in all."""
-        if not self._has_table(self._db, "source"):
+        if not self._present("source"):
             return 0, 0
         count, size = self._fetch_one("SELECT count(*), coalesce(sum(length(data)), 0) FROM source")
         return int(count), int(size)

@@ -1,5 +1,6 @@
 """``biped serve`` from outside: a real uvicorn process on a free loopback port, asked over
-HTTP (httpx), its answers compared with the library's on the same database file."""
+HTTP (httpx), its answers compared with the library's on the same database, a SQLite file
+and a PostgreSQL database (``biped serve postgresql://...``)."""
 
 from __future__ import annotations
 
@@ -19,9 +20,10 @@ AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 
 @pytest.fixture(scope="module")
-def library(tmp_path_factory):
+def library(tmp_path_factory, module_location):
+    """The served database, on each store: the same answers on SQLite and PostgreSQL."""
     folder = tmp_path_factory.mktemp("served")
-    db, files = bvh_library(folder, 10)
+    db, files = bvh_library(folder, 10, location=module_location)
     return folder, db, files
 
 

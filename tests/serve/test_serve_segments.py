@@ -1,5 +1,6 @@
-"""Segment queries over HTTP (issue 16 in ``biped serve``): a real server on a database cut
-into windows, its answers compared with the library's on the same file; a database without
+"""Segment queries over HTTP (issue 16 in ``biped serve``): a real server on a database (a
+SQLite file, a PostgreSQL database) cut into windows, its answers compared with the library's
+on the same database; a database without
 windows and every misuse of the segment parameters answered 400."""
 
 from __future__ import annotations
@@ -21,9 +22,10 @@ WINDOW = ["--window", "1.0", "--hop", "0.5"]
 
 
 @pytest.fixture(scope="module")
-def windowed(tmp_path_factory):
+def windowed(tmp_path_factory, module_location):
+    """A windowed library, on each store (segment search over HTTP on SQLite and PostgreSQL)."""
     folder = tmp_path_factory.mktemp("windowed")
-    db, files = bvh_library(folder, 8, seed=777)
+    db, files = bvh_library(folder, 8, seed=777, location=module_location)
     assert main(["windows", str(db), *WINDOW, "--quiet"]) == 0
     return db, files
 
