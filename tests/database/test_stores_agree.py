@@ -1,6 +1,6 @@
 """The library and the command line on a PostgreSQL URL as on a file: add, query, remove, check
-and repair, the same answers as the SQLite store's and as brute force; a motion's source file
-handed back on both stores."""
+and repair, segment search (issue 16), the same answers as the SQLite store's and as brute
+force; a motion's source file handed back on both stores."""
 
 from __future__ import annotations
 
@@ -149,3 +149,48 @@ def test_keep_files_from_the_config_and_the_flag(location, tmp_path, thirty, cap
         with MotionDatabase.open(location) as db:
             found = db.find(content_hash=hashlib.sha256(expected).hexdigest())
             assert db.source_file(found).data == expected
+
+
+def test_segment_search_on_postgresql_equals_sqlites_and_brute_force(postgres_url, tmp_path, capsys):
+    """Issue 16 on both stores: windows cut after the fact (``biped windows URL``) and with each
+    later add, then ``biped query URL --segments``: the same windows and hits on both stores,
+    and the hits those of a brute force over every stored window codebook."""
+    from engine.codebook.quantize import quantize
+    from indexes.search import Match
+    from oracles import assert_same, ranked, suppressed
+    from support import long_take
+
+    takes = [long_take(["walk", "run", "jump", "kick"][i % 4:] + ["walk"], seed=i) for i in range(5)]
+    answers = {}
+    for name, location in (("sqlite", str(tmp_path / "takes.db")), ("postgres", postgres_url)):
+        with MotionDatabase.open(location, create=True) as db:  # no windows yet
+            ids = db.add_many(takes[:3])
+            db.remove(ids[1])
+        assert main(["windows", location, "--window", "1.5", "--hop", "0.5", "--quiet"]) == 0  # cut after the fact
+        with MotionDatabase.open(location) as db:  # cut with each add, by the recorded spec
+            db.add_many(takes[3:])
+        capsys.readouterr()
+        with MotionDatabase.open(location) as db:
+            books = dict(db.store.window_codebooks())
+            rows = {w.id: (w.motion_id, w.start_s, w.end_s) for w in db.store.window_rows()}
+            assert db.store.motions_without_windows() == [] and len(books) == db.store.window_count() > 20
+            assert check_database(location).healthy
+            found = []
+            for motion_id in [r.id for r in db.list()]:
+                record = db.get(motion_id).record
+                part = (record.times_s >= 1.0 - 1e-9) & (record.times_s <= 2.5 + 1e-9)
+                query = quantize(record.state_vectors[part], db.settings.quantizer).codewords.astype(np.float32)
+                own = {w for w, (m, _, _) in rows.items() if m == motion_id}
+                want = suppressed(ranked(books, query, exclude=own), rows, 1)[:4]
+                assert main(["query", location, "--id", str(motion_id), "--segments", "--from", "1.0", "--to", "2.5",
+                             "-k", "4", "--json"]) == 0
+                hits = json.loads(capsys.readouterr().out)["hits"]
+                assert_same([Match(h["window_id"], h["distance"]) for h in hits], want)
+                assert all((h["id"], h["start_s"], h["end_s"]) == rows[h["window_id"]] for h in hits)
+                found.append(hits)
+        answers[name] = (sorted(rows.items()), found)
+    assert answers["sqlite"][0] == answers["postgres"][0]
+    for mine, theirs in zip(answers["sqlite"][1], answers["postgres"][1]):
+        assert [{k: v for k, v in h.items() if k != "distance"} for h in mine] == \
+            [{k: v for k, v in h.items() if k != "distance"} for h in theirs]
+        np.testing.assert_allclose([h["distance"] for h in mine], [h["distance"] for h in theirs], rtol=1e-12)

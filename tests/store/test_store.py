@@ -1,5 +1,6 @@
 """The store contract (engine/store/protocol.py) on both stores: the same test, a SQLite file
-and a PostgreSQL database (the ``location`` fixture of tests/conftest.py), the same answers."""
+and a PostgreSQL database (the ``location`` fixture of tests/conftest.py), the same answers;
+the windows of segment search (issue 16) included."""
 
 from __future__ import annotations
 
@@ -16,7 +17,10 @@ from engine.config import Settings
 from engine.database import encoding
 from engine.errors import DuplicateMotionError, SchemaVersionError, SkeletonMismatchError, UnknownMotionError
 from engine.features import FeatureSpec
-from engine.store import DIGEST_KEY, Layout, MotionStore, Snapshot, motion_digest, open_store, pack_array
+from engine.errors import DatabaseError
+from engine.segments.windows import WindowRecord
+from engine.store import (DIGEST_KEY, WINDOW_DIGEST_KEY, Layout, MotionStore, Snapshot, motion_digest, open_store,
+                          pack_array)
 from engine.store.digest import digest_text
 from engine.synthetic import generate
 
@@ -185,3 +189,67 @@ def set_schema_version(location: str, version: int) -> None:
         return
     with closing(sqlite3.connect(location)) as db:
         db.execute(f"PRAGMA user_version = {int(version)}")
+
+
+def windows_of(seed: int, count: int) -> tuple:
+    """``count`` windows of 1 s every 0.5 s, each with a small codebook of its own."""
+    rng = np.random.default_rng(seed)
+    return tuple(WindowRecord(0.5 * n, 0.5 * n + 1.0, n, 3, rng.normal(0, 20, size=(2, 36)).astype(np.float32))
+                 for n in range(count))
+
+
+def expected_window_digest(store: MotionStore) -> str:
+    return digest_text(sum(motion_digest(w, [pack_array(np.asarray(c, dtype=np.float32))])
+                           for w, c in store.window_codebooks()))
+
+
+SPEC = '{"hop_s": 0.5, "window_s": 1.0}'
+
+
+def test_windows_are_stored_with_their_motion_and_go_with_it(store):
+    assert store.window_spec() is None and store.window_count() == 0 and store.window_rows() == []
+    ids = store.add_many([replace(record(s), windows=windows_of(s, 2 + s)) for s in range(3)], layout=layout_of(),
+                         window_spec=SPEC)
+    assert store.window_spec() == SPEC and store.window_count() == 2 + 3 + 4
+    rows = store.window_rows()
+    assert [w.motion_id for w in rows] == [ids[0]] * 2 + [ids[1]] * 3 + [ids[2]] * 4
+    assert [w.id for w in rows] == sorted(w.id for w in rows) and (rows[1].start_s, rows[1].end_s) == (0.5, 1.5)
+    assert (rows[1].first_keyframe, rows[1].n_keyframes) == (1, 3)
+    mine = store.windows_of([ids[1]])
+    assert [w for w, _ in mine] == [w.id for w in rows if w.motion_id == ids[1]]
+    np.testing.assert_array_equal(mine[0][1], windows_of(1, 3)[0].codewords)
+    assert store.window_state() == (1, expected_window_digest(store)) == (1, store.written_window_digest)
+    assert store.meta(WINDOW_DIGEST_KEY) == store.written_window_digest
+    store.remove(ids[1])  # its windows go by cascade, in the same transaction; the digest follows
+    assert store.window_count() == 6 and {w.motion_id for w in store.window_rows()} == {ids[0], ids[2]}
+    assert store.window_state() == (2, expected_window_digest(store))
+    with store.snapshot() as snapshot:
+        assert snapshot.orphan_windows() == []
+
+
+def test_windows_for_stored_motions_come_in_one_transaction_and_one_spec(store):
+    ids = store.add_many([record(s) for s in range(2)], layout=layout_of())
+    assert store.motions_without_windows() == ids and store.window_spec() is None
+    before = store_contents(store_location(store))
+    with pytest.raises(UnknownMotionError, match="no motion with id 999"):
+        store.add_windows({ids[0]: windows_of(0, 2), 999: windows_of(1, 2)}, SPEC)
+    assert store_contents(store_location(store)) == before
+    store.add_windows({ids[0]: windows_of(0, 2), ids[1]: windows_of(1, 1)}, SPEC)
+    assert store.motions_without_windows() == [] and store.window_count() == 3 and store.generation == 2
+    assert store.window_state() == (2, expected_window_digest(store))
+    store.add(replace(record(5), windows=windows_of(5, 1)))  # cut by the recorded spec
+    assert store.window_count() == 4
+    before = store_contents(store_location(store))
+    with pytest.raises(DatabaseError, match="keeps windows cut by"):
+        store.add_many([replace(record(6), windows=windows_of(6, 1))], window_spec='{"hop_s": 1, "window_s": 2}')
+    assert store_contents(store_location(store)) == before
+
+
+def test_a_repair_removes_windows_and_recomputes_their_digest(store):
+    ids = store.add_many([replace(record(s), windows=windows_of(s, 2)) for s in range(3)], layout=layout_of(),
+                         window_spec=SPEC)
+    with store.repair():
+        store.repair_remove_motion(ids[0])
+        store.repair_bump_generation()
+    assert store.window_count() == 4 and store.window_state() == (2, expected_window_digest(store))
+    assert store.window_state()[1] == store.meta(WINDOW_DIGEST_KEY)
