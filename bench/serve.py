@@ -14,12 +14,15 @@ Three phases against one real server process on loopback (:class:`engine.serve.p
                 after the restart every acknowledged write must be there, and the write in
                 flight either whole (listed, and its own nearest hit at distance 0) or absent.
 
-The database (``--db``, any location ``MotionDatabase.open`` takes: a file, or a server URL once
-that store exists) is filled with ``--motions`` generated clips the first time and reused after
-(a cache: every motion the benchmark wrote is removed again at the end). Everything listens on
-127.0.0.1 only, every phase ends by its clock (and by a cap on requests and files), every
-request has a timeout. Exit code 1 when any check fails: a reader error, a lost or half-stored
-write, an unhealthy database.
+The phases run on each store ``--stores`` names, one after the other in one run (issue 17):
+``sqlite``, a file filled with ``--motions`` generated clips the first time and reused after (a
+cache: every motion the benchmark wrote is removed again at the end), and ``postgres``, a
+database on a throwaway cluster (:mod:`bench.postgres_cluster`: loopback, ``fsync`` on, stopped
+afterwards) holding the same stored records, copied from the first store (no second
+quantization). ``--db`` names one database instead (any location ``MotionDatabase.open``
+takes). Everything listens on 127.0.0.1 only, every phase ends by its clock (and by a cap on
+requests and files), every request has a timeout. Exit code 1 when any check fails on any
+store: a reader error, a lost or half-stored write, an unhealthy database.
 """
 
 from __future__ import annotations
@@ -56,18 +59,20 @@ MAX_REQUESTS_PER_CLIENT_S = 5000
 #: Seeds of the writer's clips start here, far from the stored clips' (generate_many seeds).
 WRITE_SEED_BASE = 50_000_000
 TOKEN = "bench-serve-token-" + "0123456789abcdef"
-COLUMNS = [("phase", "phase", ""), ("clients", "clients", "d"), ("seconds", "s", ".1f"), ("requests", "queries", "d"),
+STORES = ("sqlite", "postgres")
+COLUMNS = [("store", "store", ""), ("phase", "phase", ""), ("clients", "clients", "d"), ("seconds", "s", ".1f"), ("requests", "queries", "d"),
            ("errors", "errors", "d"), ("throughput_qps", "queries/s", ".1f"), ("p50_ms", "p50 ms", ".2f"),
            ("p95_ms", "p95 ms", ".2f"), ("p99_ms", "p99 ms", ".2f"), ("writes_acknowledged", "writes", "d"),
            ("writes_missing", "lost", "d"), ("write_p50_ms", "write p50 ms", ".1f")]
-KILL_COLUMNS = [("round", "kill", "d"), ("acknowledged", "acknowledged", "d"), ("lost", "lost", "d"),
+KILL_COLUMNS = [("store", "store", ""), ("round", "kill", "d"), ("acknowledged", "acknowledged", "d"), ("lost", "lost", "d"),
                 ("in_flight", "in flight", ""), ("check_healthy", "check healthy", ""), ("restart_s", "restart s", ".1f")]
 
 
 # -- the database ---------------------------------------------------------------------------------
-def prepared_database(location: str, motions: int) -> int:
-    """The database at ``location`` holding at least ``motions`` motions, filled with generated
-    clips when empty; returns how many it holds."""
+def prepared_database(location: str, motions: int, copy_of: str | None = None) -> int:
+    """The database at ``location`` holding at least ``motions`` motions, filled when empty:
+    with generated clips, or (``copy_of``, a filled database) with that one's stored records,
+    so two stores hold the same motions, codebooks and ids; returns how many it holds."""
     from engine.database import MotionDatabase
     from engine.synthetic import generate_many
 
@@ -75,7 +80,10 @@ def prepared_database(location: str, motions: int) -> int:
         Path(location).parent.mkdir(parents=True, exist_ok=True)
     with MotionDatabase.open(location, create=True) as db:
         held = len(db)
-        if held == 0:
+        if held == 0 and copy_of is not None:
+            _copy_records(copy_of, db, motions)
+            held = len(db)
+        elif held == 0:
             clips = generate_many(motions, seed=12345)
             with progress.progress(motions, f"building a database of {motions} motions") as bar:
                 for start in range(0, motions, BUILD_BATCH):
@@ -86,6 +94,23 @@ def prepared_database(location: str, motions: int) -> int:
             raise ConfigError(f"{location} holds {held} motions, fewer than --motions {motions}: give a new or empty"
                               " location, or a smaller --motions")
     return held
+
+
+def _copy_records(source: str, db, motions: int) -> None:
+    """Store the first ``motions`` records of the database at ``source`` in the empty ``db``,
+    :data:`BUILD_BATCH` a transaction (``add_encoded``: the records as stored, quantized once)."""
+    from engine.database import MotionDatabase
+    from engine.features import FeatureSpec
+
+    with MotionDatabase.open(source) as origin:
+        layout = origin.layout
+        feature = FeatureSpec.from_dict(layout.feature)
+        ids = [row.id for row in origin.list()][:motions]
+        with progress.progress(len(ids), f"copying {len(ids)} stored motions") as bar:
+            for start in range(0, len(ids), BUILD_BATCH):
+                batch = [origin.store.get(i).record for i in ids[start:start + BUILD_BATCH]]
+                db.add_encoded(batch, layout, feature, None if start == 0 else layout)
+                bar.update(len(batch))
 
 
 class FreshFiles:
@@ -345,10 +370,13 @@ def remove_written(port: int, ids: list[int]) -> int:
 
 
 # -- the command ------------------------------------------------------------------------------------
-def run_serve(location: str, motions: int, clients: int, seconds: float, kills: int, kill_after_s: float) -> dict:
+def run_store(store: str, location: str, motions: int, clients: int, seconds: float, kills: int,
+              kill_after_s: float, copy_of: str | None = None) -> dict:
+    """Every phase on one database: its rows (marked with ``store``) and what was checked."""
     from engine.serve.process import ServerProcess
+    from engine.store import shown_location
 
-    held = prepared_database(location, motions)
+    held = prepared_database(location, motions, copy_of)
     written_ids: list[int] = []
     with tempfile.TemporaryDirectory() as folder:
         load_files = FreshFiles(Path(folder), int(WRITES_PER_SECOND_CAP * seconds) + 1)
@@ -367,17 +395,60 @@ def run_serve(location: str, motions: int, clients: int, seconds: float, kills: 
         after = len(listed(server.port))
     passed = (read_row["errors"] == 0 and write_row["errors"] == 0 and write_row["writes_missing"] == 0
               and all(r["lost"] == 0 and r["check_healthy"] and r["in_flight"] != "HALF-STORED" for r in kill_rows))
-    return {"benchmark": "serve", "location": location, "motions": held, "clients": clients, "seconds": seconds,
-            "k": K, "query": f"GET /api/query?id=N&k={K} (N random)", "kills": kills, "kill_after_s": kill_after_s,
-            "rows": [read_row, write_row], "kill_rows": kill_rows, "passed": passed,
-            "removed_written": len(set(written_ids)), "removal_failures": removal_failures, "motions_after": after,
-            "cpu_count": os.cpu_count(), "versions": library_versions("starlette", "uvicorn")}
+    for row in [read_row, write_row, *kill_rows]:
+        row["store"] = store
+    return {"store": store, "location": shown_location(location), "motions": held, "passed": passed,
+            "rows": [read_row, write_row], "kill_rows": kill_rows, "removed_written": len(set(written_ids)),
+            "removal_failures": removal_failures, "motions_after": after}
+
+
+def run_serve(stores: list[tuple[str, str | None]], motions: int, clients: int, seconds: float, kills: int,
+              kill_after_s: float) -> dict:
+    """The phases on each ``(store, location)`` in turn; a ``postgres`` store without a location
+    gets a database on a throwaway cluster, filled with the records of the store before it."""
+    from bench.postgres_cluster import PostgresCluster, postgres_binaries
+
+    cluster, runs, previous = None, [], None
+    folder = tempfile.mkdtemp(prefix="bench-serve-")
+    saved_cache = os.environ.get("BIPED_CACHE_DIR")
+    try:
+        for store, location in stores:
+            if location is None:  # postgres: a throwaway cluster's database
+                binaries = postgres_binaries()
+                if binaries is None:
+                    raise ConfigError("bench serve --stores postgres needs PostgreSQL's initdb and pg_ctl (on PATH or"
+                                      " in /usr/lib/postgresql/*/bin), or --db postgresql://... of a database")
+                os.environ["BIPED_CACHE_DIR"] = str(Path(folder) / "cache")  # its index files: the servers inherit it
+                cluster = PostgresCluster(binaries, durable=True)
+                cluster.start()
+                location = cluster.create_database()
+            runs.append(run_store(store, location, motions, clients, seconds, kills, kill_after_s, copy_of=previous))
+            previous = location
+    finally:
+        if cluster is not None:
+            cluster.stop()
+        if saved_cache is None:
+            os.environ.pop("BIPED_CACHE_DIR", None)
+        else:
+            os.environ["BIPED_CACHE_DIR"] = saved_cache
+        import shutil
+
+        shutil.rmtree(folder, ignore_errors=True)
+    return {"benchmark": "serve", "stores": [run["store"] for run in runs], "motions": runs[0]["motions"],
+            "clients": clients, "seconds": seconds, "k": K, "query": f"GET /api/query?id=N&k={K} (N random)",
+            "kills": kills, "kill_after_s": kill_after_s, "rows": [r for run in runs for r in run["rows"]],
+            "kill_rows": [r for run in runs for r in run["kill_rows"]], "passed": all(run["passed"] for run in runs),
+            "runs": [{k: v for k, v in run.items() if k not in ("rows", "kill_rows")} for run in runs],
+            "cpu_count": os.cpu_count(), "versions": library_versions("starlette", "uvicorn", "psycopg")}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--stores", default=None, metavar="LIST",
+                        help="stores measured one after the other, comma-separated: sqlite (results/cache/"
+                             "serve-synthetic-MOTIONS.db), postgres (a throwaway cluster) (default sqlite)")
     parser.add_argument("--db", default=None, metavar="LOCATION",
-                        help="the database: a file (or a server URL); filled with --motions generated clips when"
-                             " empty, reused after (default results/cache/serve-synthetic-MOTIONS.db)")
+                        help="one database instead of --stores: a file or a postgresql:// URL; filled with --motions"
+                             " generated clips when empty, reused after")
     parser.add_argument("--motions", type=int, default=10_000, help="generated clips stored (default 10000)")
     parser.add_argument("--clients", type=int, default=32, help="concurrent querying clients (default 32)")
     parser.add_argument("--seconds", type=float, default=60.0, help="length of each load phase (default 60)")
@@ -393,8 +464,20 @@ def command(args: argparse.Namespace) -> int:
             or not 0 < args.kill_after <= 600:
         raise ConfigError(f"--motions must be more than {K}, --clients at least 1, --seconds in (0, 3600],"
                           " --kills at least 0, --kill-after in (0, 600]")
-    location = args.db or str(Path("results") / "cache" / f"serve-synthetic-{args.motions}.db")
-    document = run_serve(location, args.motions, args.clients, args.seconds, args.kills, args.kill_after)
+    names = [name.strip() for name in (args.stores or "sqlite").split(",") if name.strip()]
+    unknown = [name for name in names if name not in STORES]
+    if unknown or not names or len(set(names)) != len(names):
+        raise ConfigError(f"--stores {args.stores!r}: give each of {', '.join(STORES)} at most once, comma-separated")
+    if args.db is not None and args.stores is not None:
+        raise ConfigError("--db names the one database measured; it does not go with --stores")
+    if args.db is not None:
+        from engine.store import is_server_location
+
+        stores = [("postgres" if is_server_location(args.db) else "sqlite", args.db)]
+    else:
+        cache = str(Path("results") / "cache" / f"serve-synthetic-{args.motions}.db")
+        stores = [(name, cache if name == "sqlite" else None) for name in names]
+    document = run_serve(stores, args.motions, args.clients, args.seconds, args.kills, args.kill_after)
     paths = write_results(document, args.out)
     kill_csv = args.out / "kills.csv"
     kill_csv.write_text(",".join(k for k, _, _ in KILL_COLUMNS) + "\n" + "".join(
@@ -403,12 +486,14 @@ def command(args: argparse.Namespace) -> int:
     if args.json:
         print(strict_json(document))
         return 0 if document["passed"] else 1
-    print(f"bench serve: {document['motions']} motions at {location}, {args.clients} clients, {args.seconds:g} s a"
+    where = "; ".join(f"{run['store']} {run['location']}" for run in document["runs"])
+    print(f"bench serve: {document['motions']} motions ({where}), {args.clients} clients, {args.seconds:g} s a"
           f" phase, top {K} by stored id, {document['cpu_count']} cores (clients and server share them)")
     print(format_table(COLUMNS, document["rows"]))
     print(format_table(KILL_COLUMNS, document["kill_rows"]))
-    print(f"{'passed' if document['passed'] else 'FAILED'}: removed the {document['removed_written']} written motions"
-          f" again ({document['motions_after']} left)")
+    for run in document["runs"]:
+        print(f"{run['store']}: {'passed' if run['passed'] else 'FAILED'}: removed the {run['removed_written']}"
+              f" written motions again ({run['motions_after']} left)")
     print(f"results written to {paths[0].parent}/ (results.json, results.csv, kills.csv"
           f"{', ' + picture.name if picture else ''})")
     return 0 if document["passed"] else 1
@@ -424,13 +509,13 @@ def plot_serve(document: dict, path: Path) -> Path | None:
     import matplotlib.pyplot as plt
 
     rows = document["rows"]
-    fig, ax = plt.subplots(figsize=(6, 4))
-    width = 0.38
+    fig, ax = plt.subplots(figsize=(6 + 1.5 * (len(rows) > 2), 4))
+    width = 0.8 / len(rows)
     for offset, row in enumerate(rows):
         values = [row[f"p{q}_ms"] or 0.0 for q in (50, 95, 99)]
-        xs = [i + (offset - 0.5) * width for i in range(3)]
+        xs = [i + (offset - (len(rows) - 1) / 2) * width for i in range(3)]
         writes = f", {row['writes_acknowledged']} writes, {row['writes_missing']} lost" if "writes_missing" in row else ""
-        bars = ax.bar(xs, values, width, label=f"{row['phase']}: {row['throughput_qps']:.0f} queries/s,"
+        bars = ax.bar(xs, values, width, label=f"{row['store']} {row['phase']}: {row['throughput_qps']:.0f} queries/s,"
                                                f" {row['errors']} errors{writes}")
         ax.bar_label(bars, fmt="%.1f", fontsize=7)
     ax.set_xticks(range(3), ["p50", "p95", "p99"])
