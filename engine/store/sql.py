@@ -245,7 +245,7 @@ class SQLStore:
             digest = self._computed_digest(db)
         self.written_digest = self._store_digest(db, digest)
         if self._has_table(db, "motion_window"):  # issue 16: what a window index of this state must match
-            self.written_window_digest = digest_text(self._window_digest_in(db))
+            self.written_window_digest = digest_text(self._digest_in(db, WINDOW_DIGEST_KEY))
 
     # -- the codebook digest ------------------------------------------------------------------
     def _computed_digest(self, db: Any) -> int:
@@ -262,16 +262,21 @@ class SQLStore:
             total += motion_digest(current, blobs)
         return total % DIGEST_MODULUS
 
-    def _digest_in(self, db: Any) -> int:
-        """The recorded digest (inside a transaction); computed from the codebooks when the
-        database has none yet (made before the digest existed) or it is not valid."""
-        row = self._run(db, "SELECT value FROM meta WHERE key = ?", (DIGEST_KEY,)).fetchone()
+    def _digest_in(self, db: Any, key: str = DIGEST_KEY) -> int:
+        """The recorded digest of ``key`` (the codebooks', or :data:`WINDOW_DIGEST_KEY`: the
+        windows'), inside a transaction; computed from what is stored when the database has
+        none yet (made before that digest existed) or it is not valid."""
+        row = self._run(db, "SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         value = None if row is None else digest_value(row[0])
-        return self._computed_digest(db) if value is None else value
+        if value is not None:
+            return value
+        return self._computed_digest(db) if key == DIGEST_KEY else self._computed_window_digest(db)
 
-    def _store_digest(self, db: Any, digest: int) -> str:
+    def _store_digest(self, db: Any, digest: int, key: str = DIGEST_KEY) -> str:
         text = digest_text(digest)
-        self._put_meta(db, DIGEST_KEY, text)
+        self._put_meta(db, key, text)
+        if key == WINDOW_DIGEST_KEY:
+            self.written_window_digest = text
         return text
 
     def state(self) -> tuple[int, str]:
@@ -385,8 +390,8 @@ class SQLStore:
             windows = self._run(db, "SELECT number_window, codewords FROM motion_window WHERE number_animation = ?",
                                 (int(motion_id),)).fetchall() if self._has_table(db, "motion_window") else []
             if windows:  # issue 16: the motion's windows go by cascade; the window digest follows
-                self._store_window_digest(db, self._window_digest_in(db)
-                                          - sum(motion_digest(int(w), [bytes(b)]) for w, b in windows))
+                self._store_digest(db, self._digest_in(db, WINDOW_DIGEST_KEY)
+                                   - sum(motion_digest(int(w), [bytes(b)]) for w, b in windows), WINDOW_DIGEST_KEY)
             deleted = self._run(db, "DELETE FROM animation WHERE number_animation = ?", (int(motion_id),)).rowcount
             if not deleted:
                 raise UnknownMotionError(f"no motion with id {motion_id} in {self.path}")
@@ -411,7 +416,7 @@ class SQLStore:
                 self._put_meta(db, WINDOWS_KEY, window_spec)
             elif row[0] != window_spec:
                 raise DatabaseError(f"database {self.path} keeps windows cut by {row[0]}, not {window_spec}")
-        total = self._window_digest_in(db)
+        total = self._digest_in(db, WINDOW_DIGEST_KEY)
         for motion_id, records in windows.items():
             for window in records:
                 blob = pack_array(np.asarray(window.codewords, dtype=np.float32))
@@ -421,7 +426,7 @@ class SQLStore:
                     (int(motion_id), float(window.start_s), float(window.end_s), int(window.first),
                      int(window.count), blob)).fetchone()
                 total += motion_digest(int(window_id), [blob])
-        self._store_window_digest(db, total)
+        self._store_digest(db, total, WINDOW_DIGEST_KEY)
 
     def _computed_window_digest(self, db: Any) -> int:
         """The window digest as stored now: every window's :func:`motion_digest` of its id and blob."""
@@ -429,17 +434,6 @@ class SQLStore:
         for window_id, blob in self._run(db, f"SELECT number_window, codewords {_STORED_WINDOWS}").fetchall():
             total += motion_digest(int(window_id), [bytes(blob)])
         return total % DIGEST_MODULUS
-
-    def _window_digest_in(self, db: Any) -> int:
-        """The recorded window digest (inside a transaction); computed when there is none."""
-        row = self._run(db, "SELECT value FROM meta WHERE key = ?", (WINDOW_DIGEST_KEY,)).fetchone()
-        value = None if row is None else digest_value(row[0])
-        return self._computed_window_digest(db) if value is None else value
-
-    def _store_window_digest(self, db: Any, digest: int) -> None:
-        text = digest_text(digest)
-        self._put_meta(db, WINDOW_DIGEST_KEY, text)
-        self.written_window_digest = text
 
     def window_spec(self) -> str | None:
         """The recorded window spec (JSON), or None: the database keeps no windows."""
@@ -701,7 +695,7 @@ class SQLStore:
         is recomputed too: the repair may have deleted windows)."""
         self._bump(self._db)
         if self._has_table(self._db, "motion_window"):
-            self._store_window_digest(self._db, self._computed_window_digest(self._db))
+            self._store_digest(self._db, self._computed_window_digest(self._db), WINDOW_DIGEST_KEY)
 
 
 class SQLSnapshot:
@@ -755,23 +749,24 @@ class SQLSnapshot:
     def orphan_codebooks(self) -> list[int]:
         return self._orphans("codebook")
 
-    def orphan_codewords(self) -> list[tuple[int, int]]:
+    def _orphan_counts(self, table: str) -> list[tuple[int, int]]:
+        """``(motion id, rows)`` of the rows of ``table`` whose motion has no ``animation`` row."""
+        if not self._has_table(table):
+            return []  # an older schema, read as it is
         return [(int(m), int(n)) for m, n in self._rows(
-            "SELECT number_animation, count(*) FROM representation WHERE"
+            f"SELECT number_animation, count(*) FROM {table} WHERE"
             " number_animation NOT IN (SELECT number_animation FROM animation)"
             " GROUP BY number_animation ORDER BY 1")]
+
+    def orphan_codewords(self) -> list[tuple[int, int]]:
+        return self._orphan_counts("representation")
 
     def orphan_rigs(self) -> list[int]:
         return self._orphans("rig")
 
     def orphan_windows(self) -> list[tuple[int, int]]:
         """``(motion id, window rows)`` of motions that have windows but no ``animation`` row (issue 16)."""
-        if not self._has_table("motion_window"):
-            return []  # an older schema, read as it is
-        return [(int(m), int(n)) for m, n in self._rows(
-            "SELECT number_animation, count(*) FROM motion_window WHERE"
-            " number_animation NOT IN (SELECT number_animation FROM animation)"
-            " GROUP BY number_animation ORDER BY 1")]
+        return self._orphan_counts("motion_window")
 
     def orphan_sources(self) -> list[int]:
         """Motions that have a kept file (``source`` row) but no ``animation`` row."""
