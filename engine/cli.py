@@ -16,7 +16,7 @@ from typing import Callable, Sequence
 from engine import progress
 from engine.config import load_settings
 from engine.database import MotionDatabase
-from engine.errors import MotionError
+from engine.errors import DuplicateMotionError, MotionError
 from engine.presets import PRESETS
 from engine.threads import limited
 
@@ -479,9 +479,15 @@ def _add(db: MotionDatabase, args: argparse.Namespace) -> int:
     motions = [generate(args.synthetic, args.seed + i) for i in range(args.count)]
     if args.label is not None:
         motions = [_relabel(m, args.label) for m in motions]
-    fresh = [m for m in motions if db.find(m) is None]
-    with progress.progress(len(fresh), "quantizing") as bar:
-        ids = db.add_many(fresh, progress=bar.update)
+    for attempt in range(len(motions) + 1):  # a round that meets a duplicate leaves it out after: bounded
+        fresh = [m for m in motions if db.find(m) is None]
+        try:
+            with progress.progress(len(fresh), "quantizing") as bar:
+                ids = db.add_many(fresh, progress=bar.update)
+            break
+        except DuplicateMotionError:  # another writer stored one of them since the look-up: look again
+            if attempt == len(motions):
+                raise
     result = {"added": len(ids), "skipped_duplicates": len(motions) - len(fresh), "ids": ids}
     if args.json:
         print(json.dumps(result))

@@ -65,6 +65,26 @@ def test_errors_are_one_line_with_exit_code(capsys, tmp_path, argv, code, messag
     assert not (tmp_path / "absent.db").exists()
 
 
+
+def test_generated_clips_another_writer_stored_since_the_look_up_are_skipped_not_failed(capsys, db_path, monkeypatch):
+    """A racing writer's clip makes the one transaction of --synthetic refuse it
+    (DuplicateMotionError): the command looks again and stores the rest, reporting it skipped."""
+    from engine.database import MotionDatabase
+    from engine.synthetic import generate
+
+    with MotionDatabase.open(db_path, create=True) as db:
+        (stored,) = db.add_many([generate("walk", 11)])  # what the other writer stored
+    real_find, looks = MotionDatabase.find, []
+
+    def late_find(self, motion=None, *, content_hash=None):
+        looks.append(1)
+        return None if len(looks) <= 3 else real_find(self, motion, content_hash=content_hash)
+
+    monkeypatch.setattr(MotionDatabase, "find", late_find)  # the first look-up misses it
+    code, out, err = run(capsys, "add", db_path, "--synthetic", "walk", "--count", "3", "--seed", "10", "--json")
+    assert code == 0, err
+    assert json.loads(out) == {"added": 2, "skipped_duplicates": 1, "ids": [stored + 1, stored + 2]}
+
 def test_console_script_is_installed_and_reports_usage_errors(tmp_path):
     biped = Path(sys.executable).parent / "biped"
     done = subprocess.run([str(biped), "query", str(tmp_path / "x.db")], capture_output=True, text=True)
