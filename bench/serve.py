@@ -522,7 +522,7 @@ def plot_serve(document: dict, path: Path) -> Path | None:
     ax.set_ylabel("query latency (ms)")
     ax.set_title(f"biped serve: {document['clients']} clients, {document['motions']} motions,"
                  f" {document['seconds']:g} s a phase", fontsize=10)
-    ax.legend(fontsize=8, loc="upper left")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=1 if len(rows) <= 2 else 2)  # below the bars
     ax.grid(True, axis="y", alpha=0.3)
     ax.set_axisbelow(True)
     fig.savefig(path, bbox_inches="tight", dpi=144)
