@@ -16,7 +16,7 @@ from typing import Callable, Sequence
 from engine import progress
 from engine.config import load_settings
 from engine.database import MotionDatabase
-from engine.errors import MotionError
+from engine.errors import DuplicateMotionError, MotionError
 from engine.presets import PRESETS
 from engine.threads import limited
 
@@ -40,6 +40,9 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
     return value
+
+
+_DB_HELP = "a database file, or a PostgreSQL database: postgresql://USER@HOST:PORT/DATABASE"
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
@@ -103,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     init = commands.add_parser("init", help="create an empty motion database")
-    init.add_argument("db", metavar="DB")
+    init.add_argument("db", metavar="DB", help=_DB_HELP)
     _common(init)
 
     add = commands.add_parser("add", help="add motion files (BVH, Milkshape 3D ASCII) or generated clips",
@@ -111,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
                               " that fails is reported on stderr as 'FILE: reason' and the others go on; a"
                               " file whose bytes are already stored is skipped. Exit code 0 when no file"
                               " failed, 1 when some did.")
-    add.add_argument("db", metavar="DB")
+    add.add_argument("db", metavar="DB", help=_DB_HELP)
     add.add_argument("files", nargs="*", metavar="FILE",
                      help="motion files (the format is told by content), folders (their .bvh and .txt"
                           " files) or quoted glob patterns")
@@ -124,12 +127,15 @@ def build_parser() -> argparse.ArgumentParser:
     labels.add_argument("--label-pattern", metavar="REGEX",
                         help="label = first group of REGEX searched in each file's name (no match: that file fails)")
     _features(add)
+    add.add_argument("--keep-files", action="store_true", default=None,
+                     help="keep each file's bytes in the database, so it can be handed out later"
+                          " (default from config: [store] keep_files)")
     _parallel(add)
     add.add_argument("--json", action="store_true", help="print the result as JSON")
     _common(add)
 
     query = commands.add_parser("query", help="find the motions nearest to a query motion")
-    query.add_argument("db", metavar="DB")
+    query.add_argument("db", metavar="DB", help=_DB_HELP)
     query.add_argument("file", nargs="*", metavar="FILE",
                        help="query with a motion file (BVH, Milkshape 3D ASCII, AMC); several files, a folder or a"
                             " quoted glob pattern: one query each, one table")
@@ -180,14 +186,14 @@ def build_parser() -> argparse.ArgumentParser:
         " cut into overlapping windows, each with its own codebook, in one transaction; later adds window"
         " their motions too. The window spec comes from --window/--hop, else [segments] in the config, else"
         " the defaults (2 s windows every 0.5 s); a database that has windows keeps its spec.")
-    windows.add_argument("db", metavar="DB")
+    windows.add_argument("db", metavar="DB", help=_DB_HELP)
     windows.add_argument("--window", type=float, metavar="SECONDS", help="window length (default 2.0)")
     windows.add_argument("--hop", type=float, metavar="SECONDS", help="seconds between window starts (default 0.5)")
     windows.add_argument("--json", action="store_true", help="print the result as JSON")
     _common(windows)
 
     listing = commands.add_parser("list", help="list the stored motions")
-    listing.add_argument("db", metavar="DB")
+    listing.add_argument("db", metavar="DB", help=_DB_HELP)
     listing.add_argument("--label", help="only the motions with this label")
     shown = listing.add_mutually_exclusive_group()
     shown.add_argument("--json", action="store_true")
@@ -195,12 +201,12 @@ def build_parser() -> argparse.ArgumentParser:
     _common(listing)
 
     info = commands.add_parser("info", help="counts, layout and settings of a database")
-    info.add_argument("db", metavar="DB")
+    info.add_argument("db", metavar="DB", help=_DB_HELP)
     info.add_argument("--json", action="store_true")
     _common(info)
 
     remove = commands.add_parser("remove", help="delete a motion")
-    remove.add_argument("db", metavar="DB")
+    remove.add_argument("db", metavar="DB", help=_DB_HELP)
     remove.add_argument("id", type=int, metavar="ID")
     _common(remove)
 
@@ -214,13 +220,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     check = commands.add_parser(
         "check", help="check a database and its index files; --repair fixes what it can",
-        description="Run SQLite's integrity check and the database's own consistency checks (whole"
+        description="Run the store's integrity check (SQLite's, or PostgreSQL's schema and constraints) and"
+        " the database's own consistency checks (whole"
         " motions, no orphan rows, array shapes and dtypes, codebook parameters, index files current and"
         " equal to the database by content) and report problems and notes. --repair quantizes broken"
         " codebooks again, removes motions that cannot be made whole and orphan rows, rebuilds index"
         " files, and checks again. Exit code 0 when no problem is left, 1 when some is (notes, such as a"
         " stale index that the next open rebuilds, do not count), 2 when DB is not a motion database.")
-    check.add_argument("db", metavar="DB")
+    check.add_argument("db", metavar="DB", help=_DB_HELP)
     check.add_argument("--repair", action="store_true", help="fix what can be fixed, saying what was done")
     check.add_argument("--dry-run", action="store_true",
                        help="with --repair: print what the repair would do, and change nothing")
@@ -236,7 +243,7 @@ def _serve_parser(commands) -> None:
                                 " Binds 127.0.0.1 by default; adding and removing need the bearer token of"
                                 " --token-file or $BIPED_TOKEN; another host than loopback needs a token, which"
                                 " reads then need too. Stops on Ctrl-C (SIGINT) or SIGTERM.")
-    serve.add_argument("db", metavar="DB")
+    serve.add_argument("db", metavar="DB", help=_DB_HELP)
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     serve.add_argument("--port", type=int, default=8000, help="TCP port (default 8000; 0: a free one, printed)")
     serve.add_argument("--token-file", metavar="FILE", help="file whose first line is the bearer token"
@@ -328,6 +335,8 @@ def _check_sources(args: argparse.Namespace) -> None:
         raise _usage("give motion FILEs or --synthetic KIND" + (", not both" if args.files else ""))
     if args.command == "add":
         _file_flags_only(args, bool(args.files), "generated clips come with their keyframes")
+        if args.keep_files and not args.files:
+            raise _usage("--keep-files is for motion files; generated clips have no file to keep")
         given = [flag for flag, value in (("--workers", args.workers), ("--ray", args.ray)) if value is not None]
         if given and not args.files:  # issue 18: a flag takes effect or is refused
             raise _usage(f"{given[0]} is for motion files; generated clips are made in this process")
@@ -348,8 +357,8 @@ def _run(args: argparse.Namespace) -> int:
     settings = load_settings(args.config, backend=args.backend, preset=args.preset,
                              fallback_preset=_stored_preset(args))
     if args.command == "init":
-        MotionDatabase.open(args.db, _feature_overrides(settings, args), create=True).close()
-        print(f"created {args.db}")
+        with MotionDatabase.open(args.db, _feature_overrides(settings, args), create=True) as db:
+            print(f"created {db.store.path}")  # a server URL without its password
         return 0
     if args.command == "check":  # works on the file itself: no session, no index built first
         return _check(args, _feature_overrides(settings, args))
@@ -382,13 +391,15 @@ def _rig(args: argparse.Namespace) -> int:
 
 
 def _stored_preset(args: argparse.Namespace) -> str | None:
-    """The preset an existing database was created with (None for init or a missing file:
-    opening it later says what is wrong)."""
+    """The preset an existing database (a file or a server URL) was created with (None for init
+    or a missing file: opening it later says what is wrong)."""
     from pathlib import Path
 
     from engine.database import stored_preset
 
-    if args.command == "init" or args.db == ":memory:" or not Path(args.db).is_file():
+    from engine.store import is_server_location
+
+    if args.command == "init" or args.db == ":memory:" or not (is_server_location(args.db) or Path(args.db).is_file()):
         return None
     return stored_preset(args.db)
 
@@ -429,6 +440,8 @@ def _feature_overrides(settings, args: argparse.Namespace):
         settings = settings.with_overrides(distance=args.distance)
     if getattr(args, "joint_map", None):
         settings = replace(settings, joint_map=args.joint_map)
+    if getattr(args, "keep_files", None):  # issue 17
+        settings = replace(settings, keep_files=True)
     changes = {}
     if getattr(args, "keyframes", None):
         changes["rule"] = args.keyframes
@@ -466,9 +479,15 @@ def _add(db: MotionDatabase, args: argparse.Namespace) -> int:
     motions = [generate(args.synthetic, args.seed + i) for i in range(args.count)]
     if args.label is not None:
         motions = [_relabel(m, args.label) for m in motions]
-    fresh = [m for m in motions if db.find(m) is None]
-    with progress.progress(len(fresh), "quantizing") as bar:
-        ids = db.add_many(fresh, progress=bar.update)
+    for attempt in range(len(motions) + 1):  # a round that meets a duplicate leaves it out after: bounded
+        fresh = [m for m in motions if db.find(m) is None]
+        try:
+            with progress.progress(len(fresh), "quantizing") as bar:
+                ids = db.add_many(fresh, progress=bar.update)
+            break
+        except DuplicateMotionError:  # another writer stored one of them since the look-up: look again
+            if attempt == len(motions):
+                raise
     result = {"added": len(ids), "skipped_duplicates": len(motions) - len(fresh), "ids": ids}
     if args.json:
         print(json.dumps(result))
@@ -717,6 +736,10 @@ def _render(args: argparse.Namespace) -> int:
     else:
         from engine.ingest import load_motion
 
+        from engine.store import is_server_location, shown_location
+
+        if is_server_location(args.source):
+            raise _usage(f"{shown_location(args.source)} is a database: give the ID of the motion to draw")
         source = Path(args.source)
         if source.is_file() and source.open("rb").read(16) == b"SQLite format 3\x00":
             raise _usage(f"{source} is a database: give the ID of the motion to draw (biped list {source})")
@@ -782,8 +805,8 @@ def _check(args: argparse.Namespace, settings) -> int:
         print(json.dumps(report.to_dict()))
         return 0 if report.healthy else 1
     integrity = "ok" if report.integrity == ["ok"] else "FAILED"
-    print(f"{args.db}: {report.motions} motion(s), {report.codewords} codeword(s), generation {report.generation};"
-          f" SQLite integrity check {integrity}")
+    print(f"{report.path}: {report.motions} motion(s), {report.codewords} codeword(s), generation {report.generation};"
+          f" {report.system} integrity check {integrity}")
     for finding in report.findings:
         print(f"{finding.severity}: {finding.message}")
     for action in report.actions:
@@ -797,7 +820,7 @@ def _check(args: argparse.Namespace, settings) -> int:
     if not problems:
         print("healthy" + (" after repair" if args.repair and report.actions else ""))
     else:
-        print(f"{problems} problem(s)" + ("" if args.repair else f"; to fix what can be fixed: biped check {args.db} --repair"))
+        print(f"{problems} problem(s)" + ("" if args.repair else f"; to fix what can be fixed: biped check {report.path} --repair"))
     return 0 if report.healthy else 1
 
 

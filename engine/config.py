@@ -32,6 +32,9 @@ Precedence is flag > environment > config file > preset > defaults. A config fil
     step_s = 0.1667             # seconds between keyframes (fixed; the budget of adaptive)
     max_keyframes = 1000
 
+    [store]
+    keep_files = false          # keep each added file's bytes in the database (docs/server-store.md)
+
     [segments]                  # issue 16: windows for segment search (docs/segments.md)
     windows = true              # keep windows (default: what the database does; off for a new one)
     window_s = 2.0              # window length, about two gait cycles
@@ -145,6 +148,9 @@ class Settings:
     threshold: bool = False
     """Issue 15: a query given neither k nor a radius is a threshold query by ``radius`` (a
     config file's ``search.radius``, or ``with_overrides(radius=...)``), not a top-k one."""
+    keep_files: bool = False
+    """Issue 17 (``[store] keep_files``): keep the bytes of every file added in the database, so
+    a server on another machine can hand the file out (:meth:`MotionDatabase.source_file`)."""
     segments: SegmentSettings = field(default_factory=SegmentSettings)  # issue 16: windows
 
     def __post_init__(self) -> None:
@@ -160,6 +166,8 @@ class Settings:
             raise ConfigError(f"radius_quantile must be a number between 0 and 1 (exclusive), got {quantile!r}")
         if not isinstance(self.threshold, bool):
             raise ConfigError(f"setting threshold must be true or false, got {self.threshold!r}")
+        if not isinstance(self.keep_files, bool):
+            raise ConfigError(f"[store] keep_files must be true or false, got {self.keep_files!r}")
         if self.preset not in PRESETS:
             raise ConfigError(f"unknown preset {self.preset!r}; valid: {', '.join(PRESETS)}")
         if not isinstance(self.backend, str) or not self.backend:
@@ -204,6 +212,7 @@ _SECTIONS = {
     "search": {"distance", "k", "radius", "radius_quantile"},
     "features": {"kind", "params", "keyframes", "joint_map"},
     "cascade": set(CASCADE_KEYS),  # issue 13
+    "store": {"keep_files"},  # issue 17
     "segments": set(SEGMENT_KEYS),  # issue 16
 }
 
@@ -253,6 +262,7 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
             joint_map=_joint_map_path(features.get("joint_map")),
             cascade=CascadeSpec.from_mapping(dict(data.get("cascade", {}))),  # issue 13
             threshold="radius" in user_search,  # issue 15: the file's radius makes threshold queries
+            keep_files=data.get("store", {}).get("keep_files", False),  # issue 17
             segments=SegmentSettings.from_mapping(dict(data.get("segments", {}))),  # issue 16
         )
     except ConfigError as exc:

@@ -17,7 +17,6 @@ Shell blocks (the convention, also stated in docs/cli.md):
 * A bare ```` ``` ```` block may not hold ``biped``/``bench`` commands: label it.
 """
 
-import argparse
 import contextlib
 import io
 import json
@@ -29,7 +28,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from support import ROOT
+from support import ROOT, cli_sections, cli_subcommands, table_flags
 
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SHARED = ROOT.parent / "shared"
@@ -202,37 +201,8 @@ def test_block_parsing():
 
 # -- docs/cli.md against the parsers ------------------------------------------------------------
 
-def subcommands():
-    """(program, command, its option strings) for every sub-command of ``biped`` and ``bench``."""
-    from bench.cli import build_parser as bench_parser
-    from engine.cli import build_parser as biped_parser
-
-    found = []
-    for prog, parser in (("biped", biped_parser()), ("bench", bench_parser())):
-        action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-        for name, sub in action.choices.items():
-            flags = {o for a in sub._actions for o in a.option_strings if o not in ("-h", "--help")}
-            found.append((prog, name, flags))
-    return found
-
-
-def cli_sections() -> dict[str, str]:
-    """Text of each ``## `prog command` `` section of docs/cli.md, by heading."""
-    text = (ROOT / "docs" / "cli.md").read_text()
-    parts = re.split(r"^## ", text, flags=re.M)
-    return {part.split("\n", 1)[0].strip(): part for part in parts[1:]}
-
-
-def table_flags(section: str) -> set[str]:
-    """Flags named in the first cell of the section's table rows: | `--flag ARG` | ..."""
-    flags = set()
-    for cell in re.findall(r"^\|\s*([^|]*)\|", section, flags=re.M):
-        flags.update(re.findall(r"`(-{1,2}[a-zA-Z][\w-]*)", cell))
-    return flags
-
-
 try:
-    COMMANDS = subcommands()
+    COMMANDS = cli_subcommands()
 except Exception as exc:  # a module that does not import fails these tests, not the whole file
     COMMANDS = [("parsers", f"{type(exc).__name__}: {exc}", set())]
 

@@ -67,6 +67,7 @@ CONFIG_CASES = {
     "cascade.fusion": '[cascade]\ncandidates = 3\nfusion = ["mean_pose"]',
     "cascade.pairs": '[cascade]\ncandidates = 3\npairs = 1\n[search]\nradius = "auto"',
     "cascade.seed": '[cascade]\ncandidates = 3\npairs = 2\nseed = 9\n[search]\nradius = "auto"',
+    "store.keep_files": "[store]\nkeep_files = true",  # issue 17: info counts the kept files
     "segments.windows": "[segments]\nwindows = true",  # issue 16
     "segments.window_s": "[segments]\nwindows = true\nwindow_s = 1.0",
     "segments.hop_s": "[segments]\nwindows = true\nhop_s = 0.25",
@@ -174,11 +175,11 @@ def test_every_config_key_takes_effect_or_is_refused(key, clips, tmp_path):
 # -- flags --------------------------------------------------------------------------------------
 
 def documented_flags() -> dict[str, set[str]]:
-    from tests.test_docs import COMMANDS, cli_sections, table_flags
+    from support import cli_sections, cli_subcommands, table_flags
 
     sections = cli_sections()
     found = {}
-    for prog, command, flags in COMMANDS:
+    for prog, command, flags in cli_subcommands():
         common = table_flags(sections.get(f"Flags of every `{prog}` command", ""))
         found[f"{prog} {command}"] = (table_flags(sections[f"`{prog} {command}`"]) | common) & flags
     return found
@@ -207,6 +208,7 @@ FLAG_CASES = {
         "--step": ["--step", "0.05"], "--joint-map": ["--joint-map", "MISSING"], "--amc-fps": ["--amc-fps", "30"],
         "--json": None, "--config": ["--config", "CONFIG_MOCAP"], "--backend": ["--backend", "nope"],
         "--preset": ["--preset", "mocap"], "--quiet": None,
+        "--keep-files": ["--keep-files"],  # refused with --synthetic (tests/database/test_stores_agree.py: files)
         # issue 18: refused for generated clips; on files tests/ingest compares them with the serial path
         "--workers": ["--workers", "2"], "--ray": ["--ray"]}),
     "biped query": (["DB", "--id", "1", "--json"], {

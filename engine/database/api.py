@@ -16,9 +16,10 @@ the index only once it is committed.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -28,7 +29,8 @@ from engine.threads import limited
 from engine.codebook.distances import get_distance, occupancy
 from engine.codebook.quantize import Codebook, quantize
 from engine.config import Settings
-from engine.errors import MotionError, CorruptDatabaseError, InvalidMotionError, SkeletonMismatchError, UnknownMotionError
+from engine.errors import (MotionError, CorruptDatabaseError, DuplicateMotionError, InvalidMotionError,
+                           SkeletonMismatchError, SourceChangedError, SourceUnavailableError, UnknownMotionError)
 from engine.features import FeatureSpec, state_vectors
 from engine.motion import Motion
 from engine.store import Layout, MotionRecord, MotionRow, MotionStore, StoredMotion, open_store
@@ -36,6 +38,7 @@ from engine.database import calibration, cascade, encoding, recipe
 from engine.database.index_cache import IndexCache
 from engine.segments.hits import SegmentResult
 from engine.segments.session import Segments
+from engine.synthetic import SYNTHETIC_PREFIX
 from indexes import CodewordIndex
 from indexes.search import Match, SearchStats
 
@@ -56,6 +59,40 @@ class Hit:
         if self.stage:  # issue 13
             found["stage"] = self.stage
         return found
+
+
+UPLOAD_PREFIX = "upload:"
+"""What a motion uploaded to ``biped serve`` records as its source (``upload:NAME``): a name,
+not a path; no file of any machine holds it (:mod:`engine.serve.uploads`)."""
+
+
+def names_a_file(file: str) -> bool:
+    """Whether a motion's recorded source names a file (not a generated clip or an upload),
+    so the file at that path may be read back."""
+    return bool(file) and not file.startswith((UPLOAD_PREFIX, SYNTHETIC_PREFIX))
+
+
+def offers_source_file(row: MotionRow) -> bool:
+    """Whether :meth:`MotionDatabase.source_file` may hand out a motion's file: its bytes are
+    kept, or its source names a file (which must still hold the stored bytes)."""
+    return row.file_kept or names_a_file(row.file)
+
+
+@dataclass(frozen=True)
+class SourceFile:
+    """A stored motion's source file (issue 17): its recorded path, its bytes, and where they
+    came from: ``"database"`` (kept with ``store.keep_files``) or ``"path"`` (read from the
+    recorded path, whose bytes still hash to the stored content hash)."""
+
+    motion_id: int
+    path: str
+    data: bytes
+    origin: str
+
+    @property
+    def name(self) -> str:
+        """The file's base name (what a download is called)."""
+        return Path(self.path).name
 
 
 @dataclass(frozen=True)
@@ -215,30 +252,40 @@ class MotionDatabase:
         """The codebook of a motion under this database's quantizer settings."""
         return encoding.codebook_of(motion, self.settings, self.feature(motion))
 
-    def add(self, motion: Motion, *, content_hash: str | None = None) -> int:
+    def add(self, motion: Motion, *, content_hash: str | None = None, source_bytes: bytes | None = None) -> int:
         """Store one motion and its codebook; returns its id (``number_animation``).
 
         ``content_hash`` is what recognises a re-import (:meth:`find`): by default a digest
-        of the motion itself; a file ingest passes the SHA-256 of the file's bytes."""
-        return self.add_many([motion], content_hashes=None if content_hash is None else [content_hash])[0]
+        of the motion itself; a file ingest passes the SHA-256 of the file's bytes. A motion
+        whose content hash is stored already raises DuplicateMotionError (naming the stored
+        one), also when another writer stored it a moment ago. ``source_bytes``: the file's
+        bytes, kept in the database (what a file ingest passes when ``keep_files`` is on)."""
+        return self.add_many([motion], content_hashes=None if content_hash is None else [content_hash],
+                             source_bytes=None if source_bytes is None else [source_bytes])[0]
 
     @limited
     def add_many(self, motions: Iterable[Motion], *, progress: Callable[[int], None] | None = None,
-                 content_hashes: Iterable[str | None] | None = None) -> list[int]:
+                 content_hashes: Iterable[str | None] | None = None,
+                 source_bytes: Iterable[bytes | None] | None = None) -> list[int]:
         """Store several motions in one transaction (all or none); returns their ids.
-        ``content_hashes``, one per motion (None for the default), as in :meth:`add`."""
+        ``content_hashes`` and ``source_bytes``, one per motion (None for none), as in :meth:`add`."""
         motions = [self.with_joint_map(m) for m in motions]  # the user's joint map (docs/rigs.md)
         if not motions:
             return []
         digests = [None] * len(motions) if content_hashes is None else list(content_hashes)
         if len(digests) != len(motions):
             raise InvalidMotionError(f"{len(digests)} content hashes for {len(motions)} motions")
+        kept = [None] * len(motions) if source_bytes is None else list(source_bytes)
+        if len(kept) != len(motions):
+            raise InvalidMotionError(f"{len(kept)} source files for {len(motions)} motions")
         empty = self.store.count() == 0
         self._check_layout(motions[0], encoding.described(motions[0]))
         if not empty:
             self.check_recipe()
         records, layout, feature = encoding.encode(motions, digests, self.settings, self.store.layout(),
                                                    self.store.meta("preset"), progress)
+        records = [record if data is None else replace(record, source_bytes=bytes(data))
+                   for record, data in zip(records, kept)]
         return self._store_records(records, layout, feature, empty)
 
     def add_encoded(self, records: list[MotionRecord], layout: Layout, feature: FeatureSpec,
@@ -291,13 +338,18 @@ class MotionDatabase:
         """Store one motion file (read, keyframes, features by the database's recipe) and
         return its id; a file whose bytes are already stored is not stored again: the id of
         the stored one is returned. A file that cannot be read raises its error."""
-        from engine.ingest import read_limited_digest
+        from engine.ingest import read_limited
 
-        existing = self.find(content_hash=read_limited_digest(path))
+        data = read_limited(path)
+        digest = hashlib.sha256(data).hexdigest()
+        existing = self.find(content_hash=digest)
         if existing is not None:
             return existing
         motion, digest = self.load_file(path, label=label or "", amc_fps=amc_fps)
-        return self.add(motion, content_hash=digest)
+        try:
+            return self.add(motion, content_hash=digest, source_bytes=data if self.settings.keep_files else None)
+        except DuplicateMotionError as exc:  # another writer stored the same bytes since the look-up
+            return exc.motion_id
 
     def add_files(self, paths: Iterable[str | Path], *, label: str | None = None, label_pattern: str | None = None,
                   amc_fps: float | None = None, workers: int = 1, executor=None):
@@ -351,6 +403,37 @@ class MotionDatabase:
     def get(self, motion_id: int) -> StoredMotion:
         """One stored motion with its state vectors and codebook."""
         return self.store.get(int(motion_id))
+
+    def source_file(self, motion_id: int) -> SourceFile:
+        """The source file of a stored motion (issue 17): the bytes kept in the database
+        (``store.keep_files``), else the file at its recorded path when its bytes still hash to
+        the stored content hash. UnknownMotionError for an id not stored;
+        SourceUnavailableError when neither is there (a generated clip and an upload name no
+        file: their recorded source is never opened), SourceChangedError when the file at the
+        recorded path holds other bytes now. The one place that decides where a motion's file
+        comes from (``biped serve`` hands out what it returns)."""
+        source = self.store.source(int(motion_id))
+        if source.data is not None:
+            return SourceFile(source.id, source.file, source.data, "database")
+        from engine.ingest import read_limited
+        from engine.store import shown_text
+
+        shown = shown_text(source.file) or "(none)"
+        hint = "; add files with store.keep_files on to keep their bytes in the database"
+        if not names_a_file(source.file):
+            why = "it was uploaded to the server" if source.file.startswith(UPLOAD_PREFIX) else \
+                "it was not read from a file"
+            raise SourceUnavailableError(f"motion {source.id} has no source file to hand out: {why}, and its bytes"
+                                         f" were not kept{hint}")
+        try:
+            data = read_limited(source.file)
+        except (MotionError, OSError):
+            raise SourceUnavailableError(f"motion {source.id} has no source file to hand out: its bytes were not kept"
+                                         f" and its recorded path {shown} cannot be read{hint}") from None
+        if hashlib.sha256(data).hexdigest() != source.content_hash:
+            raise SourceChangedError(f"motion {source.id}'s source file {shown} holds other bytes than when it was"
+                                     f" stored, and its bytes were not kept{hint}")
+        return SourceFile(source.id, source.file, data, "path")
 
     @limited
     def query(self, motion: Motion, *, k: int | None = None, radius: float | str | None = None) -> QueryResult:
@@ -530,6 +613,7 @@ class MotionDatabase:
             "preset": self.store.meta("preset"), "backend": self.settings.backend,
             "index": index.describe() if index is not None else f"{self.settings.backend}: empty",
             "index_file": str(path) if path else None, "index_status": self.index_status,
+            "kept_files": dict(zip(("count", "bytes"), self.store.kept_files())),  # issue 17: store.keep_files
             "segments": self._segments_info(),  # issue 16
         }
 

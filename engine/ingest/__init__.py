@@ -26,7 +26,7 @@ import signal
 import threading
 from collections import deque
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
@@ -34,7 +34,7 @@ import numpy as np
 
 from engine.body.rotations import matrices_to_euler_deg
 from engine.body.skeleton import Skeleton
-from engine.errors import CorruptDatabaseError, DatabaseReadOnlyError, FormatError, MotionError
+from engine.errors import CorruptDatabaseError, DatabaseReadOnlyError, DuplicateMotionError, FormatError, MotionError
 from engine.features import FeatureSpec, state_vectors
 from engine.features import trajectory
 from engine.features.keyframes import KeyframeSpec, select_keyframes
@@ -389,6 +389,8 @@ class _Pending:
     """The database's layout the file was handed out for (None: empty)."""
     size: int = 0
     """The file's bytes held while a worker has them (0 when the work runs here)."""
+    kept: bytes | None = None
+    """The file's bytes, held for the database when ``store.keep_files`` is on (issue 17)."""
 
 
 @contextmanager
@@ -497,8 +499,13 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
                 elif outcome.failure is not None:
                     fail(item, outcome.failure)
                 else:
-                    stored = db.add_encoded(outcome.records, outcome.layout, outcome.feature, item.pool_layout)
-                    report.added.append((item.shown, stored[0]))
+                    records = outcome.records if item.kept is None else \
+                        [replace(record, source_bytes=item.kept) for record in outcome.records]
+                    try:
+                        stored = db.add_encoded(records, outcome.layout, outcome.feature, item.pool_layout)
+                        report.added.append((item.shown, stored[0]))
+                    except DuplicateMotionError as exc:  # another writer stored the same bytes since the look-up
+                        report.duplicates.append((item.shown, exc.motion_id))
             except (DatabaseReadOnlyError, CorruptDatabaseError):
                 raise  # no file can be stored: one line for the run, not one per file
             except Exception as exc:  # noqa: BLE001 - one file's failure must cost no other file
@@ -532,6 +539,8 @@ def ingest_files(db, paths: Sequence[str | os.PathLike], *, label: str | None = 
                 data = read_limited(path)
                 item.digest = hashlib.sha256(data).hexdigest()
                 item.duplicate_of = db.find(content_hash=item.digest)
+                if db.settings.keep_files and item.duplicate_of is None:
+                    item.kept = data  # issue 17: store.keep_files
             except (DatabaseReadOnlyError, CorruptDatabaseError):
                 raise
             except Exception as exc:  # noqa: BLE001 - a file that cannot be read fails alone

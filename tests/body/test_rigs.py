@@ -299,7 +299,7 @@ def test_bandai_and_cmu_in_one_database():
 
 def test_v1_database_is_migrated_on_open_and_answers(tmp_path):
     """A schema-1 file (today's tables without ``rig``, user_version 1) opens, is migrated to the
-    current schema (3, with issue 16's windows) and answers the same as before."""
+    current schema (4: with issue 16's windows and issue 17's kept files) and answers the same as before."""
     import sqlite3
 
     path = tmp_path / "v1.db"
@@ -309,6 +309,9 @@ def test_v1_database_is_migrated_on_open_and_answers(tmp_path):
     connection = sqlite3.connect(path)
     connection.execute("DROP TABLE rig")
     connection.execute("DROP TABLE motion_window")
+    connection.execute("DROP TABLE source")
+    connection.execute("DROP INDEX animation_by_hash")
+    connection.execute("CREATE INDEX animation_by_hash ON animation(content_hash)")
     connection.execute("PRAGMA user_version = 1")
     connection.commit()
     connection.close()
@@ -316,8 +319,9 @@ def test_v1_database_is_migrated_on_open_and_answers(tmp_path):
         assert db.query_id(ids[0], k=3).hits == before
         assert db.info()["rigs"] == {"biped-36": 4}
     connection = sqlite3.connect(path)
-    assert connection.execute("PRAGMA user_version").fetchone()[0] == 3
-    assert connection.execute("SELECT count(*) FROM sqlite_master WHERE name = 'rig'").fetchone()[0] == 1
+    assert connection.execute("PRAGMA user_version").fetchone()[0] == 4
+    assert connection.execute("SELECT count(*) FROM sqlite_master WHERE name IN ('rig', 'motion_window', 'source')"
+                              ).fetchone()[0] == 3
     connection.close()
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import snapshot
+from support import fork_context, snapshot
 
 import engine.store.sqlite
 from engine import MotionDatabase
@@ -43,12 +43,6 @@ pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="uses a fork ser
 READERS = 3
 INITIAL = 10
 WRITER_OPS = 48
-
-
-def fork_context():
-    from test_crash import fork_context as shared
-
-    return shared()
 
 
 def planned_motion(op: int):

@@ -12,7 +12,7 @@ from engine.segments import search
 from engine.segments.windows import SegmentSettings
 from indexes import available_backends, backend_class
 from indexes.registry import create_index
-from tests.oracles import assert_same, ranked, suppressed
+from oracles import assert_same, ranked, suppressed
 from support import long_take
 
 EXACT = [name for name in available_backends() if backend_class(name).capabilities.exact]

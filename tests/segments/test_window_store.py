@@ -1,4 +1,4 @@
-"""Windows in the store (schema 3): the migration of an older file, windows removed with their
+"""Windows in the store (SQLite schema 3): the migration of an older file, windows removed with their
 motion, the window index file's lifecycle, and biped check's view of them."""
 
 import logging
@@ -13,7 +13,7 @@ from engine.database import check_database
 from engine.errors import ConfigError
 from engine.segments.windows import SegmentSettings
 from engine.synthetic import generate
-from support import long_take, snapshot
+from support import long_take, older_schema_file, snapshot
 
 WINDOWS = Settings(segments=SegmentSettings(windows=True, window_s=1.5, hop_s=0.5))
 
@@ -32,28 +32,26 @@ def _sql(path, statement, *params):
 
 
 def test_a_schema_2_database_is_upgraded_once_and_answers_as_before(tmp_path):
+    motions = [generate("walk", s) for s in range(3)] + [generate("run", 0)]
+    with MotionDatabase.open(tmp_path / "today.db", create=True) as db:  # the same motions, stored today
+        before = db.query_id(db.add_many(motions)[0], k=3).hits
     path = tmp_path / "old.db"
-    with MotionDatabase.open(path, create=True) as db:
-        ids = db.add_many([generate("walk", s) for s in range(3)] + [generate("run", 0)])
-        before = db.query_id(ids[0], k=3).hits
-    with closing(sqlite3.connect(path)) as connection:  # what schema 2 wrote: no window table
-        connection.execute("DROP TABLE motion_window")
-        connection.execute("DELETE FROM meta WHERE key = 'window_digest'")
-        connection.execute("PRAGMA user_version = 2")
-        connection.commit()
+    ids = older_schema_file(path, 2, motions)
     old = snapshot(path)
     with MotionDatabase.open(path) as db:
         assert db.query_id(ids[0], k=3).hits == before
         with pytest.raises(ConfigError, match="keeps no windows"):
             db.query_segments_id(ids[0], k=2)
     upgraded = snapshot(path)
-    assert _sql(path, "PRAGMA user_version") == [(3,)]
+    assert _sql(path, "PRAGMA user_version") == [(4,)]  # 3: windows; 4: kept files (issue 17)
     added = [line for line in upgraded if line not in old]
-    assert added and all("motion_window" in line or "window_digest" in line for line in added), added
-    assert all(line in upgraded for line in old)  # nothing of the old state changed
+    assert added and all(any(part in line for part in ("motion_window", "window_digest", "source", "animation_by_hash"))
+                         for line in added), added
+    # nothing of the old state changed (but the content-hash index, unique since schema 4)
+    assert all(line in upgraded for line in old if "animation_by_hash" not in line)
     with MotionDatabase.open(path):
         pass
-    assert _sql(path, "PRAGMA user_version") == [(3,)]
+    assert _sql(path, "PRAGMA user_version") == [(4,)]
     with MotionDatabase.open(path, WINDOWS) as db:  # turning windows on cuts the old motions' windows
         assert db.make_windows() == db.store.window_count() > 0
         assert db.query_segments_id(ids[0], k=2).hits

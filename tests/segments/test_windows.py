@@ -8,7 +8,7 @@ from engine.errors import ConfigError, InvalidMotionError
 from engine.segments.search import suppress
 from engine.segments.windows import SegmentSettings, WindowSpec, keyframe_range, spans
 from indexes.search import Match
-from tests.oracles import suppressed
+from oracles import suppressed
 
 
 def test_windows_cover_the_motion_on_the_hop_grid():
