@@ -88,6 +88,21 @@ def _distance_error(dim: int) -> float:
     return 2.0 * (dim + 4) * _UNIT32
 
 
+def rows_within(gaps: np.ndarray, reach: float) -> np.ndarray:
+    """Which rows of a 2-D float32 array of coordinate gaps have every gap at most ``reach``
+    (a boolean per row). The same answer as ``gaps.max(axis=1) <= reach``, but numpy reduces a
+    short row slowly (a loop set up per row: 2 ms for 40,000 rows of 40), so the comparison
+    runs on the whole array and each row's flags are read as 64-bit words. ``reach`` is
+    rounded up to float32, never down, so no row within it is dropped."""
+    limit = np.float32(reach)
+    if limit < reach:
+        limit = np.nextafter(limit, np.float32(np.inf))
+    over = np.greater(gaps, limit)
+    if over.shape[1] % 8 or not over.flags.c_contiguous:
+        return ~over.any(axis=1)
+    return np.bitwise_or.reduce(over.view(np.uint64), axis=1) == 0
+
+
 def ranges(starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     """The integers of ``[starts[i], starts[i] + sizes[i])`` for every i, concatenated."""
     sizes = np.asarray(sizes, dtype=np.int64)
@@ -205,8 +220,12 @@ class GroupBoxes:
         return len(self.start)
 
     @staticmethod
-    def _gaps(low: np.ndarray, high: np.ndarray, point: np.ndarray) -> np.ndarray:
-        return np.maximum(low - point, point - high).max(axis=1)
+    def _coordinate_gaps(low: np.ndarray, high: np.ndarray, point: np.ndarray) -> np.ndarray:
+        return np.maximum(low - point, point - high)
+
+    @classmethod
+    def _gaps(cls, low: np.ndarray, high: np.ndarray, point: np.ndarray) -> np.ndarray:
+        return cls._coordinate_gaps(low, high, point).max(axis=1)
 
     def _children(self, nodes: np.ndarray, below: int) -> np.ndarray:
         children = (nodes[:, None] * self.FANOUT + np.arange(self.FANOUT)).ravel()
@@ -217,7 +236,7 @@ class GroupBoxes:
         nodes = np.arange(len(self.levels[-1][0]))
         for level in range(len(self.levels) - 1, -1, -1):
             low, high = self.levels[level]
-            nodes = nodes[self._gaps(low[nodes], high[nodes], point) <= reach]
+            nodes = nodes[rows_within(self._coordinate_gaps(low[nodes], high[nodes], point), reach)]
             if level:
                 nodes = self._children(nodes, len(self.levels[level - 1][0]))
         return nodes
@@ -442,8 +461,14 @@ class MotionSummaries:
         2^-24) and the allowance taken off, never below 0."""
         return np.maximum(gaps.astype(np.float64) * (1.0 - 4.0 * _UNIT32) - slack, 0.0)
 
+    def _extent_gaps(self, slots: np.ndarray, q_ext: np.ndarray) -> np.ndarray:
+        """Float32 ``|extents - q_ext|`` of ``slots``, shape (len(slots), 2E)."""
+        gaps = np.take(self.extents, slots, axis=0)
+        np.subtract(gaps, q_ext, out=gaps)
+        return np.abs(gaps, out=gaps)
+
     def _extent_bounds(self, slots: np.ndarray, q_ext: np.ndarray, slack: float) -> np.ndarray:
-        return self._lowered(np.abs(np.take(self.extents, slots, axis=0) - q_ext).max(axis=1), slack)
+        return self._lowered(self._extent_gaps(slots, q_ext).max(axis=1), slack)
 
     def extent_reach(self, radius: float, slack: float) -> float:
         """A float32 coordinate gap above this makes an extents bound above ``radius``."""
@@ -460,7 +485,12 @@ class MotionSummaries:
             kept = self.groups.within(q_ext, self.extent_reach(radius, slack)) if len(self.groups) else []
             slots = np.r_[ranges(self.groups.start[kept], self.groups.count[kept]), self.grouped: self.used]
         slots = slots[self.alive[slots]]
-        bound = self._extent_bounds(slots, q_ext, slack)
+        # the slots with a gap above the reach have a bound above the radius: drop them by a
+        # comparison of every gap first, then reduce the few left to their bounds
+        gaps = self._extent_gaps(slots, q_ext)
+        near = rows_within(gaps, self.extent_reach(radius, slack))
+        slots = slots[near]
+        bound = self._lowered(gaps[near].max(axis=1), slack)
         inside = bound <= radius
         return slots[inside], bound[inside]
 
