@@ -95,12 +95,27 @@ def rows_within(gaps: np.ndarray, reach: float) -> np.ndarray:
     runs on the whole array and each row's flags are read as 64-bit words. ``reach`` is
     rounded up to float32, never down, so no row within it is dropped."""
     limit = np.float32(reach)
-    if limit < reach:
+    if float(limit) < reach:
         limit = np.nextafter(limit, np.float32(np.inf))
     over = np.greater(gaps, limit)
     if over.shape[1] % 8 or not over.flags.c_contiguous:
         return ~over.any(axis=1)
-    return np.bitwise_or.reduce(over.view(np.uint64), axis=1) == 0
+    words = over.view(np.uint64)  # 8 flags a word; a row is within when all its words are 0
+    seen = words[:, 0].copy()
+    for column in range(1, words.shape[1]):  # a few strided passes, not a loop per row
+        np.bitwise_or(seen, words[:, column], out=seen)
+    return seen == 0
+
+
+def fold(values: np.ndarray, ufunc: np.ufunc, axis: int) -> np.ndarray:
+    """``ufunc.reduce(values, axis)`` for a short ``axis`` (``np.minimum`` or ``np.maximum``:
+    exact in any order), as one strided pass per entry of that axis: numpy sets up a loop per
+    row when it reduces a short contiguous row, which costs more than the arithmetic."""
+    slices = np.moveaxis(values, axis, 0)
+    result = slices[0].copy()
+    for entry in slices[1:]:
+        ufunc(result, entry, out=result)
+    return result
 
 
 def ranges(starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
@@ -468,7 +483,7 @@ class MotionSummaries:
         return np.abs(gaps, out=gaps)
 
     def _extent_bounds(self, slots: np.ndarray, q_ext: np.ndarray, slack: float) -> np.ndarray:
-        return self._lowered(self._extent_gaps(slots, q_ext).max(axis=1), slack)
+        return self._lowered(fold(self._extent_gaps(slots, q_ext), np.maximum, 1), slack)
 
     def extent_reach(self, radius: float, slack: float) -> float:
         """A float32 coordinate gap above this makes an extents bound above ``radius``."""
@@ -490,7 +505,7 @@ class MotionSummaries:
         gaps = self._extent_gaps(slots, q_ext)
         near = rows_within(gaps, self.extent_reach(radius, slack))
         slots = slots[near]
-        bound = self._lowered(gaps[near].max(axis=1), slack)
+        bound = self._lowered(fold(gaps[near], np.maximum, 1), slack)
         inside = bound <= radius
         return slots[inside], bound[inside]
 
@@ -576,8 +591,8 @@ class MotionSummaries:
             quick = np.array(self.QUICK_PROBES)
             which = (slots[:, None] * p + quick).ravel()
             rows = (self.row_start[slots, None] + self.probe_numbers[slots][:, quick]).ravel()
-            backward = self._probe_distances(rows, which, q32, q_sq, vectors).min(axis=1)
-            backward = backward.reshape(len(slots), len(quick)).max(axis=1).astype(np.float64)
+            backward = fold(self._probe_distances(rows, which, q32, q_sq, vectors), np.minimum, 1)
+            backward = fold(backward.reshape(len(slots), len(quick)), np.maximum, 1).astype(np.float64)
             bound = deflate(np.maximum(bound, backward))
             inside = bound <= radius
             slots, bound = slots[inside], bound[inside]
@@ -589,11 +604,11 @@ class MotionSummaries:
         radii32 = (self.probe_radii[slots] * (1.0 + 2 * _UNIT32)).astype(np.float32)  # rounded up
         gap = to_probe - radii32[:, :, None]                  # d(q, M) >= min_j of these (the cells cover M)
         np.maximum(gap, 0.0, out=gap)
-        cell_gap = gap.min(axis=1) * np.float32(1.0 - 2 * _UNIT32)
-        probe_to_query = to_probe.min(axis=2)                 # d(p_j, Q) >= (p_j is a member of M)
+        cell_gap = fold(gap, np.minimum, 1) * np.float32(1.0 - 2 * _UNIT32)
+        probe_to_query = fold(to_probe, np.minimum, 2)        # d(p_j, Q) >= (p_j is a member of M)
         if aggregate == "max":
-            forward = cell_gap.max(axis=1).astype(np.float64)
-            backward = probe_to_query.max(axis=1).astype(np.float64)
+            forward = fold(cell_gap, np.maximum, 1).astype(np.float64)
+            backward = fold(probe_to_query, np.maximum, 1).astype(np.float64)
         else:
             forward = cell_gap.astype(np.float64).mean(axis=1)
             backward = (np.maximum(probe_to_query.astype(np.float64) - self.probe_radii[slots], 0.0)
