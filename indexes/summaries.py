@@ -661,10 +661,16 @@ class MotionSummaries:
         return slots[order], bound[order]
 
     # -- motion search for a back-end -----------------------------------------------------
-    SEED_MEASURED = 4
+    SEED_MEASURED = 8
     """Seeds: this many times the motions asked for are measured by a matrix product..."""
-    SEED_POOL = 16
-    """...the best by probe bounds among this many times as many, the best by extents."""
+    SEED_POOL = 64
+    """...the best by probe bounds among this many times as many, the best by extents.
+    The seeds set the first threshold, and the candidate scan's cost grows steeply with its
+    excess over the true k-th distance (at 1,000,000 windows of ``bench segments`` a
+    threshold 11% too loose doubles the scan). Measured there, median over 40 queries:
+    4 of 16 leave the 10th seed 11% above the 10th distance (seeds 1.1 ms, top-10 10.3 ms),
+    8 of 64 5% (1.8 ms, 8.1 ms), 16 of 128 2% (3.1 ms, 10.8 ms: more than the tighter
+    scan saves)."""
 
     def measure(self, query: np.ndarray, slots: np.ndarray, radius: float, aggregate: Aggregate,
                 vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
