@@ -90,10 +90,10 @@ def _distance_error(dim: int) -> float:
 
 def rows_within(gaps: np.ndarray, reach: float) -> np.ndarray:
     """Which rows of a 2-D float32 array of coordinate gaps have every gap at most ``reach``
-    (a boolean per row). The same answer as ``gaps.max(axis=1) <= reach``, but numpy reduces a
-    short row slowly (a loop set up per row: 2 ms for 40,000 rows of 40), so the comparison
-    runs on the whole array and each row's flags are read as 64-bit words. ``reach`` is
-    rounded up to float32, never down, so no row within it is dropped."""
+    (a boolean per row): ``gaps.max(axis=1) <= reach`` with ``reach`` rounded up to float32
+    (never down, so no row within it is dropped). numpy reduces a short row slowly (a loop
+    set up per row: 2 ms for 40,000 rows of 40), so the comparison runs on the whole array
+    and each row's flags are read as 64-bit words."""
     limit = np.float32(reach)
     if float(limit) < reach:
         limit = np.nextafter(limit, np.float32(np.inf))

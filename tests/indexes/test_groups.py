@@ -13,7 +13,8 @@ import pytest
 
 from engine.codebook.distances import get_distance
 from indexes.registry import create_index
-from indexes.summaries import GroupBoxes, MotionSummaries, extent_directions, extents, kd_groups, ranges
+from indexes.summaries import (GroupBoxes, MotionSummaries, extent_directions, extents, fold, kd_groups, ranges,
+                                rows_within)
 from oracles import assert_same, ranked, set_distance
 
 
@@ -38,6 +39,28 @@ def clustered(rng, n: int, dim: int, offset: float = 0.0) -> dict[int, np.ndarra
 
 
 # -- pieces ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("width", [1, 7, 8, 40, 44])
+def test_rows_within_is_the_row_maximum_against_the_reach(width):
+    rng = np.random.default_rng(width)
+    gaps = np.abs(rng.normal(size=(300, width))).astype(np.float32)
+    for reach in (0.0, 0.5, 1.7, float(gaps.max())):
+        assert np.array_equal(rows_within(gaps, reach), gaps.max(axis=1) <= reach)
+
+
+def test_rows_within_never_drops_a_row_at_a_reach_between_float32_numbers():
+    gaps = np.full((3, 8), np.float32(0.1))
+    reach = float(np.float32(0.1)) * (1 - 1e-12)  # just below the float32 gap: rounding up keeps it
+    assert rows_within(gaps, reach).all()
+    assert not rows_within(gaps, float(np.nextafter(np.float32(0.1), np.float32(0)))).any()
+
+
+@pytest.mark.parametrize("shape, axis", [((50, 40), 1), ((20, 8, 5), 1), ((20, 8, 5), 2), ((0, 3), 1), ((6, 1), 1)])
+def test_fold_is_the_ufunc_reduction(shape, axis):
+    values = np.random.default_rng(1).normal(size=shape).astype(np.float32)
+    for ufunc in (np.minimum, np.maximum):
+        assert np.array_equal(fold(values, ufunc, axis), ufunc.reduce(values, axis=axis))
+
+
 def test_ranges_and_kd_groups_partition_the_rows():
     np.testing.assert_array_equal(ranges(np.array([5, 0, 9]), np.array([2, 0, 3])), [5, 6, 9, 10, 11])
     assert len(ranges(np.empty(0, int), np.empty(0, int))) == 0
