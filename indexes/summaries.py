@@ -579,6 +579,19 @@ class MotionSummaries:
     QUICK_PROBES = (1, 2)
     """Probes whose distance to the query is checked first, alone (the two farthest-apart)."""
 
+    def _quick_probes(self) -> bool:
+        return self.probes > max(self.QUICK_PROBES)
+
+    def _quick_bounds(self, slots: np.ndarray, q32: np.ndarray, q_sq: np.ndarray, bound: np.ndarray,
+                      vectors: np.ndarray) -> np.ndarray:
+        """``bound`` raised by the quick probes' distances to the query (max aggregate)."""
+        p, quick = self.probes, np.array(self.QUICK_PROBES)
+        which = (slots[:, None] * p + quick).ravel()
+        rows = (self.row_start[slots, None] + self.probe_numbers[slots][:, quick]).ravel()
+        backward = fold(self._probe_distances(rows, which, q32, q_sq, vectors), np.minimum, 1)
+        backward = fold(backward.reshape(len(slots), len(quick)), np.maximum, 1).astype(np.float64)
+        return deflate(np.maximum(bound, backward))
+
     def _probe_stage(self, slots: np.ndarray, q32: np.ndarray, q_sq: np.ndarray, bound: np.ndarray,
                      radius: float, aggregate: Aggregate, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every query codeword against each motion's probes; keep bounds <= radius. With the
@@ -587,13 +600,8 @@ class MotionSummaries:
         if len(slots) == 0:
             return slots, bound
         p = self.probes
-        if aggregate == "max" and np.isfinite(radius) and p > max(self.QUICK_PROBES) and len(slots) > 64:
-            quick = np.array(self.QUICK_PROBES)
-            which = (slots[:, None] * p + quick).ravel()
-            rows = (self.row_start[slots, None] + self.probe_numbers[slots][:, quick]).ravel()
-            backward = fold(self._probe_distances(rows, which, q32, q_sq, vectors), np.minimum, 1)
-            backward = fold(backward.reshape(len(slots), len(quick)), np.maximum, 1).astype(np.float64)
-            bound = deflate(np.maximum(bound, backward))
+        if aggregate == "max" and np.isfinite(radius) and self._quick_probes() and len(slots) > 64:
+            bound = self._quick_bounds(slots, q32, q_sq, bound, vectors)
             inside = bound <= radius
             slots, bound = slots[inside], bound[inside]
             if len(slots) == 0:
@@ -656,6 +664,12 @@ class MotionSummaries:
             slots = np.argpartition(first, take - 1)[:take] if take < len(first) else np.arange(len(first))
             slots = slots[np.isfinite(first[slots])]
             slots, bound = self._centroid_stage(slots, q32, q_sq, first[slots], np.inf, aggregate)
+        if aggregate == "max" and self._quick_probes() and len(slots) > 4 * count:
+            # rank by the quick probes first and keep the best quarter: the quick stage reads 2
+            # of the 8 probes, so all probes of a quarter of the pool cost as much again
+            bound = self._quick_bounds(slots, q32, q_sq, bound, vectors)
+            best = np.argpartition(bound, len(slots) // 4 - 1)[: len(slots) // 4]
+            slots, bound = slots[best], bound[best]
         slots, bound = self._probe_stage(slots, q32, q_sq, bound, np.inf, aggregate, vectors)
         order = np.lexsort((self.motion_ids[slots], bound))[:count]
         return slots[order], bound[order]
@@ -664,13 +678,13 @@ class MotionSummaries:
     SEED_MEASURED = 8
     """Seeds: this many times the motions asked for are measured by a matrix product..."""
     SEED_POOL = 64
-    """...the best by probe bounds among this many times as many, the best by extents.
-    The seeds set the first threshold, and the candidate scan's cost grows steeply with its
-    excess over the true k-th distance (at 1,000,000 windows of ``bench segments`` a
-    threshold 11% too loose doubles the scan). Measured there, median over 40 queries:
-    4 of 16 leave the 10th seed 11% above the 10th distance (seeds 1.1 ms, top-10 10.3 ms),
-    8 of 64 5% (1.8 ms, 8.1 ms), 16 of 128 2% (3.1 ms, 10.8 ms: more than the tighter
-    scan saves)."""
+    """...the best by probe bounds among this many times as many, the best by extents (ranked
+    by the quick probes first, see :meth:`nearest_slots`). The seeds set the first threshold,
+    and the candidate scan's cost grows steeply with its excess over the true k-th distance
+    (at 1,000,000 windows of ``bench segments`` a threshold 11% too loose doubles the scan).
+    Measured there, median over 40 queries, before the quick ranking: 4 of 16 leave the 10th
+    seed 11% above the 10th distance (seeds 1.1 ms, top-10 10.3 ms), 8 of 64 5% (1.8 ms,
+    8.1 ms), 16 of 128 2% (3.1 ms, 10.8 ms: more than the tighter scan saves)."""
 
     def measure(self, query: np.ndarray, slots: np.ndarray, radius: float, aggregate: Aggregate,
                 vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
