@@ -8,8 +8,8 @@ bound all their members), then of the extents of the motions in groups that can 
 answer, then of their probe codewords; the few dozen motions left are measured by one float32
 matrix product per batch, which gives bounds within rounding of the true distances, so the
 exact refinement in :mod:`indexes.search` measures little more than the answers (at 100,000
-motions of ``bench scale``: 15 of them, 7 ms, about 100 times faster than a numpy brute force;
-at a million: 42, 17 ms). Bad at: small collections (a few ms of fixed cost per query, more
+motions of ``bench scale``: 11 of them, 4.3 ms, about 115 times faster than a numpy brute
+force; at a million: 27, 13.7 ms; docs/results/scale-perf). Bad at: small collections (a few ms of fixed cost per query, more
 than a brute force below about 1,000 motions); codeword-level k-nearest
 and radius queries, which scan every codeword; the modified (mean) Hausdorff distance, whose
 summary bounds are weaker (no extents bound) and scanned for every motion; motions added
