@@ -88,6 +88,36 @@ def _distance_error(dim: int) -> float:
     return 2.0 * (dim + 4) * _UNIT32
 
 
+def rows_within(gaps: np.ndarray, reach: float) -> np.ndarray:
+    """Which rows of a 2-D float32 array of coordinate gaps have every gap at most ``reach``
+    (a boolean per row): ``gaps.max(axis=1) <= reach`` with ``reach`` rounded up to float32
+    (never down, so no row within it is dropped). numpy reduces a short row slowly (a loop
+    set up per row: 2 ms for 40,000 rows of 40), so the comparison runs on the whole array
+    and each row's flags are read as 64-bit words."""
+    limit = np.float32(reach)
+    if float(limit) < reach:
+        limit = np.nextafter(limit, np.float32(np.inf))
+    over = np.greater(gaps, limit)
+    if over.shape[1] % 8 or not over.flags.c_contiguous:
+        return ~over.any(axis=1)
+    words = over.view(np.uint64)  # 8 flags a word; a row is within when all its words are 0
+    seen = words[:, 0].copy()
+    for column in range(1, words.shape[1]):  # a few strided passes, not a loop per row
+        np.bitwise_or(seen, words[:, column], out=seen)
+    return seen == 0
+
+
+def fold(values: np.ndarray, ufunc: np.ufunc, axis: int) -> np.ndarray:
+    """``ufunc.reduce(values, axis)`` for a short ``axis`` (``np.minimum`` or ``np.maximum``:
+    exact in any order), as one strided pass per entry of that axis: numpy sets up a loop per
+    row when it reduces a short contiguous row, which costs more than the arithmetic."""
+    slices = np.moveaxis(values, axis, 0)
+    result = slices[0].copy()
+    for entry in slices[1:]:
+        ufunc(result, entry, out=result)
+    return result
+
+
 def ranges(starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     """The integers of ``[starts[i], starts[i] + sizes[i])`` for every i, concatenated."""
     sizes = np.asarray(sizes, dtype=np.int64)
@@ -205,8 +235,12 @@ class GroupBoxes:
         return len(self.start)
 
     @staticmethod
-    def _gaps(low: np.ndarray, high: np.ndarray, point: np.ndarray) -> np.ndarray:
-        return np.maximum(low - point, point - high).max(axis=1)
+    def _coordinate_gaps(low: np.ndarray, high: np.ndarray, point: np.ndarray) -> np.ndarray:
+        return np.maximum(low - point, point - high)
+
+    @classmethod
+    def _gaps(cls, low: np.ndarray, high: np.ndarray, point: np.ndarray) -> np.ndarray:
+        return cls._coordinate_gaps(low, high, point).max(axis=1)
 
     def _children(self, nodes: np.ndarray, below: int) -> np.ndarray:
         children = (nodes[:, None] * self.FANOUT + np.arange(self.FANOUT)).ravel()
@@ -217,7 +251,7 @@ class GroupBoxes:
         nodes = np.arange(len(self.levels[-1][0]))
         for level in range(len(self.levels) - 1, -1, -1):
             low, high = self.levels[level]
-            nodes = nodes[self._gaps(low[nodes], high[nodes], point) <= reach]
+            nodes = nodes[rows_within(self._coordinate_gaps(low[nodes], high[nodes], point), reach)]
             if level:
                 nodes = self._children(nodes, len(self.levels[level - 1][0]))
         return nodes
@@ -442,8 +476,14 @@ class MotionSummaries:
         2^-24) and the allowance taken off, never below 0."""
         return np.maximum(gaps.astype(np.float64) * (1.0 - 4.0 * _UNIT32) - slack, 0.0)
 
+    def _extent_gaps(self, slots: np.ndarray, q_ext: np.ndarray) -> np.ndarray:
+        """Float32 ``|extents - q_ext|`` of ``slots``, shape (len(slots), 2E)."""
+        gaps = np.take(self.extents, slots, axis=0)
+        np.subtract(gaps, q_ext, out=gaps)
+        return np.abs(gaps, out=gaps)
+
     def _extent_bounds(self, slots: np.ndarray, q_ext: np.ndarray, slack: float) -> np.ndarray:
-        return self._lowered(np.abs(np.take(self.extents, slots, axis=0) - q_ext).max(axis=1), slack)
+        return self._lowered(fold(self._extent_gaps(slots, q_ext), np.maximum, 1), slack)
 
     def extent_reach(self, radius: float, slack: float) -> float:
         """A float32 coordinate gap above this makes an extents bound above ``radius``."""
@@ -460,7 +500,12 @@ class MotionSummaries:
             kept = self.groups.within(q_ext, self.extent_reach(radius, slack)) if len(self.groups) else []
             slots = np.r_[ranges(self.groups.start[kept], self.groups.count[kept]), self.grouped: self.used]
         slots = slots[self.alive[slots]]
-        bound = self._extent_bounds(slots, q_ext, slack)
+        # the slots with a gap above the reach have a bound above the radius: drop them by a
+        # comparison of every gap first, then reduce the few left to their bounds
+        gaps = self._extent_gaps(slots, q_ext)
+        near = rows_within(gaps, self.extent_reach(radius, slack))
+        slots = slots[near]
+        bound = self._lowered(fold(gaps[near], np.maximum, 1), slack)
         inside = bound <= radius
         return slots[inside], bound[inside]
 
@@ -534,6 +579,19 @@ class MotionSummaries:
     QUICK_PROBES = (1, 2)
     """Probes whose distance to the query is checked first, alone (the two farthest-apart)."""
 
+    def _quick_probes(self) -> bool:
+        return self.probes > max(self.QUICK_PROBES)
+
+    def _quick_bounds(self, slots: np.ndarray, q32: np.ndarray, q_sq: np.ndarray, bound: np.ndarray,
+                      vectors: np.ndarray) -> np.ndarray:
+        """``bound`` raised by the quick probes' distances to the query (max aggregate)."""
+        p, quick = self.probes, np.array(self.QUICK_PROBES)
+        which = (slots[:, None] * p + quick).ravel()
+        rows = (self.row_start[slots, None] + self.probe_numbers[slots][:, quick]).ravel()
+        backward = fold(self._probe_distances(rows, which, q32, q_sq, vectors), np.minimum, 1)
+        backward = fold(backward.reshape(len(slots), len(quick)), np.maximum, 1).astype(np.float64)
+        return deflate(np.maximum(bound, backward))
+
     def _probe_stage(self, slots: np.ndarray, q32: np.ndarray, q_sq: np.ndarray, bound: np.ndarray,
                      radius: float, aggregate: Aggregate, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every query codeword against each motion's probes; keep bounds <= radius. With the
@@ -542,13 +600,8 @@ class MotionSummaries:
         if len(slots) == 0:
             return slots, bound
         p = self.probes
-        if aggregate == "max" and np.isfinite(radius) and p > max(self.QUICK_PROBES) and len(slots) > 64:
-            quick = np.array(self.QUICK_PROBES)
-            which = (slots[:, None] * p + quick).ravel()
-            rows = (self.row_start[slots, None] + self.probe_numbers[slots][:, quick]).ravel()
-            backward = self._probe_distances(rows, which, q32, q_sq, vectors).min(axis=1)
-            backward = backward.reshape(len(slots), len(quick)).max(axis=1).astype(np.float64)
-            bound = deflate(np.maximum(bound, backward))
+        if aggregate == "max" and np.isfinite(radius) and self._quick_probes() and len(slots) > 64:
+            bound = self._quick_bounds(slots, q32, q_sq, bound, vectors)
             inside = bound <= radius
             slots, bound = slots[inside], bound[inside]
             if len(slots) == 0:
@@ -559,11 +612,11 @@ class MotionSummaries:
         radii32 = (self.probe_radii[slots] * (1.0 + 2 * _UNIT32)).astype(np.float32)  # rounded up
         gap = to_probe - radii32[:, :, None]                  # d(q, M) >= min_j of these (the cells cover M)
         np.maximum(gap, 0.0, out=gap)
-        cell_gap = gap.min(axis=1) * np.float32(1.0 - 2 * _UNIT32)
-        probe_to_query = to_probe.min(axis=2)                 # d(p_j, Q) >= (p_j is a member of M)
+        cell_gap = fold(gap, np.minimum, 1) * np.float32(1.0 - 2 * _UNIT32)
+        probe_to_query = fold(to_probe, np.minimum, 2)        # d(p_j, Q) >= (p_j is a member of M)
         if aggregate == "max":
-            forward = cell_gap.max(axis=1).astype(np.float64)
-            backward = probe_to_query.max(axis=1).astype(np.float64)
+            forward = fold(cell_gap, np.maximum, 1).astype(np.float64)
+            backward = fold(probe_to_query, np.maximum, 1).astype(np.float64)
         else:
             forward = cell_gap.astype(np.float64).mean(axis=1)
             backward = (np.maximum(probe_to_query.astype(np.float64) - self.probe_radii[slots], 0.0)
@@ -611,15 +664,27 @@ class MotionSummaries:
             slots = np.argpartition(first, take - 1)[:take] if take < len(first) else np.arange(len(first))
             slots = slots[np.isfinite(first[slots])]
             slots, bound = self._centroid_stage(slots, q32, q_sq, first[slots], np.inf, aggregate)
+        if aggregate == "max" and self._quick_probes() and len(slots) > 4 * count:
+            # rank by the quick probes first and keep the best quarter: the quick stage reads 2
+            # of the 8 probes, so all probes of a quarter of the pool cost as much again
+            bound = self._quick_bounds(slots, q32, q_sq, bound, vectors)
+            best = np.argpartition(bound, len(slots) // 4 - 1)[: len(slots) // 4]
+            slots, bound = slots[best], bound[best]
         slots, bound = self._probe_stage(slots, q32, q_sq, bound, np.inf, aggregate, vectors)
         order = np.lexsort((self.motion_ids[slots], bound))[:count]
         return slots[order], bound[order]
 
     # -- motion search for a back-end -----------------------------------------------------
-    SEED_MEASURED = 4
+    SEED_MEASURED = 8
     """Seeds: this many times the motions asked for are measured by a matrix product..."""
-    SEED_POOL = 16
-    """...the best by probe bounds among this many times as many, the best by extents."""
+    SEED_POOL = 64
+    """...the best by probe bounds among this many times as many, the best by extents (ranked
+    by the quick probes first, see :meth:`nearest_slots`). The seeds set the first threshold,
+    and the candidate scan's cost grows steeply with its excess over the true k-th distance
+    (at 1,000,000 windows of ``bench segments`` a threshold 11% too loose doubles the scan).
+    Measured there, median over 40 queries, before the quick ranking: 4 of 16 leave the 10th
+    seed 11% above the 10th distance (seeds 1.1 ms, top-10 10.3 ms), 8 of 64 5% (1.8 ms,
+    8.1 ms), 16 of 128 2% (3.1 ms, 10.8 ms: more than the tighter scan saves)."""
 
     def measure(self, query: np.ndarray, slots: np.ndarray, radius: float, aggregate: Aggregate,
                 vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
