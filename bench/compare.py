@@ -11,7 +11,6 @@ percentiles over all queries of all repetitions, measured side by side in one ru
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from collections import Counter
 from contextlib import closing
@@ -22,7 +21,7 @@ import numpy as np
 
 from bench.datasets import database_file, load_motions
 from bench.metrics import average_precision, percentile_ms, precision_at, same_ranking
-from bench.report import PLOT_HINT, format_table, library_versions, plot_latency_bars, strict_json, write_results
+from bench.report import failure_status, library_versions, plot_latency_bars, publish
 from engine import progress
 from engine.config import Settings, load_settings
 from engine.database import MotionDatabase, stored_preset
@@ -289,29 +288,16 @@ def command(args: argparse.Namespace) -> int:
                            backends=backends, settings=settings)
     document = run_compare(config)
     folder = args.out or Path("results") / f"compare-{database.stem if database is not None else args.db}"
-    written = write_results(document, folder)
-    plot = plot_latency_bars(document["rows"], folder / "latency.png",
-                             f"{args.db}: latency per query ({document['repeats']} repetitions)")
-    if plot:
-        written.append(plot)
-    if args.json:
-        print(strict_json(document))
-    else:
-        v = document["versions"]
-        source = "database" if document["database"] else "dataset"
-        print(f"{source} {document['dataset']}: {document['motions']} motions {document['classes']},"
-              f" {document['codewords_per_repeat']:.0f} codewords, {document['dof']} DOF,"
-              f" {document['queries_per_repeat']} queries x {document['repeats']} repetitions,"
-              f" preset {document['preset']}, k={document['k']}, radius={_radius_text(document)}, {document['distance']};"
-              f" " + ", ".join(f"{key} {value}" for key, value in v.items()))
-        print(format_table(COMPARE_COLUMNS, document["rows"]))
-        for skip in document["skipped"]:
-            print(f"skipped {skip['backend']}: {skip['reason']}")
-        if not plot:
-            print(PLOT_HINT)
-        print(f"results written to {folder}/ ({', '.join(p.name for p in written)})")
-    failed = [r["backend"] for r in document["rows"] if r["exact"] and r["agreement"] < 1.0]
-    if failed:
-        print(f"bench: error: exact back-end(s) {', '.join(failed)} disagreed with brute force", file=sys.stderr)
-        return 1
-    return 0
+    v = document["versions"]
+    source = "database" if document["database"] else "dataset"
+    publish(document, folder, as_json=args.json, tables=[(COMPARE_COLUMNS, document["rows"])],
+            header=f"{source} {document['dataset']}: {document['motions']} motions {document['classes']},"
+            f" {document['codewords_per_repeat']:.0f} codewords, {document['dof']} DOF,"
+            f" {document['queries_per_repeat']} queries x {document['repeats']} repetitions,"
+            f" preset {document['preset']}, k={document['k']}, radius={_radius_text(document)}, {document['distance']};"
+            f" " + ", ".join(f"{key} {value}" for key, value in v.items()),
+            notes=tuple(f"skipped {skip['backend']}: {skip['reason']}" for skip in document["skipped"]),
+            plot=lambda out: plot_latency_bars(document["rows"], out / "latency.png",
+                                               f"{args.db}: latency per query ({document['repeats']} repetitions)"))
+    return failure_status((r["backend"] for r in document["rows"] if r["exact"] and r["agreement"] < 1.0),
+                          "exact back-end(s) disagreed with brute force")

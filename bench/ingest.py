@@ -29,12 +29,11 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-from bench.report import PLOT_HINT, format_table, library_versions, plot_available, strict_json, write_results
+from bench.report import failure_status, library_versions, plot_available, progress_log, publish
 from engine.database import MotionDatabase
 from engine.errors import ConfigError
 from engine.ingest import expand_paths
@@ -203,25 +202,12 @@ def command(args: argparse.Namespace) -> int:
     if not datasets:
         raise ConfigError("--data names no data set")
     ways = WAYS[:2] if args.no_ray else WAYS
-    log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
-    document = run_ingest(datasets, args.repeats, workers, ways, log)
-    written = write_results(document, args.out)
-    plot = plot_ingest(document, args.out / "ingest.png")
-    if plot:
-        written.append(plot)
-    if args.json:
-        print(strict_json(document))
-    else:
-        ray = (f"; Ray started in {document['ray_start_s']:.1f} s, warmed up in {document['ray_warmup_s']:.1f} s"
-               if document["ray_start_s"] is not None else "")
-        print(f"bench ingest: {document['cpus']} cores, {workers} workers, median of {args.repeats}{ray}; "
-              + ", ".join(f"{k} {v}" for k, v in document["versions"].items()))
-        print(format_table(COLUMNS, document["rows"]))
-        if not plot:
-            print(PLOT_HINT)
-        print(f"results written to {args.out}/ ({', '.join(p.name for p in written)})")
-    different = sorted({f"{r['dataset']} {r['way']}" for r in document["rows"] if not r["identical"]})
-    if different:
-        print(f"bench: error: databases differ from the serial ingest's: {', '.join(different)}", flush=True)
-        return 1
-    return 0
+    document = run_ingest(datasets, args.repeats, workers, ways, progress_log(args.json))
+    ray = (f"; Ray started in {document['ray_start_s']:.1f} s, warmed up in {document['ray_warmup_s']:.1f} s"
+           if document["ray_start_s"] is not None else "")
+    publish(document, args.out, as_json=args.json, tables=[(COLUMNS, document["rows"])],
+            header=f"bench ingest: {document['cpus']} cores, {workers} workers, median of {args.repeats}{ray}; "
+            + ", ".join(f"{k} {v}" for k, v in document["versions"].items()),
+            plot=lambda folder: plot_ingest(document, folder / "ingest.png"))
+    return failure_status((f"{r['dataset']} {r['way']}" for r in document["rows"] if not r["identical"]),
+                          "databases differ from the serial ingest's")

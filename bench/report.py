@@ -7,6 +7,7 @@ import json
 import math
 import numbers
 import platform
+import sys
 from pathlib import Path
 
 
@@ -129,3 +130,46 @@ def plot_latency_bars(rows: list[dict], path: Path, title: str) -> Path | None:
     fig.savefig(path, bbox_inches="tight", dpi=144)
     plt.close(fig)
     return path
+
+
+def progress_log(as_json: bool):
+    """Where a benchmark's progress lines go: stderr, or nowhere when ``--json`` owns stdout."""
+    if as_json:
+        return lambda message: None
+    return lambda message: print(message, file=sys.stderr, flush=True)
+
+
+def publish(document: dict, folder: Path, *, as_json: bool, header: str, tables: list[tuple[list, list[dict]]],
+            plot=None, notes: tuple[str, ...] = (), also: tuple[tuple[dict, Path], ...] = ()) -> list[Path]:
+    """Write a benchmark's results into ``folder`` (``document`` and any ``also`` documents in
+    their own folders, then the plot ``plot(folder)`` draws, if any), then print either the
+    strict JSON document or the header, the tables, the notes and where the files went. The
+    one ending every ``bench`` command shares."""
+    written = write_results(document, folder)
+    for extra, extra_folder in also:
+        written += write_results(extra, extra_folder)
+    picture = plot(folder) if plot is not None else None
+    if picture:
+        written.append(picture)
+    if as_json:
+        print(strict_json(document))
+        return written
+    print(header)
+    for columns, rows in tables:
+        print(format_table(columns, rows))
+    for note in notes:
+        print(note)
+    if plot is not None and not picture:
+        print(PLOT_HINT)
+    print(f"results written to {folder}/ ({', '.join(str(p.relative_to(folder)) for p in written)})")
+    return written
+
+
+def failure_status(failed, what: str) -> int:
+    """Exit status 1, with one error line naming ``failed``, when any result is wrong (an exact
+    back-end that disagreed, databases that differ); 0 when ``failed`` is empty."""
+    names = sorted(set(failed))
+    if names:
+        print(f"bench: error: {what}: {', '.join(names)}", file=sys.stderr, flush=True)
+        return 1
+    return 0

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import gc
 import os
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +24,7 @@ import numpy as np
 from bench.codebooks import LATENT, SMALLEST, brute_force_hausdorff, make_codebooks
 from bench.compare import backend_class_or_reason, versions
 from bench.metrics import percentile_ms, same_ranking
-from bench.report import PLOT_HINT, format_table, plot_available, strict_json, write_results
+from bench.report import failure_status, plot_available, progress_log, publish, write_results
 from engine.codebook.distances import get_distance
 from engine.errors import MotionError
 from indexes import available_backends
@@ -304,27 +303,14 @@ def command(args: argparse.Namespace) -> int:
         return _sharded_command(args, sizes, backends)
     config = ScaleConfig(sizes=sizes, dim=args.dim, queries=args.queries, k=args.k, backends=backends,
                          budget_s=args.budget_s, threads=args.threads)
-    quiet_log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
-    document = run_scale(config, log=quiet_log, after_size=lambda partial: write_results(partial, args.out))
-    written = write_results(document, args.out)
-    plot = plot_scale(document, args.out / "latency-vs-n.png")
-    if plot:
-        written.append(plot)
-    if args.json:
-        print(strict_json(document))
-    else:
-        print(f"bench scale: synthetic codebooks, D={config.dim}, {config.queries} queries per size, top-{config.k}"
-              f" and threshold (~{THRESHOLD_HITS} hits), {config.threads} thread(s); "
-              + ", ".join(f"{k} {v}" for k, v in document["versions"].items()))
-        print(format_table(SCALE_COLUMNS, document["rows"]))
-        if not plot:
-            print(PLOT_HINT)
-        print(f"results written to {args.out}/ ({', '.join(p.name for p in written)})")
-    failed = sorted({r["backend"] for r in document["rows"] if r["exact"] and r["agreement"] < 1.0})
-    if failed:
-        print(f"bench: error: exact back-end(s) {', '.join(failed)} disagreed with brute force", flush=True)
-        return 1
-    return 0
+    document = run_scale(config, log=progress_log(args.json), after_size=lambda partial: write_results(partial, args.out))
+    publish(document, args.out, as_json=args.json, tables=[(SCALE_COLUMNS, document["rows"])],
+            header=f"bench scale: synthetic codebooks, D={config.dim}, {config.queries} queries per size, top-{config.k}"
+            f" and threshold (~{THRESHOLD_HITS} hits), {config.threads} thread(s); "
+            + ", ".join(f"{k} {v}" for k, v in document["versions"].items()),
+            plot=lambda folder: plot_scale(document, folder / "latency-vs-n.png"))
+    return failure_status((r["backend"] for r in document["rows"] if r["exact"] and r["agreement"] < 1.0),
+                          "exact back-end(s) disagreed with brute force")
 
 
 def _sharded_command(args: argparse.Namespace, sizes: tuple[int, ...], backends: list[str]) -> int:
@@ -342,24 +328,14 @@ def _sharded_command(args: argparse.Namespace, sizes: tuple[int, ...], backends:
         raise MotionError("--shards must be positive, and --threads 1 (each shard searches on one thread)")
     if min(sizes) <= THRESHOLD_HITS:
         raise MotionError(f"--sizes must exceed {THRESHOLD_HITS} with --backends sharded (the radius query's hits)")
-    quiet_log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
     document = run_sharded_scale(sizes, shards, inner=args.inner, dim=args.dim, queries=args.queries, k=args.k,
-                                 log=quiet_log, after_size=lambda partial: write_results(partial, args.out))
-    written = write_results(document, args.out)
-    plot = plot_sharded(document, args.out / "sharded-latency.png")
-    if plot:
-        written.append(plot)
-    if args.json:
-        print(strict_json(document))
-    else:
-        print(f"bench scale --backends sharded: synthetic codebooks, D={args.dim}, {args.queries} queries,"
-              f" inner {args.inner}, local Ray of {document['ray_cpus']:g} CPUs")
-        print(format_table(SHARDED_COLUMNS, document["rows"]))
-        print(f"results written to {args.out}/ ({', '.join(p.name for p in written)})")
-    if any(r["agreement"] < 1.0 for r in document["rows"]):
-        print("bench: error: the sharded or inner back-end disagreed with brute force", flush=True)
-        return 1
-    return 0
+                                 log=progress_log(args.json), after_size=lambda partial: write_results(partial, args.out))
+    publish(document, args.out, as_json=args.json, tables=[(SHARDED_COLUMNS, document["rows"])],
+            header=f"bench scale --backends sharded: synthetic codebooks, D={args.dim}, {args.queries} queries,"
+            f" inner {args.inner}, local Ray of {document['ray_cpus']:g} CPUs",
+            plot=lambda folder: plot_sharded(document, folder / "sharded-latency.png"))
+    return failure_status((r["backend"] for r in document["rows"] if r["agreement"] < 1.0),
+                          "the sharded or inner back-end disagreed with brute force")
 
 
 SHARDED_COLUMNS = [

@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import gc
 import re
-import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -42,7 +41,7 @@ import numpy as np
 from bench.codebooks import CodebookSet, make_codebooks
 from bench.compare import backend_class_or_reason, versions
 from bench.metrics import percentile_ms
-from bench.report import PLOT_HINT, format_table, plot_available, strict_json, write_results
+from bench.report import failure_status, plot_available, progress_log, publish, write_results
 from bench.scale import THRESHOLD_HITS, ScaleConfig, _measure, _too_slow, parse_sizes, references
 from engine import progress
 from engine.codebook.distances import get_distance
@@ -472,7 +471,7 @@ def command(args: argparse.Namespace) -> int:
     if sizes:
         for spec in backends:  # a bad option is refused before anything runs
             backend_variant(spec)
-    log = (lambda message: None) if args.json else (lambda message: print(message, file=sys.stderr, flush=True))
+    log = progress_log(args.json)
     config = PlantedConfig(takes=args.takes, window_s=args.window, hop_s=args.hop, k=args.k, preset=args.preset)
     planted = [run_planted("synthetic", *synthetic_sources(config.takes, config.seed), config, log)]
     if args.data is not None:
@@ -492,24 +491,11 @@ def command(args: argparse.Namespace) -> int:
         rows = run_scale(scale_config, log,
                          after_size=lambda partial: write_results(document(planted, partial, config, scale_config), args.out))
     doc = document(planted, rows, config, scale_config)
-    written = write_results(doc, args.out)
-    written += write_results({"rows": planted}, args.out / "planted")
-    picture = plot(doc, args.out / "latency-vs-windows.png")
-    if picture:
-        written.append(picture)
-    if args.json:
-        print(strict_json(doc))
-    else:
-        print(f"bench segments: windows of {config.window_s:g} s every {config.hop_s:g} s, blends of {config.blend_s:g} s,"
-              f" {SEGMENTS_PER_TAKE} planted stretches a take; " + ", ".join(f"{k} {v}" for k, v in doc["versions"].items()))
-        print(format_table(PLANTED_COLUMNS, planted))
-        if rows:
-            print(format_table(SCALE_COLUMNS, [r for r in rows if "topk_ms_p50" in r]))
-        if sizes and not picture:
-            print(PLOT_HINT)
-        print(f"results written to {args.out}/ ({', '.join(str(p.relative_to(args.out)) for p in written)})")
-    failed = sorted({r["backend"] for r in rows if r.get("exact") and r.get("agreement", 1.0) < 1.0})
-    if failed:
-        print(f"bench: error: exact back-end(s) {', '.join(failed)} disagreed with brute force", flush=True)
-        return 1
-    return 0
+    tables = [(PLANTED_COLUMNS, planted)] + ([(SCALE_COLUMNS, [r for r in rows if "topk_ms_p50" in r])] if rows else [])
+    publish(doc, args.out, as_json=args.json, tables=tables, also=(({"rows": planted}, args.out / "planted"),),
+            header=f"bench segments: windows of {config.window_s:g} s every {config.hop_s:g} s, blends of"
+            f" {config.blend_s:g} s, {SEGMENTS_PER_TAKE} planted stretches a take; "
+            + ", ".join(f"{k} {v}" for k, v in doc["versions"].items()),
+            plot=(lambda folder: plot(doc, folder / "latency-vs-windows.png")) if sizes else None)
+    return failure_status((r["backend"] for r in rows if r.get("exact") and r.get("agreement", 1.0) < 1.0),
+                          "exact back-end(s) disagreed with brute force")
