@@ -342,6 +342,7 @@ SHARDED_COLUMNS = [
     ("n", "N", ""), ("backend", "backend", ""), ("build_s", "build s", ".1f"), ("make_s", "draw s", ".1f"),
     ("memory_per_shard_mb", "MB/shard", ".0f"), ("rss_per_shard_mb", "RSS MB/shard", ".0f"),
     ("driver_rss_growth_mb", "driver +MB", ".0f"), ("topk_ms_p50", "top-k p50 ms", ".2f"),
+    ("topk_ms_p50_before", "before", ".2f"), ("topk_ms_p50_after", "after", ".2f"),
     ("radius_ms_p50", "radius p50 ms", ".2f"), ("topk_shard_scan_ms_p50", "shard scan ms", ".2f"),
     ("roundtrip_ms_p50", "round trip ms", ".2f"), ("topk_vs_unsharded", "top-k x", ".2f"),
     ("radius_vs_unsharded", "radius x", ".2f"), ("agreement", "agree", ".3f"),

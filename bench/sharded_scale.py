@@ -9,7 +9,9 @@ back-end's ``id mod shards`` rule), so each shard draws only its own blocks, ins
 (:meth:`~indexes.sharded.ShardedIndex.build_parts`). The data are the same for every shard
 count. Answers are checked against a float64 numpy brute force over the unsharded table; the
 latencies (medians over every query, repeated) and the ratios to the unsharded back-end are
-measured in the same run, and so are a query's round trip to the shards without the scan (a
+measured in the same run (the unsharded back-end is built and measured again after the sharded
+ones, and the ratios are to the samples of both, since this machine's speed drifts by tens of
+percent over minutes and the sharded and unsharded tables do not fit in memory together), and so are a query's round trip to the shards without the scan (a
 call that does nothing on every shard at once, :meth:`~indexes.sharded.ShardedIndex.ping`) and
 the slowest shard's own search time of each top-k (``last_scan_s``): what a query costs beyond
 those two is the wait for a core. Memory: what each shard's index declares and its process's resident
@@ -104,7 +106,10 @@ def _reference(queries, ids: np.ndarray, vectors: np.ndarray, offsets: np.ndarra
     return out
 
 
-def _measure(index, queries, ids: np.ndarray, reference: list[tuple], k: int) -> dict:
+def _measure(index, queries, ids: np.ndarray, reference: list[tuple], k: int, earlier: dict | None = None) -> dict:
+    """Latencies (medians over every query, repeated) and agreement with the reference. With
+    ``earlier`` (a result of this function on the same data), the latencies pool its samples
+    with these: the unsharded back-end measured before and after the sharded ones."""
     distance = get_distance("hausdorff")
     topk_s, radius_s, agree, refined, scan_s = [], [], 0, [], []
     for i in range(queries.n_motions):
@@ -127,10 +132,20 @@ def _measure(index, queries, ids: np.ndarray, reference: list[tuple], k: int) ->
                                ids[want_top], rtol=1e-6)
                   and same_ranking([m.distance for m in near], [m.motion_id for m in near], exact[want_near],
                                    ids[want_near], rtol=1e-6))
-    return {"topk_ms_p50": percentile_ms(topk_s, 50), "topk_ms_p95": percentile_ms(topk_s, 95),
-            "radius_ms_p50": percentile_ms(radius_s, 50), "radius_ms_p95": percentile_ms(radius_s, 95),
-            "agreement": agree / queries.n_motions, "topk_refined_p50": float(np.median(refined)),
-            **({"topk_shard_scan_ms_p50": percentile_ms(scan_s, 50)} if scan_s else {})}
+    result = {"topk_ms_p50_this": percentile_ms(topk_s, 50), "agreement": agree / queries.n_motions,
+              "topk_refined_p50": float(np.median(refined)), "_topk_s": topk_s, "_radius_s": radius_s}
+    if earlier is not None:
+        topk_s, radius_s = earlier["_topk_s"] + topk_s, earlier["_radius_s"] + radius_s
+        result["agreement"] = min(result["agreement"], earlier["agreement"])
+    result.update({"topk_ms_p50": percentile_ms(topk_s, 50), "topk_ms_p95": percentile_ms(topk_s, 95),
+                   "radius_ms_p50": percentile_ms(radius_s, 50), "radius_ms_p95": percentile_ms(radius_s, 95),
+                   **({"topk_shard_scan_ms_p50": percentile_ms(scan_s, 50)} if scan_s else {})})
+    return result
+
+
+def _public(measured: dict) -> dict:
+    """A measurement without its raw samples (kept only to pool with a later one)."""
+    return {key: value for key, value in measured.items() if not key.startswith("_") and key != "topk_ms_p50_this"}
 
 
 def _roundtrip_ms(index, calls: int) -> float:
@@ -144,11 +159,42 @@ def _roundtrip_ms(index, calls: int) -> float:
     return percentile_ms(times, 50)
 
 
+def _unsharded(n: int, maker, inner: str, query_set, k: int, log, reference=None, earlier=None) -> tuple:
+    """Draw the codebooks, build ``inner`` from them in this process and measure it; returns
+    ``(row, measurement, motion ids, reference)``. The brute-force reference is computed here
+    unless given; ``earlier`` is pooled with this measurement (:func:`_measure`)."""
+    from threadpoolctl import threadpool_limits
+
+    gc.collect()
+    rss_before = _rss_bytes()
+    started = time.perf_counter()
+    ids, vectors, offsets = maker(0, 1)
+    made_s = time.perf_counter() - started
+    raw = vectors.nbytes
+    log(f"N={n}: {len(vectors)} codewords of {vectors.shape[1]} dims ({raw / 2**30:.2f} GiB) drawn in {made_s:.0f} s")
+    with threadpool_limits(limits=1):
+        started = time.perf_counter()
+        index = backend_class(inner)(vectors.shape[1])
+        index.build_arrays(ids, vectors, offsets)  # the index keeps `vectors` as its table: one copy
+        build_s = time.perf_counter() - started
+        if reference is None:
+            reference = _reference(query_set, ids, vectors, offsets)
+            log(f"N={n}: brute-force reference of {query_set.n_motions} queries done")
+        measured = _measure(index, query_set, ids, reference, k, earlier)
+    growth = (_rss_bytes() - rss_before) / 2**20
+    row = {"n": n, "backend": inner, "shards": 0, "build_s": build_s, "make_s": made_s,
+           "memory_mb": index.memory_bytes() / 2**20, "memory_per_shard_mb": index.memory_bytes() / 2**20,
+           "rss_per_shard_mb": growth, "driver_rss_growth_mb": growth, "raw_mb": raw / 2**20, **_public(measured)}
+    log(f"N={n}: {inner} built in {build_s:.0f} s, top-{k} p50 {measured['topk_ms_p50_this']:.1f} ms,"
+        f" agreement {measured['agreement']:.3f}")
+    del index, vectors, offsets
+    gc.collect()
+    return row, measured, ids, reference
+
+
 def run_sharded_scale(sizes, shard_counts: list[int], *, inner: str = "fastscan", dim: int = 48, queries: int = 10,
                       k: int = 10, seed: int = 0, log=print, after_size=None) -> dict:
     """The measurements of the module docstring; returns the JSON-ready document."""
-    from threadpoolctl import threadpool_limits
-
     from indexes.sharded import ShardedIndex, connect
 
     ray = connect()
@@ -158,31 +204,9 @@ def run_sharded_scale(sizes, shard_counts: list[int], *, inner: str = "fastscan"
         blocks = block_count(n, shard_counts)
         query_set = make_codebooks(queries, dim, seed, stream=1)
         maker = functools.partial(make_part, n=n, blocks=blocks, dim=dim, seed=seed)
-        gc.collect()
-        rss_before = _rss_bytes()
-        started = time.perf_counter()
-        ids, vectors, offsets = maker(0, 1)
-        made_s = time.perf_counter() - started
-        raw = vectors.nbytes
-        log(f"N={n}: {len(vectors)} codewords of {dim} dims ({raw / 2**30:.2f} GiB) drawn in {made_s:.0f} s")
-        with threadpool_limits(limits=1):
-            started = time.perf_counter()
-            index = backend_class(inner)(dim)
-            index.build_arrays(ids, vectors, offsets)  # the index keeps `vectors` as its table: one copy
-            build_s = time.perf_counter() - started
-            reference = _reference(query_set, ids, vectors, offsets)
-            log(f"N={n}: {inner} built in {build_s:.0f} s; brute-force reference of {queries} queries done")
-            row = {"n": n, "backend": inner, "shards": 0, "build_s": build_s, "make_s": made_s,
-                   "memory_mb": index.memory_bytes() / 2**20, "memory_per_shard_mb": index.memory_bytes() / 2**20,
-                   "rss_per_shard_mb": (_rss_bytes() - rss_before) / 2**20, "driver_rss_growth_mb":
-                   (_rss_bytes() - rss_before) / 2**20, "raw_mb": raw / 2**20,
-                   **_measure(index, query_set, ids, reference, k)}
-        rows.append(row)
-        baseline = row
-        log(f"N={n}: {inner} top-{k} p50 {row['topk_ms_p50']:.1f} ms, radius p50 {row['radius_ms_p50']:.1f} ms,"
-            f" agreement {row['agreement']:.3f}")
-        del index, vectors, offsets
-        gc.collect()
+        baseline, first, ids, reference = _unsharded(n, maker, inner, query_set, k, log)
+        rows.append(baseline)
+        sharded_rows = []
         for shards in shard_counts:
             rss_before = _rss_bytes()
             started = time.perf_counter()
@@ -195,20 +219,31 @@ def run_sharded_scale(sizes, shard_counts: list[int], *, inner: str = "fastscan"
                    "wall_s": wall_s, "memory_mb": sum(m["index_bytes"] for m in memory) / 2**20,
                    "memory_per_shard_mb": max(m["index_bytes"] for m in memory) / 2**20,
                    "rss_per_shard_mb": max(m["rss_bytes"] for m in memory) / 2**20,
-                   "driver_rss_growth_mb": (_rss_bytes() - rss_before) / 2**20, "raw_mb": raw / 2**20,
-                   "shard_cpus": sharded.options["shard_cpus"], **_measure(sharded, query_set, ids, reference, k),
+                   "driver_rss_growth_mb": (_rss_bytes() - rss_before) / 2**20, "raw_mb": baseline["raw_mb"],
+                   "shard_cpus": sharded.options["shard_cpus"],
+                   **_public(_measure(sharded, query_set, ids, reference, k)),
                    "roundtrip_ms_p50": _roundtrip_ms(sharded, queries * REPEATS)}
-            row["topk_vs_unsharded"] = row["topk_ms_p50"] / baseline["topk_ms_p50"]
-            row["radius_vs_unsharded"] = row["radius_ms_p50"] / baseline["radius_ms_p50"]
-            rows.append(row)
+            sharded_rows.append(row)
             log(f"N={n}: {shards} shard(s) built in {row['build_s']:.0f} s (wall {wall_s:.0f} s), top-{k} p50"
-                f" {row['topk_ms_p50']:.1f} ms ({row['topk_vs_unsharded']:.2f}x unsharded; shard scan"
-                f" {row['topk_shard_scan_ms_p50']:.2f} ms, round trip {row['roundtrip_ms_p50']:.2f} ms), radius p50"
-                f" {row['radius_ms_p50']:.1f} ms, {row['rss_per_shard_mb']:.0f} MB a shard, agreement"
-                f" {row['agreement']:.3f}")
+                f" {row['topk_ms_p50']:.1f} ms (shard scan {row['topk_shard_scan_ms_p50']:.2f} ms, round trip"
+                f" {row['roundtrip_ms_p50']:.2f} ms), radius p50 {row['radius_ms_p50']:.1f} ms,"
+                f" {row['rss_per_shard_mb']:.0f} MB a shard, agreement {row['agreement']:.3f}")
             sharded.close()
             del sharded
             gc.collect()
+        # the unsharded back-end again, after the sharded ones: this machine's speed drifts over
+        # minutes, so the ratios are to the samples of both runs, which bracket the sharded ones
+        _, after, _, _ = _unsharded(n, maker, inner, query_set, k, log, reference=reference, earlier=first)
+        baseline.update({key: after[key] for key in ("topk_ms_p50", "topk_ms_p95", "radius_ms_p50", "radius_ms_p95",
+                                                     "agreement")},
+                        topk_ms_p50_before=first["topk_ms_p50_this"], topk_ms_p50_after=after["topk_ms_p50_this"])
+        for row in sharded_rows:
+            row["topk_vs_unsharded"] = row["topk_ms_p50"] / baseline["topk_ms_p50"]
+            row["radius_vs_unsharded"] = row["radius_ms_p50"] / baseline["radius_ms_p50"]
+            log(f"N={n}: {row['shards']} shard(s) top-{k} {row['topk_vs_unsharded']:.2f}x unsharded"
+                f" ({baseline['topk_ms_p50']:.1f} ms: {first['topk_ms_p50_this']:.1f} before,"
+                f" {after['topk_ms_p50_this']:.1f} after)")
+        rows.extend(sharded_rows)
         del reference, ids
         gc.collect()
         if after_size is not None:

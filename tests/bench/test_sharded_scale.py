@@ -37,6 +37,12 @@ def test_a_small_run_agrees_with_brute_force_beside_the_unsharded_back_end():
     assert all(r["agreement"] == 1.0 for r in rows.values())
     assert rows["sharded-2"]["memory_per_shard_mb"] < rows["sharded-1"]["memory_per_shard_mb"]
     assert rows["sharded-2"]["topk_vs_unsharded"] > 0
+    base = rows["fastscan"]  # measured before and after the shards; the ratios are to both together
+    assert base["topk_ms_p50_before"] > 0 and base["topk_ms_p50_after"] > 0
+    assert (min(base["topk_ms_p50_before"], base["topk_ms_p50_after"]) <= base["topk_ms_p50"]
+            <= max(base["topk_ms_p50_before"], base["topk_ms_p50_after"]))
+    assert rows["sharded-2"]["topk_vs_unsharded"] == rows["sharded-2"]["topk_ms_p50"] / base["topk_ms_p50"]
+    assert not any(key.startswith("_") or key.endswith("_this") for row in rows.values() for key in row)
     for row in (rows["sharded-1"], rows["sharded-2"]):  # a query's time: the shards' scan, inside it
         assert 0 < row["topk_shard_scan_ms_p50"] < row["topk_ms_p50"] and row["roundtrip_ms_p50"] > 0
 
