@@ -52,6 +52,11 @@ EXTENT_AXES = 8
 """Principal axes whose extents every motion keeps."""
 EXTENT_DIAGONALS = 4
 """The diagonals ``(a +- b) / sqrt(2)`` between every pair of the first this many axes are kept too."""
+SCREEN_AXES = 4
+"""Principal axes whose largest and smallest projections are also kept apart, compactly, to
+screen a group's motions before their whole extents are read: 8 float32 columns, 32 bytes a
+motion (half a cache line, and their 8 flags one 64-bit word), 2% of the raw codewords of
+8-codeword windows; the first axes hold most of the spread, so they drop most slots."""
 GROUP_SIZE = 64
 """Motions per group, at most."""
 _CHUNK_MOTIONS = 20_000  # summaries are made this many motions at a time
@@ -320,7 +325,7 @@ class MotionSummaries:
     """
 
     _ARRAYS = ("motion_ids", "alive", "row_start", "row_count", "centroids", "centroid_sq", "radii",
-               "extents", "probe_numbers", "probe_sq", "probe_radii", "probe_weights")
+               "extents", "screen", "probe_numbers", "probe_sq", "probe_radii", "probe_weights")
 
     def __init__(self, dim: int, probes: int = 8, group_size: int | None = GROUP_SIZE) -> None:
         self.dim = dim
@@ -341,6 +346,8 @@ class MotionSummaries:
         self.centroid_sq = np.zeros(capacity)
         self.radii = np.zeros(capacity)
         self.extents = np.zeros((capacity, e), dtype=np.float32)
+        self.screen_columns = extent_tree_columns(len(self.directions), SCREEN_AXES)
+        self.screen = np.zeros((capacity, len(self.screen_columns)), dtype=np.float32)
         self.probe_numbers = np.zeros((capacity, p), dtype=np.int32)
         self.probe_sq = np.zeros((capacity, p))
         self.probe_radii = np.zeros((capacity, p))
@@ -420,6 +427,7 @@ class MotionSummaries:
         self.radii[rows] = radii
         values, allowance = extents(vectors, offsets, self.directions)
         self.extents[rows] = values
+        self.screen[rows] = values[:, self.screen_columns]
         self.extent_slack = max(self.extent_slack, allowance)
         self.probe_numbers[rows] = probes
         self.probe_sq[rows] = _norms(vectors[offsets[:-1, None] + probes].reshape(-1, self.dim)).reshape(n, -1)
@@ -500,14 +508,28 @@ class MotionSummaries:
             kept = self.groups.within(q_ext, self.extent_reach(radius, slack)) if len(self.groups) else []
             slots = np.r_[ranges(self.groups.start[kept], self.groups.count[kept]), self.grouped: self.used]
         slots = slots[self.alive[slots]]
-        # the slots with a gap above the reach have a bound above the radius: drop them by a
-        # comparison of every gap first, then reduce the few left to their bounds
+        # the slots with a gap above the reach have a bound above the radius: drop them by the
+        # most telling columns one at a time, then by a comparison of every gap of the rest,
+        # and reduce the few left to their bounds
+        reach = self.extent_reach(radius, slack)
+        slots = self._screened(slots, q_ext, reach)
         gaps = self._extent_gaps(slots, q_ext)
-        near = rows_within(gaps, self.extent_reach(radius, slack))
+        near = rows_within(gaps, reach)
         slots = slots[near]
         bound = self._lowered(fold(gaps[near], np.maximum, 1), slack)
         inside = bound <= radius
         return slots[inside], bound[inside]
+
+    def _screened(self, slots: np.ndarray, q_ext: np.ndarray, reach: float) -> np.ndarray:
+        """The ``slots`` whose extents gaps (float32 ``|extents - q_ext|``, as
+        :meth:`_extent_gaps` computes them) are at most ``reach`` on the screening columns
+        (:data:`SCREEN_AXES`), read from their compact copy: most slots of a group near the
+        query are far along one of the first principal axes, and their screening columns are
+        a fifth of the bytes of their whole rows (at 1,000,000 windows of ``bench segments``
+        the whole rows of 117,000 slots took 7 ms a query)."""
+        gaps = np.take(self.screen, slots, axis=0)
+        np.subtract(gaps, q_ext[self.screen_columns], out=gaps)
+        return slots[rows_within(np.abs(gaps, out=gaps), reach)]
 
     def _nearest_extents(self, q_ext: np.ndarray, slack: float, count: int, slots: np.ndarray | None = None
                          ) -> tuple[np.ndarray, np.ndarray]:

@@ -184,6 +184,9 @@ def test_grouped_search_after_adds_and_removes(name):
             assert_same(index.top_k(query, 10, distance), want[:10])
     if name == "fastscan":
         assert regroups >= 2 and index.summaries.used > index.summaries.grouped  # a tail is pending
+        summaries = index.summaries  # the compact screening columns follow every add, regroup and refit
+        np.testing.assert_array_equal(summaries.screen[: summaries.used],
+                                      summaries.extents[: summaries.used][:, summaries.screen_columns])
     for motion in list(live)[: len(live) // 2]:
         index.remove(motion)
         del live[motion]
