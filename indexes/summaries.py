@@ -346,7 +346,9 @@ class MotionSummaries:
         self.centroid_sq = np.zeros(capacity)
         self.radii = np.zeros(capacity)
         self.extents = np.zeros((capacity, e), dtype=np.float32)
-        self.screen_columns = extent_tree_columns(len(self.directions), SCREEN_AXES)
+        # the screen serves the scan of groups; a back-end with its own tree proposes slots its own way
+        self.screen_columns = (extent_tree_columns(len(self.directions), SCREEN_AXES) if self.group_size is not None
+                               else np.empty(0, dtype=np.int64))
         self.screen = np.zeros((capacity, len(self.screen_columns)), dtype=np.float32)
         self.probe_numbers = np.zeros((capacity, p), dtype=np.int32)
         self.probe_sq = np.zeros((capacity, p))
@@ -507,12 +509,12 @@ class MotionSummaries:
         if slots is None:
             kept = self.groups.within(q_ext, self.extent_reach(radius, slack)) if len(self.groups) else []
             slots = np.r_[ranges(self.groups.start[kept], self.groups.count[kept]), self.grouped: self.used]
-        slots = slots[self.alive[slots]]
         # the slots with a gap above the reach have a bound above the radius: drop them by the
-        # most telling columns one at a time, then by a comparison of every gap of the rest,
-        # and reduce the few left to their bounds
+        # screening columns, then (the live ones left) by a comparison of every gap, and reduce
+        # the few left to their bounds
         reach = self.extent_reach(radius, slack)
         slots = self._screened(slots, q_ext, reach)
+        slots = slots[self.alive[slots]]
         gaps = self._extent_gaps(slots, q_ext)
         near = rows_within(gaps, reach)
         slots = slots[near]
@@ -527,6 +529,8 @@ class MotionSummaries:
         query are far along one of the first principal axes, and their screening columns are
         a fifth of the bytes of their whole rows (at 1,000,000 windows of ``bench segments``
         the whole rows of 117,000 slots took 7 ms a query)."""
+        if len(self.screen_columns) == 0:
+            return slots
         gaps = np.take(self.screen, slots, axis=0)
         np.subtract(gaps, q_ext[self.screen_columns], out=gaps)
         return slots[rows_within(np.abs(gaps, out=gaps), reach)]
