@@ -103,11 +103,6 @@ def read_motion_file(path: str | os.PathLike, *, max_bytes: int = DEFAULT_MAX_BY
     return LoadedFile(clip, kind, digest)
 
 
-def read_limited_digest(path: str | os.PathLike, max_bytes: int = DEFAULT_MAX_BYTES) -> str:
-    """The SHA-256 of a file's bytes (read within the size limit)."""
-    return hashlib.sha256(read_limited(path, max_bytes)).hexdigest()
-
-
 # -- clip -> motion ------------------------------------------------------------------------------
 
 def layout_name(skeleton: Skeleton) -> str:
