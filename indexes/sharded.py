@@ -32,7 +32,7 @@ import gc
 import logging
 import math
 import os
-import pickle
+import struct
 import time
 import weakref
 from pathlib import Path
@@ -111,10 +111,11 @@ class ShardWorker:
             self._limits = None
         self.index: CodewordIndex | None = None
         self._staged: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._distances: dict[int, SetDistance] = {}  # the driver's key -> distance (remember_distance)
 
     def reset(self, inner: str | None, dim: int = 1, options: dict | None = None) -> int:
         """Drop what the shard holds; start an empty ``inner`` index (None: none). Returns the pid."""
-        self.index, self._staged = None, []
+        self.index, self._staged, self._distances = None, [], {}
         gc.collect()
         if inner is not None:
             self.index = create_index(inner, dim, **(options or {}))
@@ -189,13 +190,20 @@ class ShardWorker:
         stats, started = SearchStats(), time.perf_counter()
         return self.index.within(query, radius, distance, exclude, stats), stats, time.perf_counter() - started
 
-    def search(self, method: str, packed: bytes) -> bytes:
-        """:meth:`top_k` or :meth:`within` on arguments pickled by the driver, the answer pickled
-        back: one bytes object each way, which Ray passes in a fraction of the time it takes to
-        serialize four arguments and a list of matches (``_packed``)."""
+    def remember_distance(self, key: int, distance: SetDistance) -> None:
+        """Keep ``distance`` under the driver's ``key``: a search names it (:meth:`search`)."""
+        self._distances[int(key)] = distance
+
+    def search(self, method: str, request: bytes) -> bytes:
+        """:meth:`top_k` or :meth:`within` asked and answered as bytes (:func:`encode_request`,
+        :func:`encode_answer`)."""
         if method not in ("top_k", "within"):
             raise CodebookError(f"a shard answers top_k or within, not {method!r}")
-        return pickle.dumps(getattr(self, method)(*pickle.loads(packed)), protocol=pickle.HIGHEST_PROTOCOL)
+        key, query, value, exclude = decode_request(request)
+        distance = self._distances[key]
+        found = self.top_k(query, int(value), distance, exclude) if method == "top_k" else \
+            self.within(query, value, distance, exclude)
+        return encode_answer(*found)
 
     def seeds(self, query, count) -> np.ndarray:
         return self.index.seeds(query, count)
@@ -388,6 +396,8 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         rest of the query's time is the round trip and the wait for a core (bench scale)."""
         self._codewords = 0
         self._source: CodebookSource | None = None
+        self._distances: list[SetDistance] = []  # a distance's key is its place here
+        self._told: list[set[int]] = [set() for _ in range(count)]  # keys each shard has been sent
         connect(address)
         self.actors: list = _start_actors(count, cpus)
         """The shard actors, shard ``s`` at position ``s`` (a dead one is replaced in place)."""
@@ -413,12 +423,25 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError):
             return [self._result(ray, s, ref, method, args) for s, ref in zip(chosen, pending)]
 
-    def _search_all(self, method: str, *args) -> list:
-        """A motion query on every shard, its arguments pickled once for all (see
-        :meth:`ShardWorker.search`): with two shards, 1.4 ms less a query than passing them as
-        they are, which leaves about the round trip of :meth:`ping`."""
-        packed = _packed(args)
-        return [pickle.loads(answer) for answer in self._call_all("search", method, packed)]
+    def _search_all(self, method: str, query: np.ndarray, value: float, distance: SetDistance,
+                    exclude: frozenset[int]) -> list[tuple[list[Match], SearchStats, float]]:
+        """A motion query on every shard, asked and answered as bytes (:func:`encode_request`);
+        the distance travels once to each shard, then by its key."""
+        key = self._distance_key(distance)
+        untold = [s for s in range(self.shards) if key not in self._told[s]]
+        if untold:
+            self._call_all("remember_distance", key, distance, shards=untold)
+            for shard in untold:
+                self._told[shard].add(key)
+        request = encode_request(key, query, value, exclude)
+        return [decode_answer(answer) for answer in self._call_all("search", method, request)]
+
+    def _distance_key(self, distance: SetDistance) -> int:
+        for key, known in enumerate(self._distances):
+            if known is distance or known == distance:
+                return key
+        self._distances.append(distance)
+        return len(self._distances) - 1
 
     def ping(self) -> list[int]:
         """Every shard's process id, asked of all at once: a query's round trip to the shards
@@ -451,6 +474,9 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         self.actors[shard] = _start_actors(1, self.options["shard_cpus"])[0]
         ray = _ray()
         ray.get(self.actors[shard].reset.remote(self.options["inner"], self.dim, self.options["inner_options"]))
+        for key, distance in enumerate(self._distances):  # the retried search names them
+            ray.get(self.actors[shard].remember_distance.remote(key, distance))
+        self._told[shard] = set(range(len(self._distances)))
         for motion in held:
             self._forget(motion)
         wanted = (pair for pair in self._source() if shard_of(pair[0], self.shards) == shard)
@@ -754,12 +780,40 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         return np.concatenate(vectors), np.concatenate(ids)
 
 
-def _packed(args: tuple) -> bytes:
-    """The arguments of a shard's search as one bytes object; Ray's own pickler (cloudpickle)
-    takes distances that the standard one cannot (a class defined in a function, say)."""
-    from ray import cloudpickle
+# -- a shard search's messages: plain numbers as bytes, both ways -----------------------------
+# Ray passes a bytes object as it is, while its own serializer costs about 0.7 ms a call for a
+# search's four arguments and its list of matches (two shards: 3.2 ms a no-op call, against
+# 1.8 ms with bytes, 300 calls, medians). Nothing here is unpickled.
+_REQUEST = struct.Struct("<qqqqd")  # distance key, query rows, query columns, excluded ids, k or radius
+_ANSWER = struct.Struct("<qqqd")  # hits, candidates, refined, seconds of the shard's search
 
-    return cloudpickle.dumps(args, protocol=pickle.HIGHEST_PROTOCOL)
+
+def encode_request(key: int, query: np.ndarray, value: float, exclude: frozenset[int]) -> bytes:
+    """A search's arguments: the distance's key, the float32 query, k or the radius, the ids excluded."""
+    query = np.ascontiguousarray(query, dtype=np.float32)
+    excluded = np.fromiter(exclude, dtype=np.int64, count=len(exclude))
+    return _REQUEST.pack(key, *query.shape, len(excluded), float(value)) + query.tobytes() + excluded.tobytes()
+
+
+def decode_request(data: bytes) -> tuple[int, np.ndarray, float, frozenset[int]]:
+    key, rows, columns, excluded, value = _REQUEST.unpack_from(data)
+    query = np.frombuffer(data, dtype=np.float32, count=rows * columns, offset=_REQUEST.size).reshape(rows, columns)
+    ids = np.frombuffer(data, dtype=np.int64, count=excluded, offset=_REQUEST.size + query.nbytes)
+    return key, query, value, frozenset(ids.tolist())
+
+
+def encode_answer(found: list[Match], stats: SearchStats, seconds: float) -> bytes:
+    """A shard's hits (ids and float64 distances, exactly), its work and its search's seconds."""
+    ids = np.array([m.motion_id for m in found], dtype=np.int64)
+    distances = np.array([m.distance for m in found], dtype=np.float64)
+    return _ANSWER.pack(len(found), stats.candidates, stats.refined, seconds) + ids.tobytes() + distances.tobytes()
+
+
+def decode_answer(data: bytes) -> tuple[list[Match], SearchStats, float]:
+    hits, candidates, refined, seconds = _ANSWER.unpack_from(data)
+    ids = np.frombuffer(data, dtype=np.int64, count=hits, offset=_ANSWER.size)
+    distances = np.frombuffer(data, dtype=np.float64, count=hits, offset=_ANSWER.size + ids.nbytes)
+    return [Match(m, d) for m, d in zip(ids.tolist(), distances.tolist())], SearchStats(candidates, refined), seconds
 
 
 def _is_exact(name: str) -> bool:

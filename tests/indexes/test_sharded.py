@@ -13,7 +13,8 @@ from support import kill_shard
 from engine.codebook.distances import get_distance
 from indexes.errors import CodebookError, IndexFileError, IndexOptionError, ShardUnavailableError
 from indexes.registry import create_index
-from indexes.sharded import part_path, shard_of
+from indexes.search import Match, SearchStats
+from indexes.sharded import decode_answer, decode_request, encode_answer, encode_request, part_path, shard_of
 
 ray = pytest.importorskip("ray")
 
@@ -68,6 +69,16 @@ def test_a_failed_build_leaves_the_index_as_it_was():
     assert sorted(index.motion_ids().tolist()) == [0, 1, 2, 3, 4, 5, 10]
 
 
+@pytest.mark.parametrize("exclude", [frozenset(), frozenset({3, 2**40})])
+def test_a_search_travels_as_bytes_and_back_exactly(exclude):
+    query = np.random.default_rng(3).normal(size=(5, 7)).astype(np.float32)
+    key, got, value, excluded = decode_request(encode_request(2, query, 0.1 + 0.2, exclude))
+    assert key == 2 and got.dtype == np.float32 and np.array_equal(got, query)
+    assert value == 0.1 + 0.2 and excluded == exclude
+    for found in ([], [Match(5, 0.1 + 0.2), Match(2**40, 5e-324)]):
+        assert decode_answer(encode_answer(found, SearchStats(3, 4), 0.25)) == (found, SearchStats(3, 4), 0.25)
+
+
 def test_a_dead_shard_is_rebuilt_from_the_source_and_the_query_stays_exact(caplog):
     books = books_of(50)
     index = create_index("sharded", 5)
@@ -75,9 +86,10 @@ def test_a_dead_shard_is_rebuilt_from_the_source_and_the_query_stays_exact(caplo
     index.set_codebook_source(lambda: iter(sorted(books.items())))
     distance = get_distance("hausdorff")
     query = books[11] + 0.1
+    assert_same(index.top_k(query, 8, distance), oracle(books, query)[:8])  # the shards now know the distance
     dead = index.actors[1]
     kill_shard(dead)
-    assert_same(index.top_k(query, 8, distance), oracle(books, query)[:8])
+    assert_same(index.top_k(query, 8, distance), oracle(books, query)[:8])  # retried on a shard told it again
     assert index.actors[1] is not dead
     assert re.search(r"shard 1 of 2 of the sharded index died; rebuilding its 25 motions from the database",
                      caplog.text)
