@@ -437,8 +437,9 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         return [decode_answer(answer) for answer in self._call_all("search", method, request)]
 
     def _distance_key(self, distance: SetDistance) -> int:
+        """The key of ``distance`` (the same object, or one equal to it), new ones appended."""
         for key, known in enumerate(self._distances):
-            if known is distance or known == distance:
+            if known is distance or _equal(known, distance):
                 return key
         self._distances.append(distance)
         return len(self._distances) - 1
@@ -814,6 +815,14 @@ def decode_answer(data: bytes) -> tuple[list[Match], SearchStats, float]:
     ids = np.frombuffer(data, dtype=np.int64, count=hits, offset=_ANSWER.size)
     distances = np.frombuffer(data, dtype=np.float64, count=hits, offset=_ANSWER.size + ids.nbytes)
     return [Match(m, d) for m, d in zip(ids.tolist(), distances.tolist())], SearchStats(candidates, refined), seconds
+
+
+def _equal(a: object, b: object) -> bool:
+    """``a == b`` as one truth value; False where the comparison has none (arrays inside)."""
+    try:
+        return bool(a == b)
+    except (TypeError, ValueError):
+        return False
 
 
 def _is_exact(name: str) -> bool:
