@@ -486,11 +486,16 @@ class MotionSummaries:
         2^-24) and the allowance taken off, never below 0."""
         return np.maximum(gaps.astype(np.float64) * (1.0 - 4.0 * _UNIT32) - slack, 0.0)
 
+    @staticmethod
+    def _gaps_of(table: np.ndarray, slots: np.ndarray, point: np.ndarray) -> np.ndarray:
+        """Float32 ``|table[slots] - point|``, computed in place on the gathered rows."""
+        gaps = np.take(table, slots, axis=0)
+        np.subtract(gaps, point, out=gaps)
+        return np.abs(gaps, out=gaps)
+
     def _extent_gaps(self, slots: np.ndarray, q_ext: np.ndarray) -> np.ndarray:
         """Float32 ``|extents - q_ext|`` of ``slots``, shape (len(slots), 2E)."""
-        gaps = np.take(self.extents, slots, axis=0)
-        np.subtract(gaps, q_ext, out=gaps)
-        return np.abs(gaps, out=gaps)
+        return self._gaps_of(self.extents, slots, q_ext)
 
     def _extent_bounds(self, slots: np.ndarray, q_ext: np.ndarray, slack: float) -> np.ndarray:
         return self._lowered(fold(self._extent_gaps(slots, q_ext), np.maximum, 1), slack)
@@ -531,9 +536,7 @@ class MotionSummaries:
         the whole rows of 117,000 slots took 7 ms a query)."""
         if len(self.screen_columns) == 0:
             return slots
-        gaps = np.take(self.screen, slots, axis=0)
-        np.subtract(gaps, q_ext[self.screen_columns], out=gaps)
-        return slots[rows_within(np.abs(gaps, out=gaps), reach)]
+        return slots[rows_within(self._gaps_of(self.screen, slots, q_ext[self.screen_columns]), reach)]
 
     def _nearest_extents(self, q_ext: np.ndarray, slack: float, count: int, slots: np.ndarray | None = None
                          ) -> tuple[np.ndarray, np.ndarray]:
