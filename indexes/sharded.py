@@ -28,11 +28,13 @@ default (``$RAY_ADDRESS`` if set, else a new local instance with this machine's 
 
 from __future__ import annotations
 
+import functools
 import gc
 import logging
 import math
 import os
 import struct
+import threading
 import time
 import weakref
 from pathlib import Path
@@ -48,6 +50,7 @@ from indexes.options import SHARD_CPUS, check_options, check_share
 from indexes.persist import check_header, read_index_file, write_index_file
 from indexes.registry import available_backends, backend_class, create_index
 from indexes.search import Match, SearchStats, SetDistance, as_stored
+from indexes.shard_line import Line, LineBroken, LineFailed, LineServer
 from indexes.table import MAX_CODEWORDS_PER_MOTION, MAX_MOTION_ID
 
 log = logging.getLogger(__name__)
@@ -98,6 +101,23 @@ def at_normal_priority() -> None:
 
 
 # -- the shard: one Ray actor ---------------------------------------------------------------
+def _one_call_at_a_time(cls):
+    """Every public method of ``cls`` holds its instance's lock: Ray calls a shard's methods on
+    the actor's thread, and the shard's line (:mod:`indexes.shard_line`) searches on another."""
+    def holding_the_lock(method):
+        @functools.wraps(method)
+        def locked(self, *args, **kwargs):
+            with self._lock:
+                return method(self, *args, **kwargs)
+        return locked
+
+    for name, method in list(vars(cls).items()):
+        if callable(method) and not name.startswith("_"):
+            setattr(cls, name, holding_the_lock(method))
+    return cls
+
+
+@_one_call_at_a_time
 class ShardWorker:
     """What runs inside a shard's actor: an inner index of its part, and the calls on it."""
 
@@ -112,6 +132,8 @@ class ShardWorker:
         self.index: CodewordIndex | None = None
         self._staged: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._distances: dict[int, SetDistance] = {}  # the driver's key -> distance (remember_distance)
+        self._lock = threading.RLock()
+        self._line: LineServer | None = None
 
     def reset(self, inner: str | None, dim: int = 1, options: dict | None = None) -> int:
         """Drop what the shard holds; start an empty ``inner`` index (None: none). Returns the pid."""
@@ -204,6 +226,14 @@ class ShardWorker:
         found = self.top_k(query, int(value), distance, exclude) if method == "top_k" else \
             self.within(query, value, distance, exclude)
         return encode_answer(*found)
+
+    def open_line(self) -> tuple[str, int, bytes]:
+        """Where the driver reaches this shard's line for searches, and the line's secret."""
+        if self._line is None:
+            import ray
+
+            self._line = LineServer(ray.util.get_node_ip_address(), self.search)
+        return (*self._line.address, self._line.secret)
 
     def seeds(self, query, count) -> np.ndarray:
         return self.index.seeds(query, count)
@@ -350,8 +380,10 @@ def release_idle_shards() -> None:
         pool.clear()
 
 
-def _retire(actors: list, cpus: float) -> None:
-    """A dropped index's shards: emptied and kept for the next index (a new actor costs a process)."""
+def _retire(actors: list, lines: list, cpus: float) -> None:
+    """A dropped index's shards: their lines closed, emptied and kept for the next index (a new
+    actor costs a process)."""
+    _close_lines(lines)
     try:
         ray = _ray()
         if not ray.is_initialized():
@@ -401,7 +433,10 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         connect(address)
         self.actors: list = _start_actors(count, cpus)
         """The shard actors, shard ``s`` at position ``s`` (a dead one is replaced in place)."""
-        self.close = weakref.finalize(self, _retire, self.actors, cpus)
+        self._lines: list[Line | None] = [None] * count
+        """Each shard's line for searches (:mod:`indexes.shard_line`), opened at the first search."""
+        self._line_lock = threading.Lock()  # one search at a time on the lines; others go by Ray
+        self.close = weakref.finalize(self, _retire, self.actors, self._lines, cpus)
         """Give the shards back now (they are emptied and reused by the next sharded index);
         dropping the index does the same."""
         self._call_all("reset", inner, self.dim, self.options["inner_options"])
@@ -414,8 +449,7 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
     def _call_all(self, method: str, *args, shards: Iterable[int] | None = None) -> list:
         """``method(*args)`` on every shard (or on ``shards``) at once; their answers, in order."""
         ray = _ray()
-        if not self.actors:
-            raise ShardUnavailableError("this sharded index is closed: its shards were given back")
+        self._check_open()
         chosen = list(range(self.shards)) if shards is None else list(shards)
         pending = [getattr(self.actors[s], method).remote(*args) for s in chosen]
         try:
@@ -423,10 +457,16 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError):
             return [self._result(ray, s, ref, method, args) for s, ref in zip(chosen, pending)]
 
+    def _check_open(self) -> None:
+        if not self.actors:
+            raise ShardUnavailableError("this sharded index is closed: its shards were given back")
+
     def _search_all(self, method: str, query: np.ndarray, value: float, distance: SetDistance,
                     exclude: frozenset[int]) -> list[tuple[list[Match], SearchStats, float]]:
-        """A motion query on every shard, asked and answered as bytes (:func:`encode_request`);
-        the distance travels once to each shard, then by its key."""
+        """A motion query on every shard, asked and answered as bytes (:func:`encode_request`)
+        over the shards' lines, or by Ray when a line cannot carry it; the distance travels once
+        to each shard (by Ray), then by its key."""
+        self._check_open()
         key = self._distance_key(distance)
         untold = [s for s in range(self.shards) if key not in self._told[s]]
         if untold:
@@ -434,7 +474,49 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
             for shard in untold:
                 self._told[shard].add(key)
         request = encode_request(key, query, value, exclude)
-        return [decode_answer(answer) for answer in self._call_all("search", method, request)]
+        answers = self._by_lines(method, request)
+        if answers is None:
+            answers = self._call_all("search", method, request)
+        return [decode_answer(answer) for answer in answers]
+
+    def _by_lines(self, method: str, request: bytes) -> list[bytes] | None:
+        """Every shard's answer over its line, or None: a line broke or was never opened (its
+        shard died: Ray notices and rebuilds it), a shard failed (Ray raises its exception), or
+        another thread holds the lines. A search interrupted halfway closes them, so that no
+        line is left with an answer nobody read."""
+        if not self._line_lock.acquire(blocking=False):
+            return None
+        try:
+            lines = self._open_lines()
+            for line in lines:
+                line.ask(method, request)
+            answers, failed = [], False
+            for line in lines:
+                try:
+                    answers.append(line.answer())
+                except LineFailed:
+                    failed = True
+            return None if failed else answers
+        except LineBroken:
+            _close_lines(self._lines)
+            return None
+        except BaseException:
+            _close_lines(self._lines)
+            raise
+        finally:
+            self._line_lock.release()
+
+    def _open_lines(self) -> list[Line]:
+        """Every shard's line, opening those not open (:class:`LineBroken` if one cannot be)."""
+        closed = [s for s, line in enumerate(self._lines) if line is None]
+        if closed:
+            try:
+                addresses = _ray().get([self.actors[s].open_line.remote() for s in closed])
+            except Exception as exc:  # a dead shard: the search goes by Ray, which rebuilds it
+                raise LineBroken(f"cannot ask a shard for its line: {type(exc).__name__}") from None
+            for shard, (host, port, secret) in zip(closed, addresses):
+                self._lines[shard] = Line((host, port), secret, timeout=CONNECT_TIMEOUT_S)
+        return list(self._lines)
 
     def _distance_key(self, distance: SetDistance) -> int:
         """The key of ``distance`` (the same object, or one equal to it), new ones appended."""
@@ -444,10 +526,12 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         self._distances.append(distance)
         return len(self._distances) - 1
 
-    def ping(self) -> list[int]:
-        """Every shard's process id, asked of all at once: a query's round trip to the shards
-        without its scan (``bench scale --backends sharded`` measures it)."""
-        return self._call_all("pid")
+    def ping(self) -> None:
+        """A call to every shard at once that does nothing, the way a search goes (its line,
+        else by Ray): a query's round trip without its scan (``bench scale --backends sharded``)."""
+        self._check_open()
+        if self._by_lines("ping", b"") is None:
+            self._call_all("pid")
 
     def _result(self, ray, shard: int, ref, method: str, args: tuple):
         for attempt in (1, 2):
@@ -472,6 +556,9 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
                                         " has no database to rebuild it from")
         log.warning("shard %d of %d of the sharded index died; rebuilding its %d motions from the database",
                     shard, self.shards, len(held))
+        if self._lines[shard] is not None:  # the line to the dead shard
+            self._lines[shard].close()
+            self._lines[shard] = None
         self.actors[shard] = _start_actors(1, self.options["shard_cpus"])[0]
         ray = _ray()
         ray.get(self.actors[shard].reset.remote(self.options["inner"], self.dim, self.options["inner_options"]))
@@ -815,6 +902,14 @@ def decode_answer(data: bytes) -> tuple[list[Match], SearchStats, float]:
     ids = np.frombuffer(data, dtype=np.int64, count=hits, offset=_ANSWER.size)
     distances = np.frombuffer(data, dtype=np.float64, count=hits, offset=_ANSWER.size + ids.nbytes)
     return [Match(m, d) for m, d in zip(ids.tolist(), distances.tolist())], SearchStats(candidates, refined), seconds
+
+
+def _close_lines(lines: list) -> None:
+    """Close every open line of ``lines`` and forget it: the next search opens them again."""
+    for shard, line in enumerate(lines):
+        if line is not None:
+            line.close()
+            lines[shard] = None
 
 
 def _equal(a: object, b: object) -> bool:

@@ -279,19 +279,22 @@ def bvh_library(folder: Path, count: int, seed: int = 12345, location: str | Non
 
 
 def kill_shard(actor) -> None:
-    """Stop a shard's Ray actor and wait until it is dead (``ray.kill`` returns before it is)."""
+    """Stop a shard's Ray actor and wait until its process is gone: ``ray.kill`` returns before
+    it is, and Ray reports the actor dead while its process may still answer on its line."""
+    import os
     import time
 
     import ray
 
+    pid = ray.get(actor.pid.remote())
     ray.kill(actor)
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         try:
-            ray.get(actor.held_counts.remote(), timeout=5)
-        except (ray.exceptions.RayActorError, ray.exceptions.GetTimeoutError):
+            with open(f"/proc/{pid}/stat") as stat:
+                if stat.read().rpartition(")")[2].split()[0] == "Z":  # exited, not yet reaped
+                    return
+        except FileNotFoundError:
             return
-        except ray.exceptions.RayTaskError:  # alive, without an index: not dead yet
-            pass
         time.sleep(0.05)
     raise AssertionError("the shard did not die")

@@ -3,6 +3,8 @@ inside the shards, and a dead shard. Its exactness against brute force is in the
 (test_indexes.py, test_search.py), where it runs like every other back-end."""
 
 import re
+import socket
+import threading
 
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ from support import kill_shard
 
 from engine.codebook.distances import get_distance
 from indexes.errors import CodebookError, IndexFileError, IndexOptionError, ShardUnavailableError
+from indexes import shard_line
 from indexes.registry import create_index
 from indexes.search import Match, SearchStats
 from indexes.sharded import decode_answer, decode_request, encode_answer, encode_request, part_path, shard_of
@@ -94,6 +97,68 @@ def test_a_dead_shard_is_rebuilt_from_the_source_and_the_query_stays_exact(caplo
     assert re.search(r"shard 1 of 2 of the sharded index died; rebuilding its 25 motions from the database",
                      caplog.text)
     assert index.n_motions == 50
+
+
+def test_searches_go_over_the_lines_and_by_ray_when_a_line_breaks():
+    books = books_of(40)
+    index = create_index("sharded", 5)
+    index.build(books)
+    distance = get_distance("hausdorff")
+    query = books[5] + 0.1
+    assert_same(index.top_k(query, 6, distance), oracle(books, query)[:6])
+    assert all(line is not None for line in index._lines)  # the first search opened them
+    index._lines[1]._connection.shutdown(socket.SHUT_RDWR)  # broken under the index
+    assert_same(index.within(query, 1.5, distance), [(d, m) for d, m in oracle(books, query) if d <= 1.5])
+    assert index._lines == [None, None]  # closed, so that none holds an answer nobody read
+    assert_same(index.top_k(query, 6, distance), oracle(books, query)[:6])
+    assert all(line is not None for line in index._lines)  # and opened again
+
+
+def test_an_interrupted_search_leaves_no_answer_on_a_line(monkeypatch):
+    books = books_of(30)
+    index = create_index("sharded", 5)
+    index.build(books)
+    distance = get_distance("hausdorff")
+    index.top_k(books[1], 3, distance)
+
+    def interrupted(line):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patched:
+        patched.setattr(shard_line.Line, "answer", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            index.top_k(books[2], 3, distance)
+    assert index._lines == [None, None]
+    for query in (books[3], books[4] + 0.2):  # a stale answer would be read as this one's
+        assert_same(index.top_k(query, 3, distance), oracle(books, query)[:3])
+
+
+def test_searches_from_two_threads_at_once_stay_exact():
+    """One thread's searches hold the lines, the other's go by Ray meanwhile: both reach the
+    same shards, which answer one call at a time."""
+    books = books_of(60)
+    index = create_index("sharded", 5)
+    index.build(books)
+    distance = get_distance("hausdorff")
+    queries = [books[m] + 0.05 * (m % 3) for m in range(0, 60, 3)]
+    wrong, errors = [], []
+
+    def search_all() -> None:
+        try:
+            for query in queries:
+                try:
+                    assert_same(index.top_k(query, 5, distance), oracle(books, query)[:5])
+                except AssertionError:
+                    wrong.append(query)
+        except Exception as exc:  # reported below: a thread's exception would be lost
+            errors.append(exc)
+
+    threads = [threading.Thread(target=search_all) for _ in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert not errors and not wrong
 
 
 def test_a_dead_shard_without_a_source_is_a_clear_error():
