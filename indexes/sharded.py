@@ -14,8 +14,13 @@ goes to every shard at once, each answers exactly from its part, and the driver 
 * radius: the union of the shards' answers, ranked the same way;
 * add and remove go to the owning shard; codeword-level queries merge the same way.
 
-Bad at: small collections (a query costs a message round trip to every shard, about 1-2 ms
-on one machine); a shard count above the cores (shards then take turns). Saved as a manifest
+A search's request and answer go over each shard's line (:mod:`indexes.shard_line`, one TCP
+connection a shard: a round trip to two shards took 0.16-0.18 ms here, against 1.5-1.8 ms for
+a Ray call, side by side, 300 calls, medians);
+everything else, and a search whose line broke, goes by Ray.
+
+Bad at: small collections (a query still costs a round trip to every shard and a wake-up of
+each); a shard count above the cores (shards then take turns). Saved as a manifest
 (``DB.sharded.index``: the token, content digest and options, and each part's counts) and one
 file per shard beside it (``DB.sharded.index.part-S-of-N``, the inner back-end's own format,
 written by the shard itself: on a cluster the folder must be shared), each checked for
@@ -436,6 +441,7 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         self._lines: list[Line | None] = [None] * count
         """Each shard's line for searches (:mod:`indexes.shard_line`), opened at the first search."""
         self._line_lock = threading.Lock()  # one search at a time on the lines; others go by Ray
+        self._unreachable: set[int] = set()  # shards whose line could not be opened: searches go by Ray
         self.close = weakref.finalize(self, _retire, self.actors, self._lines, cpus)
         """Give the shards back now (they are emptied and reused by the next sharded index);
         dropping the index does the same."""
@@ -484,7 +490,7 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         shard died: Ray notices and rebuilds it), a shard failed (Ray raises its exception), or
         another thread holds the lines. A search interrupted halfway closes them, so that no
         line is left with an answer nobody read."""
-        if not self._line_lock.acquire(blocking=False):
+        if self._unreachable or not self._line_lock.acquire(blocking=False):
             return None
         try:
             lines = self._open_lines()
@@ -515,7 +521,13 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
             except Exception as exc:  # a dead shard: the search goes by Ray, which rebuilds it
                 raise LineBroken(f"cannot ask a shard for its line: {type(exc).__name__}") from None
             for shard, (host, port, secret) in zip(closed, addresses):
-                self._lines[shard] = Line((host, port), secret, timeout=CONNECT_TIMEOUT_S)
+                try:
+                    self._lines[shard] = Line((host, port), secret, timeout=CONNECT_TIMEOUT_S)
+                except LineBroken as exc:  # a firewall, say: not asked again until the shard is restarted
+                    self._unreachable.add(shard)
+                    log.warning("%s; searches of this sharded index go by Ray calls (about 1 ms more a query)",
+                                exc)
+                    raise
         return list(self._lines)
 
     def _distance_key(self, distance: SetDistance) -> int:
@@ -559,6 +571,7 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
         if self._lines[shard] is not None:  # the line to the dead shard
             self._lines[shard].close()
             self._lines[shard] = None
+        self._unreachable.discard(shard)  # the new shard may be elsewhere
         self.actors[shard] = _start_actors(1, self.options["shard_cpus"])[0]
         ray = _ray()
         ray.get(self.actors[shard].reset.remote(self.options["inner"], self.dim, self.options["inner_options"]))

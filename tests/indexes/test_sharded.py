@@ -14,7 +14,7 @@ from support import kill_shard
 
 from engine.codebook.distances import get_distance
 from indexes.errors import CodebookError, IndexFileError, IndexOptionError, ShardUnavailableError
-from indexes import shard_line
+from indexes import shard_line, sharded
 from indexes.registry import create_index
 from indexes.search import Match, SearchStats
 from indexes.sharded import decode_answer, decode_request, encode_answer, encode_request, part_path, shard_of
@@ -112,6 +112,25 @@ def test_searches_go_over_the_lines_and_by_ray_when_a_line_breaks():
     assert index._lines == [None, None]  # closed, so that none holds an answer nobody read
     assert_same(index.top_k(query, 6, distance), oracle(books, query)[:6])
     assert all(line is not None for line in index._lines)  # and opened again
+
+
+def test_a_line_that_cannot_be_opened_is_not_tried_again_and_searches_go_by_ray(monkeypatch, caplog):
+    books = books_of(30)
+    index = create_index("sharded", 5)
+    index.build(books)
+    tried = []
+
+    def refused(address, secret, timeout):
+        tried.append(address)
+        raise shard_line.LineBroken(f"cannot open a line to the shard at {address[0]}:{address[1]}: refused")
+
+    monkeypatch.setattr(sharded, "Line", refused)
+    distance = get_distance("hausdorff")
+    for query in (books[1], books[2] + 0.1, books[3]):
+        assert_same(index.top_k(query, 4, distance), oracle(books, query)[:4])
+    assert len(tried) == 1  # once: a refused line is not asked for at every search
+    assert re.search(r"cannot open a line to the shard at .*: refused; searches of this sharded index go by Ray",
+                     caplog.text)
 
 
 def test_an_interrupted_search_leaves_no_answer_on_a_line(monkeypatch):
