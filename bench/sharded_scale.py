@@ -297,10 +297,13 @@ def model(document: dict, windows: float = 1e8, machines: int = 32, cores: int =
     """Expected top-k latency and memory of ``windows`` codebooks on ``machines`` machines of
     ``cores`` cores (one shard a core), from a run of :func:`run_sharded_scale`. A MODEL, with
     its inputs: bytes a codebook from the largest measured shards; the inner back-end's scan
-    time as ``a + b * motions`` fitted to its unsharded rows; a shard's fixed cost (message
-    round trip, merge) as the median of sharded-1 minus unsharded at the same N; the driver's
-    cost of each further shard from the 2-shard rows, beyond their scan of N/2; memory as lines
-    fitted to the shards' index bytes and resident sets against the codebooks they hold."""
+    time as ``a + b * motions`` fitted to its unsharded rows; how much slower a shard's scan is
+    while every core of its machine scans (the 2-shard rows' slowest shard scan against the
+    fitted scan of N/2, median over sizes: the cores share the machine's memory); a query's
+    fixed cost (merge, Python) as the median of sharded-1 minus unsharded at the same N; the
+    driver's cost of each further shard as the slope of the round trip without a scan against
+    the shard count; memory as lines fitted to the shards' index bytes and resident sets
+    against the codebooks they hold."""
     rows = document["rows"]
     inner = sorted((r for r in rows if r["shards"] == 0), key=lambda r: r["n"])
     sizes = np.array([r["n"] for r in inner], dtype=float)
@@ -312,22 +315,25 @@ def model(document: dict, windows: float = 1e8, machines: int = 32, cores: int =
 
     by = {(r["n"], r["shards"]): r for r in rows}
     fixed = float(np.median([by[(n, 1)]["topk_ms_p50"] - by[(n, 0)]["topk_ms_p50"] for n in sizes if (n, 1) in by]))
-    further = [by[(n, 2)]["topk_ms_p50"] - scan_ms(n / 2) - fixed for n in sizes if (n, 2) in by]
-    per_shard = float(max(0.0, np.median(further))) if further else 0.0
+    shared = [by[(n, cores)]["topk_shard_scan_ms_p50"] / scan_ms(n / cores) for n in sizes if (n, cores) in by]
+    slowdown = float(max(1.0, np.median(shared))) if shared else 1.0
+    trips = [(r["shards"], r["roundtrip_ms_p50"]) for r in rows if r["shards"]]
+    per_shard = float(max(0.0, np.polyfit(*zip(*trips), 1)[0])) if len({s for s, _ in trips}) > 1 else 0.0
     sharded = [r for r in rows if r["shards"]]
     held = np.array([r["n"] / r["shards"] for r in sharded])
     index_fit = np.polyfit(held, [r["memory_per_shard_mb"] * 2**20 for r in sharded], 1)
     rss_fit = np.polyfit(held, [r["rss_per_shard_mb"] * 2**20 for r in sharded], 1)  # slope: a codebook; intercept: a process
     shards = machines * cores
     per_shard_windows = windows / shards
-    latency = scan_ms(per_shard_windows) + fixed + (shards - 1) * per_shard
+    latency = scan_ms(per_shard_windows) * slowdown + fixed + (shards - 1) * per_shard
     per_codebook, rss_per_codebook = float(index_fit[0]), float(rss_fit[0])
     return {"model": True, "note": "extrapolated from the measured rows, not measured", "windows": windows,
             "machines": machines, "cores_per_machine": cores, "shards": shards, "windows_per_shard": per_shard_windows,
             "scan_ms_fit": {"intercept_ms": float(intercept), "ms_per_million": float(slope * 1e6)},
             "fixed_ms_per_query": fixed, "driver_ms_per_further_shard": per_shard,
+            "scan_slowdown_all_cores_busy": slowdown,
             "index_bytes_per_codebook": per_codebook, "rss_bytes_per_codebook": rss_per_codebook,
-            "topk_ms": latency, "scan_ms_per_shard": scan_ms(per_shard_windows),
+            "topk_ms": latency, "scan_ms_per_shard": scan_ms(per_shard_windows) * slowdown,
             "shard_process_bytes": float(rss_fit[1]),
             "index_gib_per_machine": per_codebook * windows / machines / 2**30,
             "rss_gib_per_machine": (rss_per_codebook * windows / machines + cores * float(rss_fit[1])) / 2**30,

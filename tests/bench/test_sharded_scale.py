@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from bench.codebooks import make_codebooks
-from bench.sharded_scale import BLOCK_STREAM, block_count, make_part, run_sharded_scale
+from bench.sharded_scale import BLOCK_STREAM, block_count, make_part, model, run_sharded_scale
 
 pytest.importorskip("ray")
 
@@ -54,3 +54,28 @@ def test_sharded_runs_alone_and_its_flags_are_checked(capsys):
     assert "bench: error: --backends sharded runs alone" in capsys.readouterr().err
     assert main(["scale", "--backends", "sharded", "--shards", "two", "--sizes", "100"]) == 2
     assert "bench: error: --shards must be comma-separated integers, got 'two'" in capsys.readouterr().err
+
+
+def test_the_model_adds_up_its_measured_inputs():
+    """A made-up run whose inputs are round: scan 2 ms + 10 ms a million; a shard scans 1.5x
+    slower while both cores scan; 1 ms fixed; the round trip grows 0.1 ms a shard; a codebook
+    is 5,000 bytes of index and 6,000 of resident set, a shard process 200 MB."""
+    def row(n, shards, topk, scan=None, trip=None):
+        held = n / max(shards, 1)
+        return {"n": n, "shards": shards, "topk_ms_p50": topk, "topk_shard_scan_ms_p50": scan,
+                "roundtrip_ms_p50": trip, "memory_per_shard_mb": 5000 * held / 2**20,
+                "rss_per_shard_mb": (6000 * held + 200e6) / 2**20}
+    rows = [row(1e6, 0, 12.0), row(2e6, 0, 22.0)]
+    for n in (1e6, 2e6):
+        scan = 2 + 10 * n / 1e6
+        rows += [row(n, 1, scan + 1, scan, 0.1), row(n, 2, 1.5 * (2 + 5 * n / 1e6) + 1, 1.5 * (2 + 5 * n / 1e6), 0.2),
+                 row(n, 4, 40.0, 30.0, 0.4)]
+    got = model({"rows": rows}, windows=64e6, machines=32, cores=2)
+    assert got["model"] and got["shards"] == 64 and got["windows_per_shard"] == 1e6
+    assert got["scan_ms_fit"] == pytest.approx({"intercept_ms": 2.0, "ms_per_million": 10.0})
+    assert got["scan_slowdown_all_cores_busy"] == pytest.approx(1.5)
+    assert got["fixed_ms_per_query"] == pytest.approx(1.0)
+    assert got["driver_ms_per_further_shard"] == pytest.approx(0.1)
+    assert got["topk_ms"] == pytest.approx(12 * 1.5 + 1 + 63 * 0.1)
+    assert got["index_bytes_per_codebook"] == pytest.approx(5000) and got["shard_process_bytes"] == pytest.approx(200e6)
+    assert got["rss_gib_per_machine"] == pytest.approx((6000 * 64e6 / 32 + 2 * 200e6) / 2**30)
