@@ -317,9 +317,9 @@ def model(document: dict, windows: float = 1e8, machines: int = 32, cores: int =
     fixed = float(np.median([by[(n, 1)]["topk_ms_p50"] - by[(n, 0)]["topk_ms_p50"] for n in sizes if (n, 1) in by]))
     shared = [by[(n, cores)]["topk_shard_scan_ms_p50"] / scan_ms(n / cores) for n in sizes if (n, cores) in by]
     slowdown = float(max(1.0, np.median(shared))) if shared else 1.0
-    trips = [(r["shards"], r["roundtrip_ms_p50"]) for r in rows if r["shards"]]
-    per_shard = float(max(0.0, np.polyfit(*zip(*trips), 1)[0])) if len({s for s, _ in trips}) > 1 else 0.0
     sharded = [r for r in rows if r["shards"]]
+    trips = [(r["shards"], r["roundtrip_ms_p50"]) for r in sharded]
+    per_shard = float(max(0.0, np.polyfit(*zip(*trips), 1)[0])) if len({s for s, _ in trips}) > 1 else 0.0
     held = np.array([r["n"] / r["shards"] for r in sharded])
     index_fit = np.polyfit(held, [r["memory_per_shard_mb"] * 2**20 for r in sharded], 1)
     rss_fit = np.polyfit(held, [r["rss_per_shard_mb"] * 2**20 for r in sharded], 1)  # slope: a codebook; intercept: a process

@@ -16,8 +16,8 @@ goes to every shard at once, each answers exactly from its part, and the driver 
 
 A search's request and answer go over each shard's line (:mod:`indexes.shard_line`, one TCP
 connection a shard: a round trip to two shards took 0.16-0.18 ms here, against 1.5-1.8 ms for
-a Ray call, side by side, 300 calls, medians);
-everything else, and a search whose line broke, goes by Ray.
+a Ray call, side by side, 300 calls, medians); everything else, and a search whose line
+broke, goes by Ray.
 
 Bad at: small collections (a query still costs a round trip to every shard and a wake-up of
 each); a shard count above the cores (shards then take turns). Saved as a manifest
@@ -568,9 +568,7 @@ class ShardedIndex(CodewordQueries, CodewordIndex):
                                         " has no database to rebuild it from")
         log.warning("shard %d of %d of the sharded index died; rebuilding its %d motions from the database",
                     shard, self.shards, len(held))
-        if self._lines[shard] is not None:  # the line to the dead shard
-            self._lines[shard].close()
-            self._lines[shard] = None
+        _close_lines(self._lines)  # the dead shard's among them; the next search opens them again
         self._unreachable.discard(shard)  # the new shard may be elsewhere
         self.actors[shard] = _start_actors(1, self.options["shard_cpus"])[0]
         ray = _ray()
