@@ -44,17 +44,19 @@ from bench.metrics import average_precision, percentile_ms, precision_at
 from bench.report import format_table, library_versions, strict_json, write_results
 from engine import progress
 from engine.database.cascade import active as cascade_active
-from engine.config import Settings, load_settings
+from engine.settings import FeatureSpec, Settings, load_settings
 from engine.database import MotionDatabase
 from engine.codebook.distances import DISTANCES, occupancy, weighted_modified_hausdorff
 from engine.errors import ConfigError, MotionError
-from engine.features import EXPMAP_REFERENCES, FEATURE_KINDS, FeatureSpec, state_vectors
+from engine.features import state_vectors
+from engine.settings.feature import EXPMAP_REFERENCES, FEATURE_KINDS
 from engine.formats.detect import MOTION_SUFFIXES
 from engine.ingest import compile_pattern, failure_line, motion_from_clip, read_motion_file
-from engine.features.keyframes import KEYFRAME_RULES
+from engine.settings.keyframes import KEYFRAME_RULES
 from engine.motion import Motion
-from engine.presets import PRESETS
-from engine.codebook.quantize import TARGET_UNITS, quantize
+from engine.settings.presets import PRESETS
+from engine.codebook.quantize import quantize
+from engine.settings.quantizer import TARGET_UNITS
 
 log = logging.getLogger(__name__)
 
@@ -634,24 +636,11 @@ def _split(text: str | None, valid, what: str) -> list[str] | None:
     return names
 
 
-def _with_flags(settings: Settings, args: argparse.Namespace) -> Settings:
-    """``settings`` with the lever flags given on the command line applied."""
-    quantizer = {k: v for k, v in (("method", args.quantizer), ("size", args.size),
-                                   ("target_distortion", args.target_distortion),
-                                   ("target_unit", args.target_unit)) if v is not None}
-    if quantizer:
-        settings = replace(settings, quantizer=replace(settings.quantizer, **quantizer))
-    keyframes = {k: v for k, v in (("step_s", args.step), ("rule", args.keyframes)) if v is not None}
-    if keyframes:
-        settings = replace(settings, keyframes=replace(settings.keyframes, **keyframes))
-    params = {}
-    if args.velocity is not None:
-        params["velocity_horizon_s"] = args.velocity
-    if args.expmap_reference and settings.feature.kind == "expmap":
-        params["reference"] = args.expmap_reference
-    if params:
-        settings = replace(settings, feature=FeatureSpec(settings.feature.kind, {**settings.feature.params, **params}))
-    return settings
+def _lever_flags(args: argparse.Namespace) -> dict:
+    """The lever flags of the command line, as :func:`engine.settings.load_settings` takes them."""
+    return {"method": args.quantizer, "size": args.size, "target_distortion": args.target_distortion,
+            "target_unit": args.target_unit, "keyframe_step_s": args.step, "keyframe_rule": args.keyframes,
+            "velocity_horizon_s": args.velocity, "expmap_reference": args.expmap_reference or None}
 
 
 def _with_kind(settings: Settings, kind: str, args: argparse.Namespace) -> Settings:
@@ -704,19 +693,19 @@ def variants_from_args(args: argparse.Namespace) -> tuple[list[Variant], list[Fe
     if args.rerank < 0:
         raise ConfigError(f"--rerank must be >= 0, got {args.rerank}")
     if args.levers:
-        mocap = _with_flags(load_settings(args.config, preset="mocap"), args)
+        mocap = load_settings(args.config, preset="mocap", **_lever_flags(args))
         paper = load_settings(None, preset="paper", env={})
         return lever_variants(mocap, paper), [FeatureSpec("positions"), mocap.feature]
     scaling = args.scaling or "none"
     if args.preset:
         variants = []
         for name in _split(args.preset, list(PRESETS), "preset"):
-            settings = _with_flags(load_settings(args.config, preset=name), args)
+            settings = load_settings(args.config, preset=name, **_lever_flags(args))
             for distance in distances or [settings.distance]:
                 variants.append(Variant(f"{name} preset" + (f", {distance}" if distances else ""), settings, distance,
                                         scaling, args.rerank))
     else:
-        base = _with_flags(load_settings(args.config), args)
+        base = load_settings(args.config, **_lever_flags(args))
         kinds = _split(args.feature, FEATURE_KINDS, "feature kind") or [base.feature.kind]
         variants = [Variant(f"{base.quantizer.method} + {distance}", _with_kind(base, kind, args), distance, scaling,
                             args.rerank)

@@ -29,7 +29,7 @@ import numpy as np
 
 from bench.report import format_table, library_versions, strict_json, write_results
 from engine import progress
-from engine.config import load_settings
+from engine.settings import load_settings
 from engine.database import MotionDatabase
 from engine.errors import ConfigError
 from engine.codebook.distances import occupancy

@@ -155,9 +155,10 @@ def real_codebooks(folder: str, kind: str) -> list[np.ndarray]:
     paper's quantizer (enhanced LBG, S = 4, T = 0.2), as ``biped add`` would store them."""
     from pathlib import Path
 
-    from engine.features import FeatureSpec, state_vectors
+    from engine.features import state_vectors
+    from engine.settings import FeatureSpec, QuantizerParams
     from engine.ingest import load_motion
-    from engine.codebook.quantize import QuantizerParams, quantize
+    from engine.codebook.quantize import quantize
 
     spec = FeatureSpec(kind)
     books = []

@@ -23,12 +23,12 @@ from bench.datasets import database_file, load_motions
 from bench.metrics import average_precision, percentile_ms, precision_at, same_ranking
 from bench.report import failure_status, library_versions, plot_latency_bars, publish
 from engine import progress
-from engine.config import Settings, load_settings
+from engine.settings import Settings, load_settings
 from engine.database import MotionDatabase, stored_preset
 from engine.database.index_cache import backend, index_errors
 from engine.codebook.distances import get_distance
 from engine.errors import BackendUnavailableError, MotionError
-from engine.presets import PRESETS
+from engine.settings.presets import PRESETS
 from indexes import available_backends
 from indexes.search import brute_force
 

@@ -160,8 +160,7 @@ def synthetic_sources(takes: int, seed: int) -> tuple[list[Source], list[Source]
 def real_sources(folder: Path, pattern: str, step_s: float) -> tuple[list[Source], list[Source]]:
     """Labelled clips of a folder: per content, half its clips (the first styles by name) to
     plant and the other half to query with; clips shorter than a window are looped."""
-    from engine.features import FeatureSpec
-    from engine.features.keyframes import KeyframeSpec
+    from engine.settings import FeatureSpec, KeyframeSpec
     from engine.ingest import load_motion
 
     regex = re.compile(pattern)
@@ -206,9 +205,8 @@ def _middle(motion: Motion, window_s: float) -> float:
 
 def run_planted(name: str, planted: list[Source], queries: list[Source], config: PlantedConfig, log=print) -> dict:
     """Plant ``planted`` in takes, query with ``queries``; returns the row of measurements."""
-    from engine.config import Settings
+    from engine.settings import SegmentSettings, Settings
     from engine.database import MotionDatabase
-    from engine.segments.windows import SegmentSettings
 
     settings = replace(Settings(preset=config.preset).with_preset(), backend=config.backend,
                        segments=SegmentSettings(windows=True, window_s=config.window_s, hop_s=config.hop_s))
@@ -442,7 +440,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, help="also plant real clips: a folder of labelled .bvh files")
     parser.add_argument("--label-pattern", default=r"dataset-1_([^_]+)_",
                         help="the content of a --data file: the first group of this regex in its name")
-    from engine.presets import PRESETS
+    from engine.settings.presets import PRESETS
 
     parser.add_argument("--preset", choices=PRESETS, default="paper",
                         help="settings of the planted part's database (default paper)")
@@ -475,7 +473,7 @@ def command(args: argparse.Namespace) -> int:
     config = PlantedConfig(takes=args.takes, window_s=args.window, hop_s=args.hop, k=args.k, preset=args.preset)
     planted = [run_planted("synthetic", *synthetic_sources(config.takes, config.seed), config, log)]
     if args.data is not None:
-        from engine.config import Settings
+        from engine.settings import Settings
 
         step_s = Settings(preset=config.preset).with_preset().keyframes.step_s
         real_planted, real_queries = real_sources(args.data, args.label_pattern, step_s)

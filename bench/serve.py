@@ -100,7 +100,7 @@ def _copy_records(source: str, db, motions: int) -> None:
     """Store the first ``motions`` records of the database at ``source`` in the empty ``db``,
     :data:`BUILD_BATCH` a transaction (``add_encoded``: the records as stored, quantized once)."""
     from engine.database import MotionDatabase
-    from engine.features import FeatureSpec
+    from engine.settings import FeatureSpec
 
     with MotionDatabase.open(source) as origin:
         layout = origin.layout

@@ -31,10 +31,9 @@ import numpy as np
 
 from bench.report import format_table, library_versions, strict_json, write_results
 from engine import progress
-from engine.config import Settings
+from engine.settings import FeatureSpec, Settings
 from engine.database import MotionDatabase, encoding
 from engine.errors import ConfigError
-from engine.features import FeatureSpec
 from engine.store import open_store, shown_location
 from engine.synthetic import generate_many
 

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 from engine import formats, synthetic
 from engine.body import Joint, Skeleton, default_biped
-from engine.codebook import Codebook, QuantizerParams, enhanced_lbg, lbg, lbg_split, quantize
-from engine.config import Settings, load_settings
+from engine.codebook import Codebook, enhanced_lbg, lbg, lbg_split, quantize
+from engine.settings import QuantizerParams, Settings, load_settings
 from engine.database import Hit, MotionDatabase, QueryResult
 from engine.errors import MotionError
 from engine.motion import Motion

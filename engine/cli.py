@@ -14,10 +14,10 @@ import sys
 from typing import Callable, Sequence
 
 from engine import progress
-from engine.config import load_settings
+from engine.settings import load_settings
 from engine.database import MotionDatabase
 from engine.errors import DuplicateMotionError, MotionError
-from engine.presets import PRESETS
+from engine.settings.presets import PRESETS
 from engine.threads import limited
 
 
@@ -54,8 +54,8 @@ def _common(parser: argparse.ArgumentParser) -> None:
 
 
 def _features(parser: argparse.ArgumentParser) -> None:
-    from engine.features import FEATURE_KINDS
-    from engine.features.keyframes import KEYFRAME_RULES
+    from engine.settings.feature import FEATURE_KINDS
+    from engine.settings.keyframes import KEYFRAME_RULES
 
     parser.add_argument("--feature", choices=FEATURE_KINDS,
                         help="feature kind (default: the database's own, else from config: angles)")
@@ -171,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--frames", type=int, default=12, help="keyframes in the strip, evenly chosen (default 12)")
     render.add_argument("--fps", type=float, default=15.0, help="GIF frames per second (default 15)")
     render.add_argument("--names", action="store_true", help="write the joint names (off by default)")
-    from engine.features.keyframes import KEYFRAME_RULES
+    from engine.settings.keyframes import KEYFRAME_RULES
 
     render.add_argument("--keyframes", choices=KEYFRAME_RULES, help="keyframe rule for a dense FILE (default fixed)")
     render.add_argument("--step", type=float, metavar="SECONDS", help="seconds between keyframes of a dense FILE")
@@ -354,18 +354,18 @@ def _run(args: argparse.Namespace) -> int:
     if args.command == "rig":  # a file only: no database, no settings
         return _rig(args)
     _check_sources(args)
-    settings = load_settings(args.config, backend=args.backend, preset=args.preset,
-                             fallback_preset=_stored_preset(args))
+    stored_preset = _stored_preset(args)
+    settings = load_settings(args.config, backend=args.backend, preset=args.preset, database_preset=stored_preset)
     if args.command == "init":
-        with MotionDatabase.open(args.db, _feature_overrides(settings, args), create=True) as db:
+        with MotionDatabase.open(args.db, load_settings(settings=settings, **_feature_overrides(args)), create=True) as db:
             print(f"created {db.store.path}")  # a server URL without its password
         return 0
     if args.command == "check":  # works on the file itself: no session, no index built first
-        return _check(args, _feature_overrides(settings, args))
-    with MotionDatabase.open(args.db, settings) as db:  # adopts the database's recipe (issue 15)
-        _adopt_database_feature(db, args)
-        # flags are asked for explicitly: one that differs from the recipe is refused (issue 15)
-        db.settings = _feature_overrides(db.settings, args)
+        return _check(args, load_settings(settings=settings, **_feature_overrides(args)))
+    with MotionDatabase.open(args.db, settings) as db:
+        # the database's recipe under the flags: a flag or config key that asks for another is refused
+        db.settings = load_settings(settings=settings, database_preset=stored_preset,
+                                    recorded=_database_recipe(db), **_feature_overrides(args))
         db.check_recipe()
         return _COMMANDS[args.command](db, args)
 
@@ -429,42 +429,20 @@ def _radius(text: str) -> float | str:
     return value
 
 
-def _feature_overrides(settings, args: argparse.Namespace):
-    from dataclasses import replace
-
-    from engine.features import FeatureSpec
-
-    if getattr(args, "feature", None) and args.feature != settings.feature.kind:
-        settings = replace(settings, feature=FeatureSpec(args.feature))
-    if getattr(args, "distance", None):
-        settings = settings.with_overrides(distance=args.distance)
-    if getattr(args, "joint_map", None):
-        settings = replace(settings, joint_map=args.joint_map)
-    if getattr(args, "keep_files", None):  # issue 17
-        settings = replace(settings, keep_files=True)
-    changes = {}
-    if getattr(args, "keyframes", None):
-        changes["rule"] = args.keyframes
-    if getattr(args, "step", None) is not None:
-        changes["step_s"] = args.step
-    if changes:
-        settings = replace(settings, keyframes=replace(settings.keyframes, **changes))
-    return settings
+def _feature_overrides(args: argparse.Namespace) -> dict:
+    """The recipe and store flags of a command, as :func:`engine.settings.load_settings` takes them."""
+    return {"feature": getattr(args, "feature", None), "distance": getattr(args, "distance", None),
+            "joint_map": getattr(args, "joint_map", None), "keep_files": getattr(args, "keep_files", None) or None,
+            "keyframe_rule": getattr(args, "keyframes", None), "keyframe_step_s": getattr(args, "step", None)}
 
 
-def _adopt_database_feature(db: MotionDatabase, args: argparse.Namespace) -> None:
-    """Without --feature, work in the feature the database already holds (its layout says);
-    with it, a different one is an error at the first add or query."""
-    from dataclasses import replace
-
-    from engine.features import FeatureSpec
-
-    layout = db.layout
-    if layout is None or getattr(args, "feature", None):
-        return
-    stored = FeatureSpec.from_dict(layout.feature)
-    if stored != db.settings.feature:
-        db.settings = replace(db.settings, feature=stored)
+def _database_recipe(db: MotionDatabase) -> dict | None:
+    """The recipe the database records; a database stored before recipes were recorded gives
+    the feature its layout holds."""
+    recorded = db.recipe()
+    if recorded is None and db.layout is not None:
+        return {"feature": db.layout.feature}
+    return recorded
 
 
 def _add(db: MotionDatabase, args: argparse.Namespace) -> int:
@@ -724,7 +702,7 @@ def _render(args: argparse.Namespace) -> int:
     _file_flags_only(args, args.synthetic is None and args.id is None, "a stored or generated motion is drawn at its"
                      " own keyframes")
     require_matplotlib()
-    settings = _feature_overrides(load_settings(args.config), args)  # a bad config is refused whatever is drawn
+    settings = load_settings(args.config, **_feature_overrides(args))  # a bad config is refused whatever is drawn
     if args.synthetic is not None:
         from engine.synthetic import generate
 

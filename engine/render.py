@@ -43,7 +43,8 @@ import numpy as np
 
 from engine.errors import InvalidMotionError, MissingDependencyError, MotionError
 from engine.body import Skeleton, axis_rotation, body_of, canonical_skeleton, forward_kinematics, rig_sides, rotation_exp
-from engine.features import FeatureSpec, state_vectors
+from engine.features import state_dimension, state_vectors
+from engine.settings import FeatureSpec
 from engine.motion import Motion
 
 log = logging.getLogger(__name__)
@@ -85,7 +86,7 @@ class StickMotion:
     ----------
     skeleton, feature, vectors
         The skeleton (for its offsets), the feature kind the vectors are in, and the vectors,
-        shape (keyframes, ``feature.dimension(skeleton)``); velocity columns, when the feature
+        shape (keyframes, ``state_dimension(feature, skeleton)``); velocity columns, when the feature
         has them, are ignored, and column weights are divided out.
     times_s
         Keyframe times, strictly increasing.
@@ -104,7 +105,7 @@ class StickMotion:
         self.vectors = np.asarray(vectors, dtype=np.float64)
         self.times_s = np.asarray(times_s, dtype=np.float64)
         self.name, self.label = name, label
-        width = self.feature.dimension(skeleton)
+        width = state_dimension(self.feature, skeleton)
         if self.vectors.ndim != 2 or self.vectors.shape[0] == 0 or self.vectors.shape[1] != width:
             raise InvalidMotionError(
                 f"motion {name!r}: state vectors of shape {self.vectors.shape} do not fit feature"

@@ -232,9 +232,9 @@ def test_cli_reference_has_no_section_for_a_missing_command():
 def test_configuration_reference_lists_every_key():
     from dataclasses import fields
 
-    from engine.config import _SECTIONS
-    from engine.features import FEATURE_PARAMS
-    from engine.features.keyframes import KeyframeSpec
+    from engine.settings.config import _SECTIONS
+    from engine.settings.feature import FEATURE_PARAMS
+    from engine.settings import KeyframeSpec
 
     keys = set()
     for section, names in _SECTIONS.items():

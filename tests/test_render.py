@@ -15,7 +15,8 @@ from engine import synthetic
 from engine.cli import main
 from engine.errors import MissingDependencyError
 from engine.body import body_of
-from engine.features import FeatureSpec, state_vectors
+from engine.features import state_dimension, state_vectors
+from engine.settings import FeatureSpec
 from engine.render import INSTALL_HINT, StickMotion, pick_keyframes, require_matplotlib, save_gif, save_strip
 
 PIL = pytest.importorskip("PIL.Image", reason="pictures need matplotlib (which brings Pillow)")
@@ -79,7 +80,7 @@ def test_bones_keep_their_lengths_in_every_feature_kind():
 
 def test_a_stored_motion_is_drawn_like_the_motion_itself(tmp_path):
     from engine.database import MotionDatabase
-    from engine.config import Settings
+    from engine.settings import Settings
 
     walk = synthetic.generate("walk", 4)
     for kind in ("angles", "expmap"):
@@ -221,7 +222,7 @@ def test_without_matplotlib_the_commands_say_how_to_install_it(tmp_path, capsys,
 
 def test_velocities_and_column_weights_do_not_change_the_drawing():
     motion = synthetic.generate("run", 5)
-    width = 2 * FeatureSpec("expmap").dimension(motion.skeleton)
+    width = 2 * state_dimension(FeatureSpec("expmap"), motion.skeleton)
     weights = np.linspace(0.5, 2.0, width).tolist()
     spec = FeatureSpec("expmap", {"velocity_horizon_s": 0.2, "column_weights": weights})
     stick = StickMotion(motion.skeleton, spec, state_vectors(motion, spec), motion.times_s)

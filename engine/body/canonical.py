@@ -42,6 +42,7 @@ from engine.body.rig import body_of, children_of
 from engine.body.rotations import axis_rotation
 from engine.body.skeleton import Joint, Skeleton
 from engine.errors import ConfigError, SkeletonMismatchError
+from engine.settings.toml import parse_toml
 
 CENTRE_POINTS = ("pelvis", "spine", "chest", "neck", "head")
 SIDE_POINTS = ("shoulder", "elbow", "wrist", "hip", "knee", "ankle", "toe")
@@ -430,8 +431,6 @@ def load_joint_map(path: str | Path | None) -> dict | None:
     :data:`POINTS`, e.g. ``l_knee = "Bone.012"``); None for no file."""
     if path is None or path == "":
         return None
-    from engine.config import parse_toml
-
     file = Path(path)
     try:
         text = file.read_text(encoding="utf-8")

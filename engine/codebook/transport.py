@@ -28,11 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine.codebook.distances import get_distance, pairwise
-
-TRANSPORT_DISTANCES = ("emd", "centroid")
-"""Codebook distances over occupancy-weighted codebooks, searched through the centroid index:
-``emd``, and ``centroid`` (the distance of the weighted centroids: EMD's lower bound itself,
-the first moment of the distribution; exact through the same index, no transport solved)."""
+from engine.settings.distances import TRANSPORT_DISTANCES
 
 try:  # POT's C solver without the Python-side checks of ot.emd2 (same result)
     from ot.lp.emd_wrap import emd_c as _emd_c

@@ -28,13 +28,14 @@ import numpy as np
 from engine.threads import limited
 from engine.codebook.distances import get_distance, occupancy
 from engine.codebook.quantize import Codebook, quantize
-from engine.config import Settings
+from engine.settings import Settings, load_settings
 from engine.errors import (MotionError, CorruptDatabaseError, DuplicateMotionError, InvalidMotionError,
                            SkeletonMismatchError, SourceChangedError, SourceUnavailableError, UnknownMotionError)
-from engine.features import FeatureSpec, state_vectors
+from engine.features import state_vectors
+from engine.settings import FeatureSpec, recipe
 from engine.motion import Motion
 from engine.store import Layout, MotionRecord, MotionRow, MotionStore, StoredMotion, open_store
-from engine.database import calibration, cascade, encoding, recipe
+from engine.database import calibration, cascade, encoding
 from engine.database.index_cache import IndexCache
 from engine.segments.hits import SegmentResult
 from engine.segments.session import Segments
@@ -142,12 +143,8 @@ class MotionDatabase:
         (:mod:`.recipe`). A new database records the preset of its settings."""
         store = open_store(path, create=create)
         try:
-            baseline = Settings(preset=store.meta("preset") or "paper").with_preset()
-            if store.count() > 0:  # issue 15: the database's one codebook recipe
-                settings = recipe.adopt(settings or baseline, recipe.parse(store.meta(recipe.RECIPE_KEY)),
-                                        None if settings is None else baseline)
-            elif settings is None:
-                settings = baseline
+            recorded = recipe.parse(store.meta(recipe.RECIPE_KEY)) if store.count() > 0 else None
+            settings = load_settings(env={}, settings=settings, database_preset=store.meta("preset"), recorded=recorded)
             if create and not store.read_only and store.meta("preset") is None and store.count() == 0:
                 store.set_meta("preset", settings.preset)
             return cls(store, settings)

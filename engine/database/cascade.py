@@ -34,8 +34,10 @@ from typing import Any
 import numpy as np
 
 from engine.codebook.distances import occupancy
-from engine.codebook.transport import TRANSPORT_DISTANCES, EMDSearch
-from engine.config import STAGE_FIRST, STAGE_RERANK, CascadeSpec
+from engine.codebook.transport import EMDSearch
+from engine.settings.distances import TRANSPORT_DISTANCES
+from engine.settings.cascade import STAGE_FIRST, STAGE_RERANK
+from engine.settings import CascadeSpec
 from engine.database import calibration
 from engine.database.index_cache import index_errors
 from indexes.search import as_stored

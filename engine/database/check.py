@@ -57,13 +57,13 @@ from pathlib import Path
 import numpy as np
 
 from engine.body.skeleton import Skeleton
-from engine.codebook.quantize import QuantizerParams, quantize
-from engine.config import Settings
+from engine.codebook.quantize import quantize
 from engine.database.encoding import MAX_ABS_STATE
 from engine.database.index_cache import (index_file, index_files, leftover_files, read_saved, saved_indexes,
                                          saved_leftovers)
 from engine.errors import ConfigError, IndexFileError, MotionError, NotADatabaseError
-from engine.features import FeatureSpec
+from engine.features import state_dimension
+from engine.settings import FeatureSpec, QuantizerParams, Settings
 from engine.store import (WINDOW_DIGEST_KEY, MotionStore, Snapshot, SnapshotReadError, is_server_location,
                           open_store, pack_array, shown_location, unpack_array)
 
@@ -322,7 +322,7 @@ def _scan_motions(db: Snapshot, scan: _Scan) -> None:
                 row, col = map(int, np.argwhere(huge)[0])
                 raise _Broken(f"its state vectors hold {state[row, col]:g} at keyframe {row}, column {col}: beyond"
                               f" ±{MAX_ABS_STATE:g}, the range a stored state vector must stay in")
-            width = _parse(lambda: FeatureSpec.from_dict(feature_dict).dimension(skeleton), "feature")
+            width = _parse(lambda: state_dimension(FeatureSpec.from_dict(feature_dict), skeleton), "feature")
             if isinstance(width, _Broken):
                 raise width
             if state.shape[1] != width:
@@ -422,7 +422,7 @@ def _decide_layout(scan: _Scan, parsed: list) -> tuple[str, str] | None:
 def _recipe_quantizer(db: Snapshot, scan: _Scan) -> QuantizerParams | None:
     """The quantizer of the recorded recipe (issue 15; None when none is recorded). A recipe
     that cannot be read is a problem: the codebooks cannot be checked against it."""
-    from engine.database.recipe import RECIPE_KEY, parse
+    from engine.settings.recipe import RECIPE_KEY, parse
 
     text = db.meta().get(RECIPE_KEY)
     if text is None:

@@ -15,9 +15,9 @@ from typing import Callable
 import numpy as np
 
 from engine.body.canonical import map_rig, with_joint_map
-from engine.config import Settings
+from engine.settings import FeatureSpec, Settings
 from engine.errors import InvalidMotionError, SkeletonMismatchError
-from engine.features import FeatureSpec, resolve_feature, state_vectors
+from engine.features import resolve_feature, state_dimension, state_vectors
 from engine.motion import Motion
 from engine.codebook.quantize import Codebook, quantize
 from engine.store import Layout, MotionRecord
@@ -44,7 +44,7 @@ def feature_of(settings: Settings, stored: Layout | None, motion: Motion | None 
 def layout_of(motion: Motion, feature: FeatureSpec) -> Layout:
     """The layout a motion's state vectors under ``feature`` have."""
     return Layout(skeleton=motion.skeleton.name, layout_hash=motion.skeleton.layout_hash,
-                  dof=motion.skeleton.dof, feature=feature.to_dict(), dimension=feature.dimension(motion.skeleton))
+                  dof=motion.skeleton.dof, feature=feature.to_dict(), dimension=state_dimension(feature, motion.skeleton))
 
 
 def check_layout(motion: Motion, what: str, settings: Settings, stored: Layout | None,

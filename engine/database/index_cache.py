@@ -28,7 +28,7 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from engine import progress
-from engine.config import Settings
+from engine.settings import Settings
 from engine.errors import (BackendUnavailableError, ConfigError, DatabaseBusyError, IndexFileError,
                            InvalidMotionError, MotionError, UnknownBackendError, UnknownMotionError)
 from engine.store import MotionRow, MotionStore, sidecar_files

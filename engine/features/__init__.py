@@ -65,25 +65,21 @@ out of every kind (their rotation is in W and they carry the translation).
 The kind and its parameters are stored with every motion and with the database's layout;
 only motions of the same kind, parameters and skeleton layout are ever compared.
 
-Modules: :mod:`engine.features.spec` (:class:`FeatureSpec`, the fitted expmap reference),
-:mod:`engine.features.kinds` (:func:`state_vectors`), :mod:`engine.features.keyframes` (which
-frames of a dense clip become keyframes). The body they work on (pelvis, heading, rotations,
-forward kinematics) is :mod:`engine.body`.
+The spec of a kind and its parameters (:class:`~engine.settings.feature.FeatureSpec`) and
+the keyframe rule (:class:`~engine.settings.keyframes.KeyframeSpec`) are settings, in
+:mod:`engine.settings`. Modules here: :mod:`engine.features.spec` (a spec's state-vector length
+and column names on a skeleton, the fitted expmap reference), :mod:`engine.features.kinds`
+(:func:`state_vectors`), :mod:`engine.features.positions` (joint positions relative to the
+pelvis), :mod:`engine.features.trajectory` (the pelvis' travel), :mod:`engine.features.keyframes`
+(which frames of a dense clip become keyframes). The body they work on (pelvis, heading,
+rotations, forward kinematics) is :mod:`engine.body`.
 """
 
-from engine.features.keyframes import DEFAULT_STEP_S, KEYFRAME_RULES, KeyframeSpec, select_keyframes, simplify, stride_frames
+from engine.features.keyframes import select_keyframes, simplify, stride_frames
 from engine.features.kinds import state_vectors, unwrap_degrees, with_velocities
-from engine.features.spec import (
-    EXPMAP_REFERENCES,
-    FEATURE_KINDS,
-    FEATURE_PARAMS,
-    FeatureSpec,
-    reference_rotations,
-    resolve_feature,
-)
+from engine.features.spec import reference_rotations, resolve_feature, state_column_names, state_dimension
 
 __all__ = [
-    "DEFAULT_STEP_S", "EXPMAP_REFERENCES", "FEATURE_KINDS", "FEATURE_PARAMS", "KEYFRAME_RULES", "FeatureSpec",
-    "KeyframeSpec", "reference_rotations", "resolve_feature", "select_keyframes", "simplify", "state_vectors",
-    "stride_frames", "unwrap_degrees", "with_velocities",
+    "reference_rotations", "resolve_feature", "select_keyframes", "simplify", "state_column_names", "state_dimension",
+    "state_vectors", "stride_frames", "unwrap_degrees", "with_velocities",
 ]

@@ -8,19 +8,20 @@ from __future__ import annotations
 import numpy as np
 
 from engine.body.canonical import canonical_vectors
-from engine.body.kinematics import forward_kinematics
 from engine.body.rig import body_of, heading_free_pelvis, pose_rotations
 from engine.body.rotations import continuous_rotation_vectors, euler_deg, rotation_log
 from engine.errors import ConfigError, InvalidMotionError
 from engine.features import trajectory
-from engine.features.spec import FeatureSpec, reference_rotations
+from engine.features.positions import pelvis_relative_positions
+from engine.features.spec import reference_rotations
 from engine.motion import Motion
+from engine.settings.feature import FeatureSpec
 
 
 # -- the kinds ------------------------------------------------------------------------------------
 
 def state_vectors(motion: Motion, spec: FeatureSpec | None = None) -> np.ndarray:
-    """One state vector per keyframe, shape (keyframes, ``spec.dimension(skeleton)``), float64.
+    """One state vector per keyframe, shape (keyframes, ``state_dimension(spec, skeleton)``), float64.
 
     Examples
     --------
@@ -39,10 +40,10 @@ def state_vectors(motion: Motion, spec: FeatureSpec | None = None) -> np.ndarray
     elif spec.kind == "canonical":
         vectors = canonical_vectors(motion, spec.params["scale"])
     else:
-        vectors = _positions(motion, spec.params["scale"])
+        vectors = pelvis_relative_positions(motion, spec.params["scale"])
     if spec.params["velocity_horizon_s"]:
         vectors = with_velocities(vectors, motion.times_s, spec.params["velocity_horizon_s"])
-    if trajectory.enabled(spec.params):  # issue 13: the pelvis' travel (engine/features/trajectory.py)
+    if trajectory.enabled(spec.params):  # the pelvis' travel (engine/features/trajectory.py)
         vectors = np.hstack([vectors, trajectory.trajectory_block(motion, spec.kind, spec.params)])
     weights = spec.params["column_weights"]
     if weights:
@@ -87,17 +88,6 @@ def _expmap(motion: Motion, reference) -> np.ndarray:
         local = inverse[None] @ local
     vectors = continuous_rotation_vectors(rotation_log(local))
     return np.degrees(vectors).reshape(motion.n_keyframes, -1)
-
-
-def _positions(motion: Motion, scale: float) -> np.ndarray:
-    skeleton = motion.skeleton
-    body = body_of(skeleton)
-    if not body.below:
-        return np.zeros((motion.n_keyframes, 0))
-    local = pose_rotations(skeleton, motion.angles_deg)
-    _, positions = forward_kinematics(local, skeleton.parent_indices, skeleton.offsets,
-                                      start=body.pelvis, joints=body.below)
-    return positions[:, list(body.below)].reshape(motion.n_keyframes, -1) * scale
 
 
 def unwrap_degrees(angles_deg: np.ndarray) -> np.ndarray:

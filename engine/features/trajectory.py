@@ -48,31 +48,10 @@ import numpy as np
 from engine.body.canonical import map_rig
 from engine.body.rig import body_of, pelvis_heading
 from engine.body.rotations import joint_rotations
-from engine.errors import ConfigError, SkeletonMismatchError
+from engine.errors import SkeletonMismatchError
+from engine.features.positions import pelvis_relative_positions
 
-#: The trajectory parameters of every feature kind, with their defaults (present in a
-#: feature spec only when the block is on: ``trajectory_weight`` > 0).
-TRAJECTORY_PARAMS = {"trajectory_weight": 0.0, "trajectory_horizon_s": 1.0,
-                     "trajectory_turn_weight": 1.0, "trajectory_height_weight": 1.0}
 TRAJECTORY_COLUMNS = ("forward", "lateral", "vertical", "turning", "height")
-MAX_TRAJECTORY_VALUE = 1e6
-
-
-def complete_params(params: dict) -> dict:
-    """``params`` with the trajectory keys completed when ``trajectory_weight`` > 0, and
-    removed (all of them) when it is 0 or absent, so specs without the block stay as they
-    were stored before it existed."""
-    given = {k: params[k] for k in TRAJECTORY_PARAMS if k in params}
-    out = {k: v for k, v in params.items() if k not in TRAJECTORY_PARAMS}
-    weight = given.get("trajectory_weight", 0.0)
-    for key, value in given.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-                or not 0 <= value <= MAX_TRAJECTORY_VALUE:
-            raise ConfigError(f"feature parameter {key} must be a number >= 0 (at most {MAX_TRAJECTORY_VALUE:g}),"
-                              f" got {value!r}")
-    if not weight:
-        return out
-    return {**out, **{k: float(given.get(k, v)) for k, v in TRAJECTORY_PARAMS.items()}}
 
 
 def enabled(params: dict) -> bool:
@@ -177,9 +156,7 @@ def unit_free_block(motion, relative_lowest_y: np.ndarray | None = None, horizon
 
 
 def _lowest_relative_y(motion) -> np.ndarray:
-    from engine.features.kinds import _positions  # (kinds imports this module's users)
-
-    relative = _positions(motion, 1.0)
+    relative = pelvis_relative_positions(motion, 1.0)
     if relative.shape[1] == 0:
         return np.zeros(motion.n_keyframes)
     return relative[:, 1::3].min(axis=1)

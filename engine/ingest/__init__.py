@@ -35,9 +35,10 @@ import numpy as np
 from engine.body.rotations import matrices_to_euler_deg
 from engine.body.skeleton import Skeleton
 from engine.errors import CorruptDatabaseError, DatabaseReadOnlyError, DuplicateMotionError, FormatError, MotionError
-from engine.features import FeatureSpec, state_vectors
+from engine.features import state_vectors
+from engine.settings import FeatureSpec, KeyframeSpec
 from engine.features import trajectory
-from engine.features.keyframes import KeyframeSpec, select_keyframes
+from engine.features.keyframes import select_keyframes
 from engine.threads import limited
 from engine.formats.asfamc import read_asfamc
 from engine.formats.bvh import parse_bvh

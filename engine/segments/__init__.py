@@ -9,7 +9,8 @@ time ranges. docs/segments.md says how windows are made and what a hit means.
 """
 
 from engine.segments.hits import SegmentHit, SegmentResult
-from engine.segments.windows import SegmentSettings, Window, WindowRecord, WindowSpec, spans, window_records
+from engine.segments.windows import Window, WindowRecord, spans, window_records
+from engine.settings import SegmentSettings, WindowSpec
 
 __all__ = ["SegmentHit", "SegmentResult", "SegmentSettings", "Window", "WindowRecord", "WindowSpec", "spans",
            "window_records"]

@@ -25,8 +25,9 @@ from engine.features import state_vectors
 from engine.segments import search
 from engine.segments.hits import SegmentHit, SegmentResult
 from engine.segments.index import WINDOWS
-from engine.segments.windows import (DEFAULT_HOP_S, DEFAULT_WINDOW_S, TIME_SLACK_S, WindowSpec, keyframe_range,
-                                     window_records)
+from engine.segments.windows import TIME_SLACK_S, keyframe_range, window_records
+from engine.settings.segments import DEFAULT_HOP_S, DEFAULT_WINDOW_S
+from engine.settings import WindowSpec
 from engine.store import MotionRecord
 from indexes.search import SearchStats
 

@@ -15,10 +15,10 @@ from support import SHARED_DATA as SHARED
 
 from engine.body import Joint, Skeleton, axis_rotation, matrices_to_euler_deg
 from engine.body.canonical import POINTS, canonical_positions, load_joint_map, map_rig, split_name
-from engine.config import Settings
+from engine.settings import FeatureSpec, Settings
 from engine.database import MotionDatabase
 from engine.errors import ConfigError, SkeletonMismatchError
-from engine.features import FeatureSpec, state_vectors
+from engine.features import state_vectors
 from engine.formats.bvh import read_bvh, write_bvh
 from engine.formats.clip import Clip
 from engine.ingest import motion_from_clip
@@ -398,7 +398,7 @@ def test_a_motion_removed_by_repair_or_remove_takes_its_rig_row(canonical_file):
 
 def test_joint_map_from_the_config_and_the_command_line(tmp_path, walk, capsys):
     from engine.cli import main
-    from engine.config import settings_from_mapping
+    from engine.settings import settings_from_mapping
 
     assert settings_from_mapping({"features": {"joint_map": "map.toml"}}).joint_map == "map.toml"
     with pytest.raises(ConfigError, match="joint_map must be a file path"):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from engine import MotionDatabase, synthetic
-from engine.config import load_settings
+from engine.settings import load_settings
 from engine.codebook.transport import centroid, emd
 
 

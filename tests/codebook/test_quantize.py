@@ -8,7 +8,9 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
 from engine.errors import ConfigError, InvalidMotionError
-from engine.codebook.quantize import INSERTIONS, QuantizerParams, enhanced_lbg, lbg, lbg_split, quantize
+from engine.codebook.quantize import enhanced_lbg, lbg, lbg_split, quantize
+from engine.settings.quantizer import INSERTIONS
+from engine.settings import QuantizerParams
 
 ARM = np.array([(10, 20, 20, 30), (10, 20, 20, 35), (10, 20, 25, 35), (10, 20, 25, 35), (15, 25, 25, 30),
                 (15, 25, 30, 30), (15, 25, 30, 25), (20, 35, 30, 25), (20, 35, 35, 20), (20, 35, 35, 15)], float)

@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from engine import MotionDatabase, synthetic
-from engine.config import CascadeSpec
+from engine.settings import CascadeSpec, load_settings, settings_from_mapping
 from engine.cli import main as biped
-from engine.config import load_settings, settings_from_mapping
 from engine.errors import ConfigError
 
 

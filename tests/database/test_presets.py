@@ -8,11 +8,10 @@ import pytest
 
 from engine import synthetic
 from engine.cli import main as biped
-from engine.config import Settings, load_settings, settings_from_mapping
+from engine.settings import FeatureSpec, Settings, load_settings, settings_from_mapping
 from engine.database import MotionDatabase
 from engine.errors import ConfigError, InvalidMotionError
-from engine.features import FeatureSpec
-from engine.presets import PRESETS, layered
+from engine.settings.presets import PRESETS, layered
 
 
 def test_the_paper_preset_is_the_paper_method_and_the_default():
@@ -147,7 +146,7 @@ def test_the_mocap_preset_searches_exactly_on_every_exact_backend(backend):
 def test_the_recipe_check_remembers_only_what_it_checked(tmp_path):
     """check_recipe is checked once for the same settings and recorded recipe (a parallel
     ingest asks before every file), never past a recipe that changed meanwhile."""
-    from engine.database import recipe
+    from engine.settings import recipe
 
     with MotionDatabase.open(tmp_path / "m.db", create=True) as db:
         db.add(synthetic.named_set("30motions")[0])

@@ -9,11 +9,11 @@ from support import BANDAI
 from engine import MotionDatabase, Settings
 from engine.errors import ConfigError, SkeletonMismatchError
 from engine.body import body_of, euler_deg, joint_rotations, rotation_log
-from engine.features import (FEATURE_KINDS, FeatureSpec, resolve_feature,
-                             state_vectors)
+from engine.features import resolve_feature, state_column_names, state_dimension, state_vectors
+from engine.settings.feature import FEATURE_KINDS
+from engine.settings import FeatureSpec, KeyframeSpec
 from engine.formats import Clip, read_bvh
 from engine.ingest import motion_from_clip
-from engine.features.keyframes import KeyframeSpec
 from engine.motion import Motion
 from engine.body import Joint, Skeleton, axis_rotation, default_biped
 from engine.synthetic import generate
@@ -86,9 +86,9 @@ def test_angles_of_the_default_biped_are_its_joint_angles():
     assert body_of(motion.skeleton).remove_heading is False  # hips have no yaw axis
     for kind, width in (("angles", 36), ("expmap", 3 * 19), ("positions", 3 * 20)):
         vectors = state_vectors(motion, FeatureSpec(kind))
-        assert vectors.shape == (motion.n_keyframes, width) == (motion.n_keyframes, FeatureSpec(kind).dimension(motion.skeleton))
+        assert vectors.shape == (motion.n_keyframes, width) == (motion.n_keyframes, state_dimension(FeatureSpec(kind), motion.skeleton))
         assert np.isfinite(vectors).all()
-    assert FeatureSpec("positions").column_names(motion.skeleton)[:3] == ["spine.x", "spine.y", "spine.z"]
+    assert state_column_names(FeatureSpec("positions"), motion.skeleton)[:3] == ["spine.x", "spine.y", "spine.z"]
 
 
 def test_angles_wrap_and_unwrap_along_time():

@@ -3,12 +3,13 @@
 import numpy as np
 import pytest
 
-from engine.config import load_settings
+from engine.settings import KeyframeSpec, load_settings
 from engine.errors import ConfigError
 from engine.formats import Clip, write_milkshape
 from engine.formats.milkshape import MilkshapeBone, MilkshapeModel
 from engine.ingest import motion_from_clip, read_motion_file
-from engine.features.keyframes import DEFAULT_STEP_S, KeyframeSpec, select_keyframes, simplify
+from engine.features.keyframes import select_keyframes, simplify
+from engine.settings.keyframes import DEFAULT_STEP_S
 from engine.body.skeleton import Joint, Skeleton
 
 

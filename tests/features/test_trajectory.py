@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from engine import synthetic
-from engine.features import FeatureSpec, state_vectors
+from engine.features import state_column_names, state_dimension, state_vectors
+from engine.settings import FeatureSpec
 from engine.formats import Clip
 from engine.ingest import motion_from_clip
 from engine.body.canonical import map_rig
@@ -38,11 +39,11 @@ def test_specs_without_the_block_are_stored_as_before():
     assert FeatureSpec("positions", {"trajectory_weight": 0.0}) == FeatureSpec("positions")
     assert TRAJ.params["trajectory_horizon_s"] == 1.0
     walk = synthetic.generate("walk", 1)
-    assert TRAJ.dimension(walk.skeleton) == 60 + len(TRAJECTORY_COLUMNS)
-    assert TRAJ.column_names(walk.skeleton)[-5:] == [f"pelvis.{c}" for c in TRAJECTORY_COLUMNS]
+    assert state_dimension(TRAJ, walk.skeleton) == 60 + len(TRAJECTORY_COLUMNS)
+    assert state_column_names(TRAJ, walk.skeleton)[-5:] == [f"pelvis.{c}" for c in TRAJECTORY_COLUMNS]
     for kind in ("angles", "expmap"):
         spec = FeatureSpec(kind, {"trajectory_weight": 0.5})
-        assert state_vectors(walk, spec).shape[1] == spec.dimension(walk.skeleton)
+        assert state_vectors(walk, spec).shape[1] == state_dimension(spec, walk.skeleton)
 
 
 def test_body_size_is_the_canonical_leg_length():

@@ -17,7 +17,7 @@ from engine.errors import FormatError
 from engine.formats import Clip, write_bvh, write_milkshape
 from engine.formats.detect import detect_format
 from engine.ingest import expand_paths, ingest_files, read_motion_file
-from engine.codebook.quantize import QuantizerParams
+from engine.settings import QuantizerParams
 from engine.body.skeleton import Joint, Skeleton
 
 

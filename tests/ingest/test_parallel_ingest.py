@@ -16,7 +16,7 @@ from support import run_cli as run
 
 from engine import MotionDatabase, Settings
 from engine.errors import ConfigError, WorkerDiedError
-from engine.features import FeatureSpec
+from engine.settings import FeatureSpec
 from engine.ingest.pools import InlinePool, ProcessPool, RayPool, check_ray_address
 
 CMU = SHARED_DATA / "cmu-asfamc-02"

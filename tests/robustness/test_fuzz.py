@@ -36,7 +36,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from engine import MotionDatabase
-from engine.config import _SECTIONS, load_settings, settings_from_mapping
+from engine.settings.config import _SECTIONS
+from engine.settings import load_settings, settings_from_mapping
 from engine.errors import ConfigError, FormatError, MotionError
 from engine.formats import Clip, write_bvh, write_milkshape
 from engine.ingest import load_motion

@@ -27,11 +27,11 @@ from engine.database.check import check_database
 from engine.cli import main
 from engine.codebook.distances import hausdorff
 from engine.errors import FormatError, InvalidMotionError, NotADatabaseError, SkeletonError
-from engine.features import FeatureSpec
+from engine.settings import FeatureSpec, QuantizerParams
 from engine.formats import Clip, read_bvh, read_milkshape, write_bvh, write_milkshape
 from engine.formats.clip import MAX_JOINTS
 from engine.motion import Motion
-from engine.codebook.quantize import QuantizerParams, quantize
+from engine.codebook.quantize import quantize
 from engine.body.skeleton import Joint, Skeleton
 from engine.store import pack_array, unpack_array
 from engine.synthetic import generate, generate_many

@@ -24,13 +24,11 @@ import pytest
 
 from engine import MotionDatabase
 from engine.cli import main
-from engine.config import Settings, load_settings, settings_from_mapping
+from engine.settings import KeyframeSpec, QuantizerParams, Settings, load_settings, settings_from_mapping
 from engine.errors import ConfigError, FormatError
 from engine.body import body_of
 from engine.formats import read_bvh
-from engine.features.keyframes import KeyframeSpec
 from engine.limits import MAX_CONFIG_DEPTH, MAX_ITERATIONS, bounded, nesting_depth
-from engine.codebook.quantize import QuantizerParams
 from engine.body.skeleton import Joint, Skeleton
 from engine.synthetic import generate, generate_many
 from indexes.bounds import pca_basis

@@ -7,9 +7,8 @@ import pytest
 
 from engine import MotionDatabase
 from engine.codebook.distances import get_distance
-from engine.config import Settings
+from engine.settings import SegmentSettings, Settings
 from engine.segments import search
-from engine.segments.windows import SegmentSettings
 from indexes import available_backends, backend_class
 from indexes.registry import create_index
 from oracles import assert_same, ranked, suppressed

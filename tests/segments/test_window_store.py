@@ -8,10 +8,9 @@ from contextlib import closing
 import pytest
 
 from engine import MotionDatabase
-from engine.config import Settings
+from engine.settings import SegmentSettings, Settings
 from engine.database import check_database
 from engine.errors import ConfigError
-from engine.segments.windows import SegmentSettings
 from engine.synthetic import generate
 from support import long_take, older_schema_file, snapshot
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from engine.config import settings_from_mapping
+from engine.settings import SegmentSettings, WindowSpec, settings_from_mapping
 from engine.errors import ConfigError, InvalidMotionError
 from engine.segments.search import suppress
-from engine.segments.windows import SegmentSettings, WindowSpec, keyframe_range, spans
+from engine.segments.windows import keyframe_range, spans
 from indexes.search import Match
 from oracles import suppressed
 

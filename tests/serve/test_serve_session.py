@@ -13,7 +13,7 @@ import httpx
 
 from support import bvh_library
 
-from engine.config import Settings
+from engine.settings import Settings
 from engine.database import MotionDatabase, encoding
 from engine.serve.app import ServerConfig, create_app
 from engine.serve.security import Access

@@ -13,10 +13,9 @@ import numpy as np
 import pytest
 from support import store_contents
 
-from engine.config import Settings
+from engine.settings import FeatureSpec, Settings
 from engine.database import encoding
 from engine.errors import DuplicateMotionError, SchemaVersionError, SkeletonMismatchError, UnknownMotionError
-from engine.features import FeatureSpec
 from engine.errors import DatabaseError
 from engine.segments.windows import WindowRecord
 from engine.store import (DIGEST_KEY, WINDOW_DIGEST_KEY, Layout, MotionStore, Snapshot, motion_digest, open_store,

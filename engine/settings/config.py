@@ -2,7 +2,7 @@
 
 Precedence is flag > environment > config file > preset > defaults. A config file looks like::
 
-    preset = "mocap"            # paper (the defaults) or mocap: engine/presets.py
+    preset = "mocap"            # paper (the defaults), mocap, capture, mixed-rigs: engine/settings/presets.py
     [index]
     backend = "fastscan"        # fastscan, kdtree, rtree, faiss, ...
     [index.options]             # passed to the back-end's constructor
@@ -35,7 +35,7 @@ Precedence is flag > environment > config file > preset > defaults. A config fil
     [store]
     keep_files = false          # keep each added file's bytes in the database (docs/server-store.md)
 
-    [segments]                  # issue 16: windows for segment search (docs/segments.md)
+    [segments]                  # windows for segment search (docs/segments.md)
     windows = true              # keep windows (default: what the database does; off for a new one)
     window_s = 2.0              # window length, about two gait cycles
     hop_s = 0.5                 # a window start every half second
@@ -47,77 +47,19 @@ keys and values are errors that list the valid ones (docs/configuration.md has t
 
 from __future__ import annotations
 
-import math
 import os
-import tomllib
 from dataclasses import dataclass, field, fields, replace
-from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
-
-from engine.codebook.distances import DISTANCES
-from engine.codebook.transport import TRANSPORT_DISTANCES
 from engine.errors import ConfigError
-from engine.features import FeatureSpec
-from engine.features.keyframes import KeyframeSpec
-from engine.limits import MAX_CONFIG_DEPTH, MAX_K, MAX_RADIUS, bounded, nesting_depth
-from engine.presets import PRESETS, layered, preset_document
-from engine.codebook.quantize import QuantizerParams
-from engine.segments.windows import SEGMENT_KEYS, SegmentSettings  # issue 16
-
-# -- issue 13: [cascade], the re-rank stage (engine/database/cascade.py) -------------------------
-COMPONENTS = ("dtw", "mean_pose", "first", "emd")
-ALIGNMENTS = ("dtw",)
-STAGE_FIRST = "first"
-STAGE_RERANK = "rerank"
-MAX_CANDIDATES = 100_000
-MAX_PAIRS = 1_000_000
-CASCADE_KEYS = ("alignment", "candidates", "fusion", "pairs", "seed", "window_s")
-
-
-@dataclass(frozen=True)
-class CascadeSpec:
-    """``[cascade]`` of a config: ``candidates`` K (0: off), ``alignment`` (dtw),
-    ``window_s`` (DTW window in seconds, 0: none), ``fusion`` (components summed, each over
-    its median), ``pairs`` (sample size for the medians and the calibrated radius), ``seed``."""
-
-    candidates: int = 0
-    alignment: str = "dtw"
-    window_s: float = 0.0
-    fusion: tuple[str, ...] = ("dtw", "mean_pose")
-    pairs: int = 2000
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        for name, high in (("candidates", MAX_CANDIDATES), ("pairs", MAX_PAIRS), ("seed", 2 ** 32)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= high:
-                raise ConfigError(f"[cascade] {name} must be an integer between 0 and {high}, got {value!r}")
-        if self.pairs < 1:
-            raise ConfigError(f"[cascade] pairs must be at least 1, got {self.pairs}")
-        if self.alignment not in ALIGNMENTS:
-            raise ConfigError(f"[cascade] unknown alignment {self.alignment!r}; valid: {', '.join(ALIGNMENTS)}")
-        w = self.window_s
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w < 0:
-            raise ConfigError(f"[cascade] window_s must be a number >= 0, got {w!r}")
-        fusion = tuple(self.fusion) if isinstance(self.fusion, (list, tuple)) else None
-        if not fusion or any(c not in COMPONENTS for c in fusion) or len(set(fusion)) != len(fusion):
-            raise ConfigError(f"[cascade] fusion must be a list of distinct components of {', '.join(COMPONENTS)},"
-                              f" got {self.fusion!r}")
-        object.__setattr__(self, "fusion", fusion)
-        object.__setattr__(self, "window_s", float(w))
-
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any]) -> CascadeSpec:
-        unknown = set(data) - set(CASCADE_KEYS)
-        if unknown:
-            raise ConfigError(f"unknown key(s) {sorted(unknown)} in [cascade]; valid: {', '.join(CASCADE_KEYS)}")
-        return cls(**{k: (tuple(v) if k == "fusion" and isinstance(v, list) else v) for k, v in data.items()})
-
-    def to_dict(self) -> dict:
-        return {"candidates": self.candidates, "alignment": self.alignment, "window_s": self.window_s,
-                "fusion": list(self.fusion), "pairs": self.pairs, "seed": self.seed}
+from engine.limits import MAX_K, MAX_RADIUS, bounded
+from engine.settings.cascade import CASCADE_KEYS, CascadeSpec
+from engine.settings.distances import SET_DISTANCES, TRANSPORT_DISTANCES
+from engine.settings.feature import FeatureSpec
+from engine.settings.keyframes import KeyframeSpec
+from engine.settings.presets import PRESETS, layered, preset_document
+from engine.settings.quantizer import QuantizerParams
+from engine.settings.segments import SEGMENT_KEYS, SegmentSettings
 
 
 AUTO = "auto"
@@ -144,19 +86,21 @@ class Settings:
     preset: str = "paper"
     joint_map: str | None = None
     """A TOML file mapping body points to joints, for rigs the names and topology miss (docs/rigs.md)."""
-    cascade: CascadeSpec = field(default_factory=CascadeSpec)  # issue 13: the re-rank stage
+    cascade: CascadeSpec = field(default_factory=CascadeSpec)
+    """The re-rank stage of a query (``[cascade]``)."""
     threshold: bool = False
-    """Issue 15: a query given neither k nor a radius is a threshold query by ``radius`` (a
+    """A query given neither k nor a radius is a threshold query by ``radius`` (a
     config file's ``search.radius``, or ``with_overrides(radius=...)``), not a top-k one."""
     keep_files: bool = False
-    """Issue 17 (``[store] keep_files``): keep the bytes of every file added in the database, so
+    """``[store] keep_files``: keep the bytes of every file added in the database, so
     a server on another machine can hand the file out (:meth:`MotionDatabase.source_file`)."""
-    segments: SegmentSettings = field(default_factory=SegmentSettings)  # issue 16: windows
+    segments: SegmentSettings = field(default_factory=SegmentSettings)
+    """Windows for segment search (``[segments]``)."""
 
     def __post_init__(self) -> None:
-        if self.distance not in DISTANCES and self.distance not in TRANSPORT_DISTANCES:  # issue 13: emd
+        if self.distance not in SET_DISTANCES and self.distance not in TRANSPORT_DISTANCES:
             raise ConfigError(f"unknown distance {self.distance!r}; valid:"
-                              f" {', '.join(sorted(DISTANCES) + list(TRANSPORT_DISTANCES))}")
+                              f" {', '.join(sorted(SET_DISTANCES) + list(TRANSPORT_DISTANCES))}")
         bounded("k", self.k, low=1, high=MAX_K, integer=True)
         if self.radius != AUTO and (not isinstance(self.radius, (int, float)) or isinstance(self.radius, bool)
                                     or not 0 <= self.radius <= MAX_RADIUS):
@@ -172,7 +116,7 @@ class Settings:
             raise ConfigError(f"unknown preset {self.preset!r}; valid: {', '.join(PRESETS)}")
         if not isinstance(self.backend, str) or not self.backend:
             raise ConfigError(f"backend must be a back-end name, got {self.backend!r}")
-        # issue 15: every part of its own type, so a wrong one is named here and not deep inside a query
+        # every part of its own type, so a wrong one is named here and not deep inside a query
         for name, kind in (("feature", FeatureSpec), ("keyframes", KeyframeSpec), ("quantizer", QuantizerParams),
                            ("cascade", CascadeSpec), ("backend_options", dict), ("segments", SegmentSettings)):
             if not isinstance(getattr(self, name), kind):
@@ -192,7 +136,7 @@ class Settings:
         unknown = set(top) - {f.name for f in fields(Settings)}
         if unknown:
             raise ConfigError(f"unknown settings {sorted(unknown)}")
-        if "radius" in top and "threshold" not in top:  # a radius asked for is the default query (issue 15)
+        if "radius" in top and "threshold" not in top:  # a radius asked for is the default query
             top["threshold"] = True
         if isinstance(top.get("feature"), str):  # a kind name is that kind with its default parameters
             top["feature"] = FeatureSpec(top["feature"])
@@ -211,9 +155,9 @@ _SECTIONS = {
     "quantizer": {f.name for f in fields(QuantizerParams)},
     "search": {"distance", "k", "radius", "radius_quantile"},
     "features": {"kind", "params", "keyframes", "joint_map"},
-    "cascade": set(CASCADE_KEYS),  # issue 13
-    "store": {"keep_files"},  # issue 17
-    "segments": set(SEGMENT_KEYS),  # issue 16
+    "cascade": set(CASCADE_KEYS),
+    "store": {"keep_files"},
+    "segments": set(SEGMENT_KEYS),
 }
 
 
@@ -260,10 +204,10 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
             feature=FeatureSpec(features.get("kind", "angles"), dict(features.get("params", {}))),
             keyframes=KeyframeSpec.from_mapping(dict(features.get("keyframes", {}))),
             joint_map=_joint_map_path(features.get("joint_map")),
-            cascade=CascadeSpec.from_mapping(dict(data.get("cascade", {}))),  # issue 13
-            threshold="radius" in user_search,  # issue 15: the file's radius makes threshold queries
-            keep_files=data.get("store", {}).get("keep_files", False),  # issue 17
-            segments=SegmentSettings.from_mapping(dict(data.get("segments", {}))),  # issue 16
+            cascade=CascadeSpec.from_mapping(dict(data.get("cascade", {}))),
+            threshold="radius" in user_search,  # the file's radius makes threshold queries
+            keep_files=data.get("store", {}).get("keep_files", False),
+            segments=SegmentSettings.from_mapping(dict(data.get("segments", {}))),
         )
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
@@ -292,61 +236,3 @@ def _check_type(source: str, what: str, value: Any, expected: type) -> None:
     if not ok:
         kind = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(expected, expected.__name__)
         raise ConfigError(f"{source}: {what} must be {kind}, got {value!r}")
-
-
-def parse_toml(text: str, source: str) -> dict:
-    """A TOML document whose arrays and tables nest at most :data:`~engine.limits.MAX_CONFIG_DEPTH`
-    deep; ConfigError otherwise. The TOML reader recurses once a level, so a document nested
-    thousands deep is refused by its bracket depth before it is parsed (or, should the
-    count miss a form, when the reader runs out of stack), never with a RecursionError."""
-    too_deep = ConfigError(f"config file {source}: arrays and tables nest too deep; at most {MAX_CONFIG_DEPTH}"
-                           f" levels are read")
-    if _bracket_depth(text) > 4 * MAX_CONFIG_DEPTH:  # a quick bound: brackets in strings count too
-        raise too_deep
-    try:
-        document = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {source} is not valid TOML: {exc}") from None
-    except RecursionError:
-        raise too_deep from None
-    if nesting_depth(document) > MAX_CONFIG_DEPTH:
-        raise too_deep
-    return document
-
-
-def _bracket_depth(text: str) -> int:
-    """The deepest nesting of ``[`` and ``{`` in ``text``, quotes ignored (an upper bound of the
-    document's nesting, up to brackets inside strings), without a Python loop over the text."""
-    codes = np.frombuffer(text.encode("utf-8", "replace"), dtype=np.uint8)
-    steps = (np.isin(codes, (ord("["), ord("{"))).astype(np.int64)
-             - np.isin(codes, (ord("]"), ord("}"))).astype(np.int64))
-    return int(np.cumsum(steps).max(initial=0))
-
-
-def load_settings(path: str | Path | None = None, *, env: Mapping[str, str] | None = None,
-                  fallback_preset: str | None = None, **overrides: Any) -> Settings:
-    """Defaults, then the preset, then the config file (``path`` or ``$BIPED_CONFIG``), then
-    the environment, then ``overrides`` (flags; None means "not given"). The preset is the
-    ``preset`` flag, else ``$BIPED_PRESET``, else the file's, else ``fallback_preset`` (the
-    one a database was created with), else ``paper``."""
-    env = os.environ if env is None else env
-    path = path or env.get("BIPED_CONFIG") or None
-    preset = overrides.pop("preset", None) or env.get("BIPED_PRESET") or None
-    document: dict = {}
-    if path:
-        file = Path(path)
-        try:
-            text = file.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ConfigError(f"config file {file} does not exist") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"config file {file} cannot be read: {exc}") from None
-        document = parse_toml(text, str(file))
-    if preset is not None:
-        document["preset"] = preset
-    elif fallback_preset is not None:
-        document.setdefault("preset", fallback_preset)
-    settings = settings_from_mapping(document, source=str(path) if path else "settings")
-    if env.get("BIPED_BACKEND"):
-        settings = settings.with_overrides(backend=env["BIPED_BACKEND"])
-    return settings.with_overrides(**overrides)

@@ -1,9 +1,9 @@
-"""A database's one codebook recipe (issue 15): feature, keyframe rule, quantizer and distance.
+"""A database's one codebook recipe: feature, keyframe rule, quantizer and distance.
 
 The recipe is recorded (``meta`` key :data:`RECIPE_KEY`, JSON) when the first motion goes into
 an empty database, and holds while the database holds motions. Opening a database adopts it
-for every part the settings leave at the database preset's values (:func:`adopt`); a part the
-settings change to something else is refused, before anything is written or searched, with a
+for every part the settings leave at the database preset's values (:func:`adopt`, through
+:func:`engine.settings.load_settings`); a part the settings change to something else is refused, before anything is written or searched, with a
 :class:`~engine.errors.ConfigError` that says what the database holds (:func:`check`).
 """
 
@@ -12,11 +12,11 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
-from engine.codebook.quantize import QuantizerParams
-from engine.config import Settings
 from engine.errors import ConfigError
-from engine.features import FeatureSpec
-from engine.features.keyframes import KeyframeSpec
+from engine.settings.config import Settings
+from engine.settings.feature import FeatureSpec
+from engine.settings.keyframes import KeyframeSpec
+from engine.settings.quantizer import QuantizerParams
 
 RECIPE_KEY = "recipe"
 """The ``meta`` key of the recorded recipe (a JSON object of :data:`PARTS`)."""
@@ -58,11 +58,14 @@ def _same(part: str, asked, recorded) -> bool:
 
 def adopt(settings: Settings, recorded: dict | None, baseline: Settings | None) -> Settings:
     """``settings`` with every part of the recipe that they leave at ``baseline``'s value (the
-    database preset's settings; None: every part) replaced by the recorded one."""
+    database preset's settings; None: every part) replaced by the recorded one. ``recorded``
+    may hold some parts only (a database without a recipe records its feature in its layout)."""
     if recorded is None:
         return settings
     changes = {}
     for part in PARTS:
+        if part not in recorded:
+            continue
         if baseline is not None and not _same(part, _part(settings, part), _part(baseline, part)):
             continue  # asked for: check() decides
         value = recorded[part]

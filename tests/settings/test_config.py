@@ -2,7 +2,7 @@
 
 import pytest
 
-from engine.config import Settings, load_settings
+from engine.settings import Settings, load_settings
 from engine.errors import ConfigError
 
 GOOD = """

@@ -14,7 +14,7 @@
     modified Hausdorff (less ruled by one outlying codeword), and a threshold calibrated to
     the database: the distance under which the closest 5% of pairs of stored motions fall.
 
-``capture`` (issue 13, the default for motion capture)
+``capture`` (the default for motion capture)
     Joint positions plus the trajectory block (pelvis velocity in its heading frame, turning
     rate and height, unit-free by body size and a 1 s horizon: engine/features/trajectory.py),
     16 codewords by LBG, an exact first stage by the distance of the codebooks' weighted
@@ -50,7 +50,7 @@ PRESETS: dict[str, dict[str, dict]] = {
         "quantizer": {"method": "lbg", "size": 16, "improvement_threshold": 0.2},
         "search": {"distance": "modified_hausdorff", "radius": "auto", "radius_quantile": 0.05},
     },
-    # issue 13: positions + the trajectory block, EMD first stage, DTW (+) mean pose re-rank (docs/quality.md)
+    # positions + the trajectory block, a centroid first stage, DTW (+) mean pose re-rank (docs/quality.md)
     "capture": {
         "features": {"kind": "positions",
                      "params": {"velocity_horizon_s": 0.0, "trajectory_weight": 1.0, "trajectory_horizon_s": 1.0,
@@ -59,7 +59,7 @@ PRESETS: dict[str, dict[str, dict]] = {
                                 "trajectory_turn_weight": 1.0, "trajectory_height_weight": 0.0},
                      "keyframes": {"step_s": 1 / 6}},
         "quantizer": {"method": "lbg", "size": 16, "improvement_threshold": 0.2},
-        # speed (issue 13, docs/quality.md): the centroid first stage instead of EMD, K = k = 10,
+        # speed (docs/quality.md): the centroid first stage instead of EMD, K = k = 10,
         # a 0.5 s window (half a gait cycle of timing difference between two performances)
         "search": {"distance": "centroid", "radius": "auto", "radius_quantile": 0.05},
         "cascade": {"candidates": 10, "alignment": "dtw", "window_s": 0.5, "fusion": ["dtw", "mean_pose"]},
