@@ -81,7 +81,7 @@ def fork_context():
     return context
 
 
-# -- docs/cli.md against the parsers (tests/test_docs.py, tests/test_settings_take_effect.py) ---
+# -- docs/cli.md against the parsers (tests/test_docs.py, tests/test_cli_flags.py) ---
 def cli_subcommands():
     """(program, command, its option strings) for every sub-command of ``biped`` and ``bench``."""
     import argparse
@@ -298,3 +298,27 @@ def kill_shard(actor) -> None:
             return
         time.sleep(0.05)
     raise AssertionError("the shard did not die")
+
+
+def cli_run(*argv) -> tuple[int, str, str]:
+    """``biped ARGV`` in this process: (exit code, stdout, stderr)."""
+    import contextlib
+    import io
+
+    from engine.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main([str(a) for a in argv])
+        except SystemExit as stop:
+            code = stop.code
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module", name="clips")
+def dense_clips(tmp_path_factory) -> list[Path]:
+    """Five dense BVH files of generated clips (a fixture named ``clips``)."""
+    from bench.accuracy import render_synthetic
+
+    return render_synthetic(tmp_path_factory.mktemp("clips"), 5, seed=11)

@@ -60,3 +60,11 @@ def test_bad_config_files_name_the_problem(tmp_path, text, message):
 def test_missing_config_file(tmp_path):
     with pytest.raises(ConfigError, match="does not exist"):
         load_settings(tmp_path / "absent.toml", env={})
+
+
+def test_the_distance_names_are_the_registries():
+    from engine.codebook.distances import DISTANCES
+    from engine.codebook.transport import TRANSPORT_DISTANCES as USED
+    from engine.settings.distances import SET_DISTANCES, TRANSPORT_DISTANCES
+
+    assert tuple(DISTANCES) == SET_DISTANCES and USED is TRANSPORT_DISTANCES
