@@ -16,6 +16,7 @@ from typing import Callable, Sequence
 from engine import progress
 from engine.config import load_settings
 from engine.database import MotionDatabase
+from engine.database.query import QueryRequest, k_from_text, per_motion_from_text, radius_from_text
 from engine.errors import DuplicateMotionError, MotionError
 from engine.presets import PRESETS
 from engine.threads import limited
@@ -32,7 +33,7 @@ class Parser(argparse.ArgumentParser):
 
 
 def _positive_int(text: str) -> int:
-    """A -k: an integer >= 1."""
+    """A --workers: an integer >= 1."""
     try:
         value = int(text)
     except ValueError:
@@ -40,6 +41,18 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
     return value
+
+
+def _query_option(parse: Callable[[str], object]) -> Callable[[str], object]:
+    """An argparse type for a query option: ``parse`` (:mod:`engine.database.query`), its
+    error in argparse's words (the flag named first)."""
+    def convert(text: str) -> object:
+        try:
+            return parse(text)
+        except MotionError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    convert.__name__ = parse.__name__
+    return convert
 
 
 _DB_HELP = "a database file, or a PostgreSQL database: postgresql://USER@HOST:PORT/DATABASE"
@@ -83,7 +96,7 @@ def _segment_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--segments", action="store_true",
                         help="search inside the stored motions: hits are windows with a time range")
     _time_range(parser, "with --segments: query with the keyframes")
-    parser.add_argument("--per-motion", type=_positive_int, metavar="N",
+    parser.add_argument("--per-motion", type=_query_option(per_motion_from_text), metavar="N",
                         help="with --segments: hits one motion may give, none overlapping (default 1)")
 
 
@@ -144,8 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("--synthetic", metavar="KIND", choices=KINDS, help="query with a generated clip")
     query.add_argument("--seed", type=int, default=0, help="seed of the generated query clip")
     how = query.add_mutually_exclusive_group()
-    how.add_argument("-k", type=_positive_int, help="return the k nearest (default from config: 10)")
-    how.add_argument("--radius", type=_radius, metavar="R",
+    how.add_argument("-k", type=_query_option(k_from_text), help="return the k nearest (default from config: 10)")
+    how.add_argument("--radius", type=_query_option(radius_from_text), metavar="R",
                      help="return every motion within this distance, or 'auto' (calibrated to the database)")
     query.add_argument("--distance", help="hausdorff, modified_hausdorff, emd or centroid")
     query.add_argument("--include-self", action="store_true", help="with --id, keep the query motion in the hits")
@@ -416,17 +429,11 @@ def _asked_radius(db: MotionDatabase, args: argparse.Namespace) -> float | str |
     return args.radius if args.radius is not None else db.settings.radius
 
 
-def _radius(text: str) -> float | str:
-    """A --radius: a distance >= 0 or 'auto'."""
-    if text == "auto":
-        return text
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return value
+def _asked(args: argparse.Namespace) -> QueryRequest:
+    """The query the flags ask for, checked by :class:`~engine.database.query.QueryRequest`
+    (``--from``/``--to``/``--per-motion`` go only with ``--segments``)."""
+    return QueryRequest(k=args.k, radius=args.radius, segments=args.segments, start_s=args.from_s, end_s=args.to_s,
+                        per_motion=args.per_motion, include_self=args.include_self)
 
 
 def _feature_overrides(settings, args: argparse.Namespace):
@@ -581,12 +588,9 @@ def _batch_query(db: MotionDatabase, args: argparse.Namespace, paths: list) -> i
 
 
 def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
-    if args.segments:
-        return _segment_query(db, args)
-    given = [flag for dest, flag in (("from_s", "--from"), ("to_s", "--to"), ("per_motion", "--per-motion"))
-             if getattr(args, dest) is not None]
-    if given:
-        raise _usage(f"{', '.join(given)} {'goes' if len(given) == 1 else 'go'} with --segments")
+    asked = _asked(args)
+    if asked.segments:
+        return _segment_query(db, args, asked)
     batch = _query_files(args)
     if batch is not None:
         return _batch_query(db, args, batch)
@@ -596,15 +600,10 @@ def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
         require_matplotlib()  # before the work, not after it
     motion = None
     if args.id is not None:
-        result = db.query_id(args.id, k=args.k, radius=args.radius, include_self=args.include_self)
-    elif args.file:
-        motion, _ = db.load_file(args.file[0], amc_fps=args.amc_fps)  # the database's recipe (issue 15)
-        result = db.query(motion, k=args.k, radius=args.radius)
+        result = db.answer(asked, motion_id=args.id)
     else:
-        from engine.synthetic import generate
-
-        motion = generate(args.synthetic, args.seed)
-        result = db.query(motion, k=args.k, radius=args.radius)
+        motion = _query_motion(db, args)
+        result = db.answer(asked, motion=motion)
     picture = _query_sheet(db, args, motion, result) if args.show else None
     if args.json:
         print(json.dumps(result.to_dict()))
@@ -627,7 +626,16 @@ def _query(db: MotionDatabase, args: argparse.Namespace) -> int:
     return 0
 
 
-def _segment_query(db: MotionDatabase, args: argparse.Namespace) -> int:
+def _query_motion(db: MotionDatabase, args: argparse.Namespace):
+    """The query motion of a FILE (cut by the database's recipe) or of --synthetic."""
+    if args.file:
+        return db.load_file(args.file[0], amc_fps=args.amc_fps)[0]
+    from engine.synthetic import generate
+
+    return generate(args.synthetic, args.seed)
+
+
+def _segment_query(db: MotionDatabase, args: argparse.Namespace, asked: QueryRequest) -> int:
     """``biped query DB FILE --segments``: windows of stored motions, each hit with its time range."""
     if _query_files(args) is not None:
         raise _usage("--segments queries with one motion: give one FILE, --id or --synthetic")
@@ -635,18 +643,12 @@ def _segment_query(db: MotionDatabase, args: argparse.Namespace) -> int:
         from engine.render import require_matplotlib
 
         require_matplotlib()
-    asked = dict(k=args.k, radius=args.radius, start_s=args.from_s, end_s=args.to_s, per_motion=args.per_motion)
     motion = None
     if args.id is not None:
-        result = db.query_segments_id(args.id, include_self=args.include_self, **asked)
+        result = db.answer(asked, motion_id=args.id)
     else:
-        if args.file:
-            motion, _ = db.load_file(args.file[0], amc_fps=args.amc_fps)
-        else:
-            from engine.synthetic import generate
-
-            motion = generate(args.synthetic, args.seed)
-        result = db.query_segments(motion, **asked)
+        motion = _query_motion(db, args)
+        result = db.answer(asked, motion=motion)
     picture = _query_sheet(db, args, motion, result) if args.show else None
     if args.json:
         print(json.dumps(result.to_dict()))

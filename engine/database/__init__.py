@@ -1,6 +1,10 @@
 """The motion database: a store searched through a codeword index kept equal to it.
 
-* :mod:`.api` — :class:`MotionDatabase`, :class:`Hit`, :class:`QueryResult`, :class:`SourceFile` (the library API);
+* :mod:`.api` — :class:`MotionDatabase` (the library API, a facade over the modules below);
+* :mod:`.query` — :class:`QueryRequest` (a query's options, checked once), its execution,
+  :class:`Hit`, :class:`QueryResult`;
+* :mod:`.sources` — :class:`SourceFile`: where a stored motion's file comes from;
+* :mod:`.info` — the summary ``biped info`` prints;
 * :mod:`.encoding` — motion -> state vectors -> codebook, the layout checks, the content hash;
 * :mod:`.index_cache` — the index lifecycle (load, save, rebuild, freshness) and the one place
   where index-layer errors become engine errors;
@@ -8,9 +12,11 @@
 * :mod:`.check` — ``biped check``: consistency check and repair, all through the store.
 """
 
-from engine.database.api import Hit, MotionDatabase, QueryResult, SourceFile, read_stored, stored_preset
+from engine.database.api import MotionDatabase, read_stored, stored_preset
 from engine.database.check import CheckReport, Finding, check_database
 from engine.database.encoding import MAX_ABS_STATE, motion_content_hash
+from engine.database.query import Hit, QueryRequest, QueryResult
+from engine.database.sources import SourceFile
 
-__all__ = ["MAX_ABS_STATE", "CheckReport", "Finding", "Hit", "MotionDatabase", "QueryResult", "SourceFile", "check_database",
+__all__ = ["MAX_ABS_STATE", "CheckReport", "Finding", "Hit", "MotionDatabase", "QueryRequest", "QueryResult", "SourceFile", "check_database",
            "motion_content_hash", "read_stored", "stored_preset"]

@@ -29,15 +29,16 @@ the rest is measured exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from engine.codebook.distances import occupancy
+from engine.codebook.distances import CodebookDistance, occupancy
 from engine.codebook.transport import TRANSPORT_DISTANCES, EMDSearch
-from engine.config import STAGE_FIRST, STAGE_RERANK, CascadeSpec
+from engine.config import STAGE_FIRST, STAGE_RERANK, CascadeSpec, Settings
 from engine.database import calibration
-from engine.database.index_cache import index_errors
+from engine.database.index_cache import IndexCache, index_errors
+from engine.store import MotionStore
 from indexes.search import as_stored
 
 __all__ = ["Cascade", "CascadeSpec", "Ranked", "active", "index_distance_name", "mean_pose"]
@@ -93,24 +94,34 @@ class _State:
 
 
 class Cascade:
-    """The cascade of one :class:`~engine.database.MotionDatabase` (``db.cascade``)."""
+    """The cascade of one database session (``db.cascade``): its store, its codeword index
+    (``cache``), the session's settings and codebook distance (``settings()`` and ``distance()``
+    give the current ones)."""
 
-    def __init__(self, db) -> None:
-        self.db = db
+    def __init__(self, store: MotionStore, cache: IndexCache, settings: Callable[[], Settings],
+                 distance: Callable[[], CodebookDistance]) -> None:
+        self.store = store
+        self.cache = cache
+        self._settings = settings
+        self._distance = distance
         self._state: _State | None = None
+
+    def in_use(self) -> bool:
+        """Whether the session's queries go through the cascade (:func:`active`)."""
+        return active(self._settings())
 
     # -- cached per database state --------------------------------------------------------
     def key(self) -> tuple:
-        cache, settings = self.db.index_cache, self.db.settings
+        cache, settings = self.cache, self._settings()
         return (cache.generation, cache.content, settings.distance, settings.cascade)
 
     def state(self) -> _State:
-        db, key = self.db, self.key()
+        key = self.key()
         if self._state is not None and self._state.key == key:
             return self._state
-        cache = db.index_cache
+        cache = self.cache
         vectors, weights = {}, {}
-        for motion_id, vecs, sequence in db.store.sequences():
+        for motion_id, vecs, sequence in self.store.sequences():
             if not cache.holds(motion_id):
                 continue
             vectors[motion_id] = np.array(vecs, dtype=np.float64, order="C")  # writable: dtaidistance needs it
@@ -126,15 +137,16 @@ class Cascade:
         return state
 
     def _needs_emd(self) -> bool:
-        s = self.db.settings
+        s = self._settings()
         return s.distance in TRANSPORT_DISTANCES or "emd" in s.cascade.fusion
 
     def window(self) -> int | None:
         """The DTW window in keyframes (``window_s`` over the keyframe step), None for none."""
-        spec = self.db.settings.cascade
+        settings = self._settings()
+        spec = settings.cascade
         if not spec.window_s:
             return None
-        step = float(self.db.settings.keyframes.step_s) or 1 / 6
+        step = float(settings.keyframes.step_s) or 1 / 6
         return max(1, int(round(spec.window_s / step)))
 
     # -- the first stage --------------------------------------------------------------------
@@ -147,10 +159,10 @@ class Cascade:
         return self._first(codewords, weights, None, radius, exclude)
 
     def _first(self, codewords, weights, k, radius, exclude) -> list[Ranked]:
-        db, state = self.db, self.state()
-        name = db.settings.distance
+        state = self.state()
+        name = self._settings().distance
         if name not in TRANSPORT_DISTANCES:
-            found = db.index_cache.search(codewords, k, radius, db.distance, exclude)
+            found = self.cache.search(codewords, k, radius, self._distance(), exclude)
         elif state.emd is None:
             found = []
         else:
@@ -169,7 +181,7 @@ class Cascade:
         """Every fusion component from the query to each of ``ids``."""
         state = self.state()
         out = {}
-        for name in self.db.settings.cascade.fusion:
+        for name in self._settings().cascade.fusion:
             if name == "dtw":
                 dtw = dtw_distance(self.window())
                 query = np.array(vectors, dtype=np.float64, order="C")
@@ -187,13 +199,13 @@ class Cascade:
         return out
 
     def _first_distances(self, codewords, weights, ids) -> np.ndarray:
-        db, state = self.db, self.state()
-        if db.settings.distance in TRANSPORT_DISTANCES:
+        state, name = self.state(), self._settings().distance
+        if name in TRANSPORT_DISTANCES:
             stored = np.asarray(as_stored(codewords), dtype=np.float64)
-            measure = state.emd.distance if db.settings.distance == "emd" else state.emd.centroid_distance
+            measure = state.emd.distance if name == "emd" else state.emd.centroid_distance
             return np.array([measure(stored, weights, m) for m in ids])
-        cache = db.index_cache
-        return db.distance.many(as_stored(codewords), [cache.codewords(m) for m in ids]) if ids else np.zeros(0)
+        cache = self.cache
+        return self._distance().many(as_stored(codewords), [cache.codewords(m) for m in ids]) if ids else np.zeros(0)
 
     def fused(self, parts: dict[str, np.ndarray]) -> np.ndarray:
         """The final distance: the sum of the components, each over its median."""
@@ -205,11 +217,11 @@ class Cascade:
         state = self.state()
         if state.medians:
             return state.medians
-        spec = self.db.settings.cascade
+        spec = self._settings().cascade
         firsts, seconds = calibration.sample_pairs(len(state.ids), spec.pairs, spec.seed,
-                                                   what="the cascade's medians", where=self.db.store.path)
+                                                   what="the cascade's medians", where=self.store.path)
         parts: dict[str, list[float]] = {name: [] for name in spec.fusion}
-        cache = self.db.index_cache
+        cache = self.cache
         for a in np.unique(firsts):
             motion = state.ids[a]
             others = [state.ids[b] for b in seconds[firsts == a]]
@@ -231,8 +243,8 @@ class Cascade:
                exclude: frozenset[int] = frozenset()) -> list[Ranked]:
         """Top ``k`` (re-ranking the first ``candidates``) or every motion within ``radius`` of
         the final distance."""
-        spec = self.db.settings.cascade
-        if self.db.index is None:
+        spec = self._settings().cascade
+        if self.cache.index is None:
             return []
         if spec.candidates == 0:  # an EMD first stage alone
             if radius is not None:
@@ -251,7 +263,7 @@ class Cascade:
 
     def _within(self, vectors, codewords, weights, radius, exclude) -> list[Ranked]:
         state, medians = self.state(), self.medians()
-        fusion = self.db.settings.cascade.fusion
+        fusion = self._settings().cascade.fusion
         first = None
         if "first" in fusion:
             found = self.first_within(codewords, weights, radius * medians["first"] * (1 + 1e-12), exclude)
@@ -271,7 +283,7 @@ class Cascade:
         """The final distance to every stored motion (the reference of the radius query)."""
         state = self.state()
         ids = [m for m in state.ids if m not in exclude]
-        if self.db.settings.cascade.candidates == 0:  # the first stage alone: its distance is the final one
+        if self._settings().cascade.candidates == 0:  # the first stage alone: its distance is the final one
             return sorted((Ranked(m, float(d)) for m, d in zip(ids, self._first_distances(codewords, weights, ids))),
                           key=lambda m: (m.distance, m.motion_id))
         final = self.fused(self.components(vectors, codewords, weights, ids))

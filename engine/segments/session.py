@@ -1,5 +1,5 @@
-"""The segment search of one :class:`~engine.database.MotionDatabase` (issue 16): which windows
-it keeps, their index, and the queries.
+"""The segment search of one database session: which windows it keeps, their index, and the
+queries.
 
 A database keeps windows once it has a window spec recorded (``meta`` key ``windows``); from
 then on every motion it stores is windowed by that spec in the motion's own transaction, and
@@ -13,54 +13,59 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import Callable
 
 import numpy as np
 
 from engine import progress
-from engine.codebook.distances import DISTANCES
+from engine.codebook.distances import DISTANCES, CodebookDistance
 from engine.codebook.quantize import quantize
+from engine.config import Settings
 from engine.errors import ConfigError
-from engine.features import state_vectors
 from engine.segments import search
 from engine.segments.hits import SegmentHit, SegmentResult
 from engine.segments.index import WINDOWS
 from engine.segments.windows import (DEFAULT_HOP_S, DEFAULT_WINDOW_S, TIME_SLACK_S, WindowSpec, keyframe_range,
                                      window_records)
-from engine.store import MotionRecord
+from engine.database.index_cache import IndexCache
+from engine.store import MotionRecord, MotionStore
 from indexes.search import SearchStats
-
-if TYPE_CHECKING:
-    from engine.database.api import MotionDatabase
-    from engine.database.index_cache import IndexCache
 
 
 class Segments:
-    """Windows, the window index and segment queries of one database session."""
+    """Windows, the window index and segment queries of one database session: its store, the
+    index of its whole motions (``motions``, which names the hits and follows the windows'
+    writes), the session's settings and codebook distance (``settings()`` and ``distance()``
+    give the current ones) and its recipe check (``check_recipe()``)."""
 
-    def __init__(self, db: MotionDatabase) -> None:
-        self.db = db
+    def __init__(self, store: MotionStore, motions: IndexCache, settings: Callable[[], Settings],
+                 distance: Callable[[], CodebookDistance], check_recipe: Callable[[], None]) -> None:
+        self.store = store
+        self.motions = motions
+        self._settings = settings
+        self._distance = distance
+        self._check_recipe = check_recipe
         self._cache: IndexCache | None = None
         self._longest: tuple[int, float] | None = None
 
     # -- the spec ---------------------------------------------------------------------------
     def recorded(self) -> WindowSpec | None:
         """The window spec the database's windows were cut by (None: it keeps no windows)."""
-        text = self.db.store.window_spec()
+        text = self.store.window_spec()
         return None if text is None else WindowSpec.from_dict(json.loads(text))
 
     def spec(self) -> WindowSpec | None:
         """The spec new motions are windowed by (None: no windows), or ConfigError when the
         settings ask for other windows than the database keeps."""
-        asked = self.db.settings.segments
+        asked = self._settings().segments
         recorded = self.recorded()
         if recorded is None:
             return asked.spec if asked.windows else None
         if asked.windows is False:
-            raise ConfigError(f"{self.db.store.path} keeps windows ({_shown(recorded)}); [segments] windows = false"
+            raise ConfigError(f"{self.store.path} keeps windows ({_shown(recorded)}); [segments] windows = false"
                               " would leave new motions out of segment search (drop the key, or use another database)")
         if (asked.window_s, asked.hop_s) not in ((DEFAULT_WINDOW_S, DEFAULT_HOP_S), (recorded.window_s, recorded.hop_s)):
-            raise ConfigError(f"{self.db.store.path} keeps windows of {_shown(recorded)}, but the settings ask for"
+            raise ConfigError(f"{self.store.path} keeps windows of {_shown(recorded)}, but the settings ask for"
                               f" {_shown(asked.spec)}: a database has one window spec (drop the keys, or use another"
                               " database)")
         return recorded
@@ -69,12 +74,14 @@ class Segments:
     @property
     def cache(self) -> IndexCache:
         """The window index, loaded or built at first use."""
-        from engine.database.index_cache import IndexCache
-
         if self._cache is None:
-            self._cache = IndexCache(self.db.store, lambda: self.db.settings, WINDOWS)
+            self._cache = IndexCache(self.store, self._settings, WINDOWS)
             self._cache.sync()
         return self._cache
+
+    def is_current(self, generation: int) -> bool:
+        """Whether the window index is read and holds the store's state ``generation``."""
+        return self._cache is not None and self._cache.generation == generation
 
     def rebuild(self) -> None:
         """Build the window index from the store now (the database has just started keeping
@@ -94,16 +101,16 @@ class Segments:
         spec = self.spec()
         if spec is None:
             return records, None
-        if self.db.store.count() and self.db.store.motions_without_windows():
+        if self.store.count() and self.store.motions_without_windows():
             self.make_windows()
-        quantizer = self.db.settings.quantizer
+        quantizer = self._settings().quantizer
         records = [replace(r, windows=tuple(window_records(r.times_s, r.state_vectors, spec, quantizer)))
                    for r in records]
         return records, json.dumps(spec.to_dict(), sort_keys=True)
 
     def before_write(self) -> int | None:
         """The generation the window index holds before a write (None: the database keeps no windows)."""
-        if self.db.store.window_spec() is None:
+        if self.store.window_spec() is None:
             return None
         self.cache.check_fresh()
         return self.cache.generation
@@ -115,12 +122,12 @@ class Segments:
             self.rebuild()
             return
         cache = self.cache
-        windows = self.db.store.windows_of(motion_ids)
+        windows = self.store.windows_of(motion_ids)
         cache.committed(previous, lambda: [cache.add(w, codewords) for w, codewords in windows],
                         f"windows of motion(s) {', '.join(map(str, motion_ids))} stored")
 
     def window_ids(self, motion_id: int) -> list[int]:
-        return [w for w, _ in self.db.store.windows_of([motion_id])]
+        return [w for w, _ in self.store.windows_of([motion_id])]
 
     def after_remove(self, previous: int | None, window_ids: list[int], motion_id: int) -> None:
         if previous is None:
@@ -136,7 +143,7 @@ class Segments:
         if spec is None:
             raise ConfigError("windows are off for this database: turn them on with [segments] windows = true"
                               " (docs/segments.md)")
-        store = self.db.store
+        store = self.store
         missing = store.motions_without_windows()
         if not missing:
             return 0
@@ -147,14 +154,14 @@ class Segments:
                 longest = max(longest, float(times[-1] - times[0]))
             _refuse_long_window(spec, longest, str(store.path))
         windows = {}
-        quantizer = self.db.settings.quantizer
+        quantizer = self._settings().quantizer
         with progress.progress(len(missing), "cutting windows") as bar:
             for motion_id in missing:
                 record = store.get(motion_id).record
                 windows[motion_id] = window_records(record.times_s, record.state_vectors, spec, quantizer)
                 bar.update(1)
         previous = self.cache.generation if store.window_spec() is not None else None
-        main = self.db.index_cache
+        main = self.motions
         main.check_fresh()
         before = main.generation
         store.add_windows(windows, json.dumps(spec.to_dict(), sort_keys=True))
@@ -169,22 +176,22 @@ class Segments:
     # -- queries ----------------------------------------------------------------------------
     def _ready(self) -> WindowSpec:
         """The spec of a database whose every motion is windowed, or the error that says why not."""
-        db = self.db
-        db.check_recipe()
+        store, settings = self.store, self._settings()
+        self._check_recipe()
         spec = self.spec()
         recorded = self.recorded()
         if recorded is None:
-            raise ConfigError(f"{db.store.path} keeps no windows: turn them on with [segments] windows = true and"
-                              f" cut them with: biped windows {db.store.path}")
-        missing = db.store.motions_without_windows()
+            raise ConfigError(f"{store.path} keeps no windows: turn them on with [segments] windows = true and"
+                              f" cut them with: biped windows {store.path}")
+        missing = store.motions_without_windows()
         if missing:
-            raise ConfigError(f"{len(missing)} motion(s) of {db.store.path} have no windows yet (first: {missing[0]}):"
-                              f" cut them with: biped windows {db.store.path}")
-        if db.settings.distance not in DISTANCES or db.settings.cascade.candidates > 0:
+            raise ConfigError(f"{len(missing)} motion(s) of {store.path} have no windows yet (first: {missing[0]}):"
+                              f" cut them with: biped windows {store.path}")
+        if settings.distance not in DISTANCES or settings.cascade.candidates > 0:
             raise ConfigError(f"segment search ranks windows by {' or '.join(sorted(DISTANCES))}; distance"
-                              f" {db.settings.distance!r}" + (" with the cascade" if db.settings.cascade.candidates else "")
+                              f" {settings.distance!r}" + (" with the cascade" if settings.cascade.candidates else "")
                               + " is for whole motions")
-        _refuse_long_window(spec, self._longest_window(), str(db.store.path))
+        _refuse_long_window(spec, self._longest_window(), str(store.path))
         return spec
 
     def _longest_window(self) -> float:
@@ -196,22 +203,18 @@ class Segments:
             self._longest = (cache.generation, max((w.end_s - w.start_s for w in rows.values()), default=np.inf))
         return self._longest[1]
 
-    def query(self, vectors: np.ndarray, times_s: np.ndarray, what: str, *, k: int | None, radius, start_s,
-              end_s, per_motion: int | None, exclude_motion: int | None = None) -> SegmentResult:
-        """Segment hits of the keyframes of ``vectors`` (times ``times_s``) inside ``[start_s, end_s]``."""
-        db = self.db
+    def query(self, vectors: np.ndarray, times_s: np.ndarray, what: str, *, k: int | None, radius: float | None,
+              start_s: float | None, end_s: float | None, per_motion: int | None,
+              exclude_motion: int | None = None) -> SegmentResult:
+        """Segment hits of the keyframes of ``vectors`` (times ``times_s``) inside ``[start_s,
+        end_s]``: the top ``k`` or all within ``radius``, at most ``per_motion`` a motion (None:
+        every window). The options come checked, with their defaults
+        (:class:`engine.database.query.QueryRequest`)."""
+        settings, distance = self._settings(), self._distance()
         self._ready()
         rows = keyframe_range(times_s, start_s, end_s, what)
         started = time.perf_counter()
-        book = quantize(np.asarray(vectors)[rows], db.settings.quantizer)
-        k, radius = db._asked(k, radius)
-        if radius == "auto":
-            raise ConfigError("radius \"auto\" is calibrated on whole motions; give segment queries a distance")
-        radius = db._radius(radius)
-        per_motion = db.settings.segments.per_motion if per_motion is None else per_motion
-        if per_motion is not None and (isinstance(per_motion, bool) or not isinstance(per_motion, (int, np.integer))
-                                       or per_motion < 1):
-            raise ConfigError(f"per_motion must be an integer >= 1, got {per_motion!r}")
+        book = quantize(np.asarray(vectors)[rows], settings.quantizer)
         cache = self.cache
         windows = cache.rows()
         exclude = frozenset(w for w in self.window_ids(exclude_motion)) if exclude_motion is not None else frozenset()
@@ -219,30 +222,17 @@ class Segments:
         if cache.index is None:
             matches = []
         elif radius is not None:
-            matches = search.within(cache.index, book.codewords, radius, db.distance, windows, per_motion, exclude, stats)
+            matches = search.within(cache.index, book.codewords, radius, distance, windows, per_motion, exclude, stats)
         else:
-            matches = search.top_k(cache.index, book.codewords, k or db.settings.k, db.distance, windows, per_motion,
-                                   exclude, stats)
-        names = db.index_cache.rows()
+            matches = search.top_k(cache.index, book.codewords, k, distance, windows, per_motion, exclude,
+                                   stats)
+        names = self.motions.rows()
         hits = [SegmentHit(windows[m.motion_id].motion_id, names[windows[m.motion_id].motion_id].name,
                            names[windows[m.motion_id].motion_id].label, windows[m.motion_id].start_s,
                            windows[m.motion_id].end_s, m.distance, m.motion_id) for m in matches]
         elapsed_ms = 1e3 * (time.perf_counter() - started)
         times = np.asarray(times_s)[rows]
-        return SegmentResult(hits, db.settings.backend, elapsed_ms, float(times[0]), float(times[-1]), stats, radius)
-
-    def query_id(self, motion_id: int, **asked) -> SegmentResult:
-        include_self = asked.pop("include_self", False)
-        record = self.db.store.get(int(motion_id)).record  # UnknownMotionError for an id not stored
-        return self.query(record.state_vectors, record.times_s, f"motion {motion_id}",
-                          exclude_motion=None if include_self else int(motion_id), **asked)
-
-    def query_motion(self, motion, **asked) -> SegmentResult:
-        db = self.db
-        motion = db.with_joint_map(motion)
-        db._check_layout(motion, "query")
-        vectors = state_vectors(motion, db.feature(motion))
-        return self.query(vectors, motion.times_s, f"query {motion.name or 'motion'!r}", **asked)
+        return SegmentResult(hits, settings.backend, elapsed_ms, float(times[0]), float(times[-1]), stats, radius)
 
 
 def _shown(spec: WindowSpec) -> str:

@@ -45,7 +45,7 @@ import math
 import re
 from dataclasses import dataclass, replace
 from importlib import resources
-from typing import Awaitable, Callable
+from typing import Awaitable, Callable, TypeVar
 
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
@@ -57,14 +57,16 @@ from starlette.routing import Route
 from engine import limits
 from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseReadOnlyError, DuplicateMotionError,
                            InvalidMotionError, MotionError, SourceChangedError, SourceUnavailableError, UnknownMotionError)
-from engine.database import encoding
-from engine.database.api import offers_source_file
+from engine.database import encoding, query
+from engine.database.query import QueryRequest
+from engine.database.sources import offers_source_file
 from engine.serve import poses, uploads
 from engine.serve.security import Access
 from engine.serve.session import SharedDatabase
 from engine.store import shown_text
 
 log = logging.getLogger(__name__)
+_T = TypeVar("_T")
 
 #: Uploads read and parsed at once; more wait their turn, so memory stays within this many
 #: times the upload limit whatever the number of clients.
@@ -74,11 +76,6 @@ PAGE_DEFAULT, PAGE_MAX = 100, 1000
 #: Longest label an upload may set (a label is a word or a short phrase).
 MAX_LABEL_CHARS = 255
 QUERY_PARAMS = ("k", "radius", "segments", "from", "to", "per_motion")
-#: The parameters that go only with ``segments=true``.
-SEGMENT_PARAMS = ("from", "to", "per_motion")
-#: Times of a segment query's stretch, in seconds: a keyframe clock starts at 0, and no take
-#: is longer than a day.
-MAX_TIME_S = 86_400.0
 #: Encodings of one upload before its add gives up (503): the layout it was encoded for
 #: changes only when the database is emptied and refilled meanwhile, so a second change
 #: during one add is a database in churn.
@@ -195,30 +192,22 @@ class Params:
             return False
         raise HTTPError(400, f"{name} must be true or false (1 or 0), got {value!r}")
 
-    def how(self) -> tuple[int | None, float | str | None]:
-        """``k`` or ``radius`` (a number or ``auto``) of a query, not both."""
-        k = self.integer("k", None, 1, limits.MAX_K)
-        radius: float | str | None = "auto" if self.items.get("radius") == "auto" else \
-            self.number("radius", 0.0, limits.MAX_RADIUS)
-        if k is not None and radius is not None:
-            raise HTTPError(400, "give k or radius, not both")
-        return k, radius
+    def parsed(self, name: str, parse: Callable[[str], _T]) -> _T | None:
+        """Parameter ``name`` read by ``parse`` (None when it is not given)."""
+        value = self.items.get(name)
+        return None if value is None else parse(value)
 
-    def segments(self) -> dict | None:
-        """The library arguments of a segment query (``segments=true``: ``start_s``, ``end_s``,
-        ``per_motion``), or None for a whole-motion query; ``from``/``to``/``per_motion``
-        without ``segments=true`` are refused, as ``biped query`` refuses them without ``--segments``."""
-        asked = self.flag("segments", False)
-        given = [name for name in SEGMENT_PARAMS if name in self.items]
-        if not asked:
-            if given:
-                raise HTTPError(400, f"{', '.join(given)} go(es) with segments=true")
-            return None
-        found = {"start_s": self.number("from", 0.0, MAX_TIME_S), "end_s": self.number("to", 0.0, MAX_TIME_S),
-                 "per_motion": self.integer("per_motion", None, 1, limits.MAX_K)}
-        if found["start_s"] is not None and found["end_s"] is not None and found["start_s"] >= found["end_s"]:
-            raise HTTPError(400, f"from ({found['start_s']:g} s) must be before to ({found['end_s']:g} s)")
-        return found
+    def query(self, *, include_self: bool = False) -> QueryRequest:
+        """The query the parameters ask for (``include_self``: whether the route takes it),
+        checked by :class:`~engine.database.query.QueryRequest`: ``k`` or ``radius``, and with
+        ``segments=true`` the stretch ``from``/``to`` and ``per_motion``, which go only with it."""
+        return QueryRequest(
+            k=self.parsed("k", query.k_from_text), radius=self.parsed("radius", query.radius_from_text),
+            segments=self.flag("segments", False),
+            start_s=self.parsed("from", lambda text: query.seconds_from_text("from", text)),
+            end_s=self.parsed("to", lambda text: query.seconds_from_text("to", text)),
+            per_motion=self.parsed("per_motion", query.per_motion_from_text),
+            include_self=self.flag("include_self", False) if include_self else False)
 
 
 # -- the application -----------------------------------------------------------------------------
@@ -330,7 +319,7 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
 
         def read(db):
             stored = db.get(wanted)
-            row = db.index_cache.rows().get(wanted)  # the rows of the state read (file kept or not)
+            row = db.indexed_rows().get(wanted)  # the rows of the state read (file kept or not)
             found = motion_of(stored, row is not None and offers_source_file(row))
             if with_poses:
                 found["poses"] = poses.stored_poses(stored)
@@ -346,53 +335,43 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
         return Response(found.data, media_type="application/octet-stream",
                         headers={**SECURITY_HEADERS, "content-disposition": f'attachment; filename="{quoted}"'})
 
-    def resolved(how: tuple[int | None, float | str | None]) -> tuple[int | None, float | str | None]:
-        k, radius = how
-        return k, (shared.auto_radius_now() if radius == "auto" else radius)
+    def resolved(asked: QueryRequest) -> QueryRequest:
+        """``radius=auto`` as the calibrated radius, measured under the write lock (:mod:`.session`)."""
+        return replace(asked, radius=shared.auto_radius_now()) if asked.radius == "auto" else asked
 
     async def query_by_id(request: Request) -> Response:
         params = Params(request, ("id", *QUERY_PARAMS, "include_self"))
         wanted = params.integer("id", None, 0, 2**62)
         if wanted is None:
             raise HTTPError(400, "GET /api/query needs id=N (a stored motion); to query by a file, POST it")
-        include_self = params.flag("include_self", False)
-        how = params.how()
-        segments = params.segments()
+        asked = params.query(include_self=True)
 
         def run():
-            if segments is not None:  # radius "auto" goes to the library, which refuses it for windows
-                k, radius = how
-                return shared.read_now(lambda db: db.query_segments_id(
-                    wanted, k=k, radius=radius, include_self=include_self, **segments), windows=True)
-            k, radius = resolved(how)
-            return shared.read_now(lambda db: db.query_id(wanted, k=k, radius=radius, include_self=include_self))
+            ready = asked if asked.segments else resolved(asked)
+            return shared.read_now(lambda db: db.answer(ready, motion_id=wanted), windows=asked.segments)
 
         return ok((await run_in_threadpool(run)).to_dict())
 
     async def query_by_file(request: Request) -> Response:
         params = Params(request, (*QUERY_PARAMS, "name", "amc_fps", "poses"))
-        how = params.how()
-        segments = params.segments()
+        asked = params.query()
         with_poses = params.flag("poses", False)
         amc_fps = params.number("amc_fps", 1e-6, 1e6)
         upload = await upload_of(request, params.text("name"))
         loaded = await parsed(upload, amc_fps)
 
         def run():
-            k, radius = how if segments is not None else resolved(how)
+            ready = asked if asked.segments else resolved(asked)
 
-            def query(db):
+            def answer(db):
                 motion = uploads.motion_of(loaded, upload.name, db)
-                if segments is not None:
-                    found = db.query_segments(motion, k=k, radius=radius, **segments).to_dict()
-                else:
-                    found = db.query(motion, k=k, radius=radius).to_dict()
+                found = db.answer(ready, motion=motion).to_dict()
                 found["query"] = {"name": shown_text(motion.name), "keyframes": len(motion.times_s)}
                 if with_poses:
                     found["query"]["poses"] = poses.motion_poses(motion, db)
                 return found
 
-            return shared.read_now(query, windows=segments is not None)
+            return shared.read_now(answer, windows=asked.segments)
 
         return ok(await run_in_threadpool(run))
 
@@ -422,7 +401,7 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
             if existing is not None:
                 return existing
             motion = db.with_joint_map(uploads.motion_of(loaded, upload.name, db, label=label))
-            return motion, db.settings, db.store.layout(), db.store.meta("preset")
+            return motion, db.settings, db.layout, db.preset
 
         for _ in range(ADD_ATTEMPTS):
             prepared = await shared.read(prepare)
@@ -438,7 +417,7 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
                 existing = db.find(content_hash=digest)  # the same bytes, added while this one encoded
                 if existing is not None:
                     return existing, False
-                if db.store.layout() != layout or db.settings is not settings:
+                if db.layout != layout or db.settings is not settings:
                     return None  # encoded for another state: encode again (add_encoded would refuse it)
                 try:
                     return db.add_encoded(records, record_layout, feature, layout)[0], True
@@ -529,7 +508,7 @@ def row_of(row) -> dict:
 
 def motion_of(stored, downloadable: bool) -> dict:
     """One stored motion as JSON, without its arrays but its keyframe times; ``downloadable``:
-    whether its source file may be handed out (:func:`~engine.database.api.offers_source_file`)."""
+    whether its source file may be handed out (:func:`~engine.database.sources.offers_source_file`)."""
     record = stored.record
     return {"id": stored.id, "name": record.name, "label": record.label, "file": shown_text(record.file),
             "downloadable": downloadable, "skeleton": record.skeleton.name,

@@ -80,41 +80,27 @@ class SharedDatabase:
         self.db = db
         self.lock = ReadWriteLock()
         self._auto: tuple[int, float] | None = None  # (generation, calibrated radius)
-        self._windows_read = False  # whether the window index was loaded (under the write lock)
-
-    def _stale(self, windows: bool) -> bool:
-        """Whether another process wrote since the index (with ``windows``: and the window
-        index of a database that keeps windows) was read, or the window index is still to be read."""
-        db = self.db
-        if db.store.generation != db.index_cache.generation:
-            return True
-        if not windows or db.store.window_spec() is None:
-            return False  # no windows: the library's segment query says how to cut them
-        return not self._windows_read or db.segments.cache.generation != db.store.generation
 
     def read_now(self, action: Callable[[MotionDatabase], _T], *, windows: bool = False) -> _T:
         """Run ``action(db)`` as a read, in this thread; first, when another process wrote,
         re-read the index under the write lock (``windows``: a segment query, the window index too)."""
         while True:
             with self.lock.reading():
-                if not self._stale(windows):
+                if self.db.is_current(windows=windows):
                     return action(self.db)
             with self.lock.writing():
-                self.db.index_cache.check_fresh()
-                if windows and self.db.store.window_spec() is not None:
-                    self.db.segments.cache.check_fresh()
-                    self._windows_read = True
+                self.db.refresh(windows=windows)
 
     def write_now(self, action: Callable[[MotionDatabase], _T]) -> _T:
         """Run ``action(db)`` as the only call on the database, in this thread; the motion
         rows that name hits are read again before the lock is released, once, rather than by
         the first reads after it."""
         with self.lock.writing():
-            self.db.index_cache.check_fresh()
+            self.db.refresh()
             try:
                 return action(self.db)
             finally:
-                self.db.index_cache.rows()
+                self.db.indexed_rows()
 
     async def read(self, action: Callable[[MotionDatabase], _T]) -> _T:
         return await run_in_threadpool(self.read_now, action)
@@ -125,7 +111,7 @@ class SharedDatabase:
     def auto_radius_now(self) -> float:
         """The calibrated radius of ``radius=auto`` for the current state, measured (and saved
         in the database's meta) under the write lock once per generation."""
-        generation = self.read_now(lambda db: db.store.generation)
+        generation = self.read_now(lambda db: db.generation)
         if self._auto is not None and self._auto[0] == generation:
             return self._auto[1]
         radius = self.write_now(lambda db: db.calibrated_radius())

@@ -17,7 +17,7 @@ import re
 from dataclasses import dataclass
 from pathlib import PurePosixPath
 
-from engine.database.api import UPLOAD_PREFIX  # what an upload records as its source
+from engine.database.sources import UPLOAD_PREFIX  # what an upload records as its source
 from engine.errors import FormatError
 from engine.formats.detect import detect_format
 

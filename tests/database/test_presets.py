@@ -120,7 +120,7 @@ def test_a_bad_radius_on_the_command_line_is_one_line(tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         biped(["query", path, "--id", "1", "--radius", "wide"])
     assert stop.value.code == 2
-    assert "expected a number or 'auto'" in capsys.readouterr().err
+    assert "argument --radius: radius must be a number >= 0 or \"auto\"" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("backend", ["fastscan", "kdtree", "rtree", "faiss", "sharded"])

@@ -70,9 +70,9 @@ def test_render_a_stretch(takes_db, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["query", "DB", "--id", "1", "--segments", "--from", "2", "--to", "1"], "must come before --to"),
+    (["query", "DB", "--id", "1", "--segments", "--from", "2", "--to", "1"], "from (2 s) must come before to (1 s)"),
     (["query", "DB", "--id", "1", "--segments", "--from", "0", "--to", "999"], "lies outside the motion"),
-    (["query", "DB", "--id", "1", "--from", "1"], "--from goes with --segments"),
+    (["query", "DB", "--id", "1", "--from", "1"], "from goes with segments"),
     (["query", "DB", "--id", "1", "--segments", "--radius", "auto"], "radius \"auto\" is calibrated on whole motions"),
     (["windows", "DB", "--hop", "0"], "hop_s must be more than 0"),
     (["windows", "DB", "--hop", "0.25"], "a database has one window spec"),

@@ -158,9 +158,9 @@ def test_reads_during_writes_see_no_error_and_every_write_lands(client, server, 
 # -- errors as JSON with their status ---------------------------------------------------------------
 
 @pytest.mark.parametrize("path, params, status, words", [
-    ("/api/query", {"id": 1, "k": "nan"}, 400, "k must be an integer"),
-    ("/api/query", {"id": 1, "radius": "nan"}, 400, "radius must be a finite number"),
-    ("/api/query", {"id": 1, "radius": "inf"}, 400, "radius must be a finite number"),
+    ("/api/query", {"id": 1, "k": "nan"}, 400, "k must be a positive integer"),
+    ("/api/query", {"id": 1, "radius": "nan"}, 400, "radius must be a number >= 0"),
+    ("/api/query", {"id": 1, "radius": "inf"}, 400, "radius must be a number >= 0"),
     ("/api/query", {"id": 1, "radius": -1}, 400, "radius must be"),
     ("/api/query", {"id": 1, "k": 0}, 400, "k must be"),
     ("/api/query", {"id": 1, "k": 3, "radius": 2}, 400, "not both"),

@@ -100,11 +100,11 @@ def test_added_motions_are_windowed_and_found_inside(client, windowed, tmp_path)
 
 
 @pytest.mark.parametrize("params, words", [
-    ({"from": 0.5}, "from go(es) with segments=true"),
-    ({"per_motion": 2, "to": 1}, "to, per_motion go(es) with segments=true"),
+    ({"from": 0.5}, "from goes with segments"),
+    ({"per_motion": 2, "to": 1}, "to, per_motion go with segments"),
     ({"segments": "maybe"}, "segments must be true or false"),
-    ({"segments": 1, "from": 1.0, "to": 0.5}, "must be before to"),
-    ({"segments": 1, "from": "nan"}, "from must be a finite number"),
+    ({"segments": 1, "from": 1.0, "to": 0.5}, "must come before to"),
+    ({"segments": 1, "from": "nan"}, "from must be a number of seconds >= 0"),
     ({"segments": 1, "per_motion": 0}, "per_motion must be"),
     ({"segments": 1, "from": 50, "to": 60}, "lies outside the motion"),
     ({"segments": 1, "radius": "auto"}, "calibrated on whole motions"),
