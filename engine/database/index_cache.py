@@ -45,7 +45,7 @@ SEARCH_ATTEMPTS = 5
 _INDEX_SUFFIX = ".index"
 #: What a back-end name looks like (no dot): ``DB.backup-...`` files and their own indexes are not ours.
 _BACKEND_NAME = re.compile(r"[A-Za-z0-9_-]+")
-# what an index save's temporary file is named (issue 18: a sharded index's parts, ``.part-S-of-N``, too)
+# what an index save's temporary file is named (a sharded index's parts, ``.part-S-of-N``, too)
 _LEFTOVER_NAME = re.compile(r"[A-Za-z0-9_-]+\.index(\.part-\d+-of-\d+)?(\.[^.]+)?\.tmp")
 
 
@@ -61,7 +61,7 @@ def translated(exc: index_layer.IndexLayerError) -> MotionError:
         return BackendUnavailableError(message)
     if isinstance(exc, index_layer.IndexFileError):
         return IndexFileError(message)
-    if isinstance(exc, index_layer.ShardUnavailableError):  # issue 18: a sharded index's Ray cluster
+    if isinstance(exc, index_layer.ShardUnavailableError):  # a sharded index's Ray cluster
         return BackendUnavailableError(message)
     if isinstance(exc, index_layer.UnknownMotionIdError):
         return UnknownMotionError(message)
@@ -94,7 +94,7 @@ def backend_options(name: str) -> list[str]:
 
 def check_backend_options(name: str, options: dict) -> None:
     """ConfigError for an option back-end ``name`` does not have, listing the valid ones
-    (issue 15: before any index file is read, so no misleading note comes first)."""
+    (before any index file is read, so no misleading note comes first)."""
     valid = backend_options(name)
     unknown = sorted(set(options) - set(valid))
     if unknown:
@@ -168,7 +168,7 @@ class SavedIndex:
     vectors: np.ndarray | None
     ids: np.ndarray | None
     content: str = ""
-    """The content digest it was saved for (issue 16: what ``biped check`` compares a window index with)."""
+    """The content digest it was saved for (what ``biped check`` compares a window index with)."""
 
 
 def read_saved(file: Path) -> SavedIndex:
@@ -201,7 +201,7 @@ def _saved_codewords(file: Path, header: dict, arrays: dict) -> tuple[np.ndarray
 @dataclass(frozen=True)
 class IndexSource:
     """What an index of a store holds and how to read it: the whole motions (:data:`MOTIONS`),
-    or issue 16's windows (:data:`engine.segments.index.WINDOWS`), each with its own file
+    or the windows of segment search (:data:`engine.segments.index.WINDOWS`), each with its own file
     (``DB.<backend><suffix>``), its own committed state (generation and content digest) and
     its own rows (what names a hit). The lifecycle rules are the same for both."""
 
@@ -257,7 +257,7 @@ class IndexCache:
         return self._sourced(new_index(settings.backend, settings.backend_options, dim))
 
     def _sourced(self, index: CodewordIndex) -> CodewordIndex:
-        """``index``, told where to read the stored codebooks again (issue 18: a sharded index
+        """``index``, told where to read the stored codebooks again (a sharded index
         rebuilds a shard that died from them)."""
         index.set_codebook_source(lambda: self.source.codebooks(self.store))
         return index
