@@ -18,7 +18,7 @@ import math
 import numbers
 import time
 from dataclasses import dataclass, replace
-from typing import Callable
+from typing import Callable, TypeVar
 
 import numpy as np
 
@@ -41,6 +41,8 @@ from indexes.search import SearchStats
 MAX_TIME_S = 86_400.0
 """Latest time of a segment query's stretch (``from``/``to``), in seconds: a keyframe clock
 starts at 0, and no take is longer than a day."""
+
+_T = TypeVar("_T")
 
 SEGMENT_OPTIONS = (("start_s", "from"), ("end_s", "to"), ("per_motion", "per_motion"))
 """The options of a segment query: (field, the name a message gives it)."""
@@ -83,42 +85,33 @@ def checked_seconds(name: str, value: object) -> float:
     return float(bounded(name, value, low=0.0, high=MAX_TIME_S, unit="seconds", error=QueryError))
 
 
+def _from_text(text: str, number: Callable[[str], int | float], check: Callable[[object], _T]) -> _T:
+    """``text`` read as a ``number`` and checked; text that is no number is refused by ``check`` too."""
+    try:
+        value: object = number(text)
+    except ValueError:
+        value = text
+    return check(value)
+
+
 def k_from_text(text: str) -> int:
     """``k`` given as text (a flag, a URL parameter), checked by :func:`checked_k`."""
-    try:
-        number = int(text)
-    except ValueError:
-        number = text
-    return checked_k(number)
+    return _from_text(text, int, checked_k)
 
 
 def radius_from_text(text: str) -> float | str:
     """``radius`` given as text, checked by :func:`checked_radius`."""
-    if text == AUTO:
-        return AUTO
-    try:
-        number = float(text)
-    except ValueError:
-        number = text
-    return checked_radius(number)
+    return AUTO if text == AUTO else _from_text(text, float, checked_radius)
 
 
 def per_motion_from_text(text: str) -> int:
     """``per_motion`` given as text, checked by :func:`checked_per_motion`."""
-    try:
-        number = int(text)
-    except ValueError:
-        number = text
-    return checked_per_motion(number)
+    return _from_text(text, int, checked_per_motion)
 
 
 def seconds_from_text(name: str, text: str) -> float:
     """A time given as text, checked by :func:`checked_seconds`."""
-    try:
-        number = float(text)
-    except ValueError:
-        number = text
-    return checked_seconds(name, number)
+    return _from_text(text, float, lambda value: checked_seconds(name, value))
 
 
 @dataclass(frozen=True)

@@ -76,9 +76,12 @@ def test_options_given_as_text_are_refused_in_the_same_words(parse, text, words)
 # -- the library --------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def stored(tmp_path_factory):
+    """A database of three walks, saved to a file the command line and the server open too."""
+    from engine import synthetic
+
     path = tmp_path_factory.mktemp("query") / "q.db"
-    assert main(["init", str(path), "--quiet"]) == 0
-    assert main(["add", str(path), "--synthetic", "walk", "--count", "3", "--quiet"]) == 0
+    with MotionDatabase.open(path, create=True) as db:
+        db.add_many([synthetic.generate("walk", seed) for seed in range(3)])
     return path
 
 
