@@ -308,7 +308,7 @@ class FileWork:
     pattern: re.Pattern | None
     keyframes: KeyframeSpec
     settings: object
-    """The database's :class:`~engine.config.Settings`."""
+    """The database's :class:`~engine.settings.Settings`."""
     stored: object
     """The database's :class:`~engine.store.Layout` (None while it is empty)."""
     preset: str | None
