@@ -21,14 +21,11 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from indexes.errors import CodebookError
-
-if TYPE_CHECKING:
-    from indexes.base import CodewordIndex
 
 
 REFINE_BATCH = 32
@@ -44,6 +41,22 @@ class SetDistance(Protocol):
     def aggregate(self) -> str: ...
 
     def many(self, query: np.ndarray, codebooks: list[np.ndarray]) -> np.ndarray: ...
+
+
+class SearchedIndex(Protocol):
+    """What the search calls on an index (:class:`~indexes.base.CodewordIndex` offers it): the
+    stored motions, a few seeds, the candidates with their lower bounds, and a motion's codebook."""
+
+    @property
+    def n_motions(self) -> int: ...
+
+    def __contains__(self, motion_id: int) -> bool: ...
+
+    def seeds(self, query: np.ndarray, count: int) -> np.ndarray: ...
+
+    def candidates(self, query: np.ndarray, radius: float, aggregate: str) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def codewords(self, motion_id: int) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -72,7 +85,7 @@ def _ranked(matches) -> list[Match]:
     return sorted(matches, key=lambda m: (m.distance, m.motion_id))
 
 
-def top_k(index: CodewordIndex, query: np.ndarray, k: int, distance: SetDistance,
+def top_k(index: SearchedIndex, query: np.ndarray, k: int, distance: SetDistance,
           exclude: frozenset[int] = frozenset(), stats: SearchStats | None = None) -> list[Match]:
     """The ``k`` motions nearest to the query codebook (fewer if the index holds fewer)."""
     if not isinstance(k, (int, np.integer)) or k < 1:
@@ -123,7 +136,7 @@ def top_k(index: CodewordIndex, query: np.ndarray, k: int, distance: SetDistance
     return _ranked(Match(-i, -d) for d, i in best)
 
 
-def within(index: CodewordIndex, query: np.ndarray, radius: float, distance: SetDistance,
+def within(index: SearchedIndex, query: np.ndarray, radius: float, distance: SetDistance,
            exclude: frozenset[int] = frozenset(), stats: SearchStats | None = None) -> list[Match]:
     """Every motion whose codebook distance to the query is at most ``radius``, nearest first."""
     stats = stats if stats is not None else SearchStats()
