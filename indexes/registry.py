@@ -13,11 +13,11 @@ from indexes.errors import BackendUnavailableError, UnknownBackendError
 
 # name -> (module, class, PyPI package whose absence makes the back-end unavailable)
 _BACKENDS: dict[str, tuple[str, str, str | None]] = {
-    "fastscan": ("indexes.fastscan", "FastScanIndex", None),
-    "kdtree": ("indexes.kdtree", "KDTreeIndex", "scipy"),
-    "faiss": ("indexes.faiss_index", "FaissIndex", "faiss-cpu"),
-    "faiss-hnsw": ("indexes.faiss_index", "FaissHNSWIndex", "faiss-cpu"),
-    "rtree": ("indexes.rtree_index", "RTreeIndex", "rtree"),
+    "fastscan": ("indexes.backends.fastscan", "FastScanIndex", None),
+    "kdtree": ("indexes.backends.kdtree", "KDTreeIndex", "scipy"),
+    "faiss": ("indexes.backends.faiss_index", "FaissIndex", "faiss-cpu"),
+    "faiss-hnsw": ("indexes.backends.faiss_index", "FaissHNSWIndex", "faiss-cpu"),
+    "rtree": ("indexes.backends.rtree_index", "RTreeIndex", "rtree"),
     "sharded": ("indexes.sharded", "ShardedIndex", "ray"),  # issue 18: Ray is imported when shards start
 }
 

@@ -55,8 +55,8 @@ def older_schema_file(path: Path, version: int, motions) -> list[int]:
 
 
 # -- a fork server with the engine imported (tests/robustness: crash and concurrency) ----------
-FORK_PRELOAD = ["engine.database", "engine.synthetic", "engine.database.check", "indexes.fastscan", "indexes.kdtree",
-                "indexes.rtree_index", "indexes.faiss_index"]
+FORK_PRELOAD = ["engine.database", "engine.synthetic", "engine.database.check", "indexes.backends.fastscan",
+                "indexes.backends.kdtree", "indexes.backends.rtree_index", "indexes.backends.faiss_index"]
 """What the fork server imports once, so a forked run costs milliseconds, not an interpreter start."""
 
 

@@ -27,7 +27,7 @@ from rtree import index as rtree_index
 
 from indexes.base import Capabilities, CodewordQueries, Neighbours
 from indexes.bounds import PROJECTION_SLACK, pca_basis, project_rows, rank_rows, rows_within
-from indexes.extent_tree import ExtentTreeIndex
+from indexes.backends.extent_tree import ExtentTreeIndex
 from indexes.options import check_options
 from indexes.summaries import extent_tree_columns
 
