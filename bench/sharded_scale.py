@@ -195,7 +195,8 @@ def _unsharded(n: int, maker, inner: str, query_set, k: int, log, reference=None
 def run_sharded_scale(sizes, shard_counts: list[int], *, inner: str = "fastscan", dim: int = 48, queries: int = 10,
                       k: int = 10, seed: int = 0, log=print, after_size=None) -> dict:
     """The measurements of the module docstring; returns the JSON-ready document."""
-    from indexes.sharded import ShardedIndex, connect
+    from indexes.sharded.cluster import connect
+    from indexes.sharded.driver import ShardedIndex
 
     ray = connect()
     cpus = ray.cluster_resources().get("CPU", 1.0)

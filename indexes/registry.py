@@ -18,7 +18,7 @@ _BACKENDS: dict[str, tuple[str, str, str | None]] = {
     "faiss": ("indexes.backends.faiss_index", "FaissIndex", "faiss-cpu"),
     "faiss-hnsw": ("indexes.backends.faiss_index", "FaissHNSWIndex", "faiss-cpu"),
     "rtree": ("indexes.backends.rtree_index", "RTreeIndex", "rtree"),
-    "sharded": ("indexes.sharded", "ShardedIndex", "ray"),  # issue 18: Ray is imported when shards start
+    "sharded": ("indexes.sharded.driver", "ShardedIndex", "ray"),  # Ray is imported when shards start
 }
 
 

@@ -1,8 +1,8 @@
 """Shared fixtures: small synthetic motion sets and database files in a temporary folder."""
 
-import sys
-
 import pytest
+
+from indexes.sharded.pool import release_idle_shards
 
 
 @pytest.fixture(scope="session")
@@ -86,12 +86,12 @@ def local_ray(request):
     import os
     import sys
 
-    import ray
+    from indexes.sharded.cluster import start_ray
 
     # the shards unpickle what tests send them (a distance class of a test module): same sys.path
     paths = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING,
-             runtime_env=paths)
+    ray = start_ray(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING,
+                    runtime_env=paths)
     yield ray
     ray.shutdown()
 
@@ -104,6 +104,5 @@ def ray_cluster(local_ray):
 
     assert local_ray is not None, "local_ray starts Ray whenever a collected test asks for ray_cluster"
     gc.collect()  # indexes of earlier tests' databases retire their shards when collected
-    if "indexes.sharded" in sys.modules:
-        sys.modules["indexes.sharded"].release_idle_shards()
+    release_idle_shards()
     return local_ray

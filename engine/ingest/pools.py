@@ -27,7 +27,6 @@ import multiprocessing
 import os
 import re
 import signal
-import sys
 from collections import deque
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
@@ -36,6 +35,8 @@ from typing import Any, Callable, Protocol
 
 from engine.errors import ConfigError, MotionError, WorkerDiedError
 from engine.threads import WORKER_THREADS, blas_threads
+from indexes.sharded.cluster import at_normal_priority, start_ray
+from indexes.sharded.pool import release_idle_shards
 
 QUEUED_PER_WORKER = 2
 """Unfinished work items a pool wants for each worker: the one it runs and one ready behind
@@ -346,8 +347,6 @@ def _same_engine() -> dict:
 def _run_pinned(function: Callable[[Any], Any], payload: Any) -> Any:
     """A Ray task: ``function(payload)`` on one BLAS thread, at normal priority (Ray starts
     its workers at nice 15, where any other program on the machine would starve the ingest)."""
-    from indexes.sharded import at_normal_priority
-
     at_normal_priority()
     with blas_threads(WORKER_THREADS):
         return function(payload)
@@ -382,14 +381,13 @@ class RayPool(_Lifetime):
             options = dict(logging_level=logging.ERROR, log_to_driver=False)
             try:
                 if address is None:
-                    ray.init(num_cpus=check_workers(cpus, "cpus") if cpus is not None else default_workers(),
-                             include_dashboard=False, runtime_env=_same_engine(), **options)
+                    start_ray(num_cpus=check_workers(cpus, "cpus") if cpus is not None else default_workers(),
+                              include_dashboard=False, runtime_env=_same_engine(), **options)
                 else:
-                    ray.init(address=address, **options)
+                    start_ray(address, **options)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 raise MotionError(f"could not start or reach Ray{f' at {address}' if address else ''}: {exc}") from None
-        if "indexes.sharded" in sys.modules:  # idle shards of a dropped index hold CPUs our tasks need
-            sys.modules["indexes.sharded"].release_idle_shards()
+        release_idle_shards()  # idle shards of a dropped index hold CPUs our tasks need
         self._slots = QUEUED_PER_WORKER * max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._task = ray.remote(num_cpus=1, max_retries=0)(_run_pinned)
         self._refs: dict[int, Any] = {}

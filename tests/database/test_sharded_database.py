@@ -11,7 +11,7 @@ from support import kill_shard
 from engine import MotionDatabase, Settings
 from engine.database.check import check_database
 from indexes.search import brute_force
-from indexes.sharded import part_path
+from indexes.sharded.driver import part_path
 
 ray = pytest.importorskip("ray")
 SHARDED = Settings(backend="sharded")

@@ -192,7 +192,7 @@ def test_idle_shards_holding_every_cpu_do_not_starve_a_ray_ingest(tmp_path, synt
     import threading
     import time
 
-    from indexes.sharded import ShardedIndex
+    from indexes.sharded.driver import ShardedIndex
 
     ShardedIndex(4, shards=2, shard_cpus=1.0).close()
     deadline = time.monotonic() + 10

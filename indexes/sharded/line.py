@@ -1,17 +1,16 @@
 """A direct line to each shard for its searches: one TCP connection from the driver to the
 shard's actor, carrying a search's request and answer as the plain bytes of
-:func:`indexes.sharded.encode_request` and :func:`~indexes.sharded.encode_answer`.
+:func:`indexes.sharded.wire.encode_request` and :func:`~indexes.sharded.wire.encode_answer`.
 
-Why: a Ray actor call costs about 1 ms of the query's time for each shard (submitting,
-scheduling on the actor's thread, returning), and with 2 shards on 2 cores that is the
-difference between beating the unsharded back-end and not. A search is a few hundred bytes
-each way, and a blocking socket round trip on one machine takes about 0.1 ms. Ray still
-starts, places, watches and restarts the shards, and carries every other call (building,
-adding, saving, memory); a line that breaks (its shard died, or the search was
-interrupted) is closed and the search goes by Ray instead, which notices a dead shard and
-rebuilds it. Ray's compiled graphs cut a call as far, but their actors poll their channels
-at full speed while idle (a whole core each, measured with two actors): that starves
-everything else on a machine of two cores.
+Why: a Ray actor call adds its own submitting, scheduling on the actor's thread and returning
+to every shard's part of a query, which on a machine of few cores decides whether sharding
+beats the unsharded back-end; a search is a few hundred bytes each way, and a blocking socket
+round trip costs far less (docs/scaling.md has the measurements). Ray still starts, places,
+watches and restarts the shards, and carries every other call (building, adding, saving,
+memory); a line that breaks (its shard died, or the search was interrupted) is closed and the
+search goes by Ray instead, which notices a dead shard and rebuilds it. Ray's compiled graphs
+would cut a call as far, but their actors poll their channels at full speed while idle (a
+whole core each), which starves everything else on a small machine.
 
 A frame is its length (4 bytes, little-endian) and then its body. The driver opens a line
 with the shard's secret (random, handed over by Ray) as its first frame; a connection that
@@ -142,3 +141,11 @@ class Line:
             self._connection.close()
         except OSError:
             pass
+
+
+def close_lines(lines: list[Line | None]) -> None:
+    """Close every open line of ``lines`` and forget it: the next search opens them again."""
+    for shard, line in enumerate(lines):
+        if line is not None:
+            line.close()
+            lines[shard] = None

@@ -1,4 +1,4 @@
-"""A shard's line for searches (indexes.shard_line), without Ray: what it carries, what it
+"""A shard's line for searches (indexes.sharded.line), without Ray: what it carries, what it
 refuses, and how a failure reaches the driver. How the sharded back-end falls back to Ray when
 a line breaks is in test_sharded.py."""
 
@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from indexes.shard_line import SECRET_BYTES, Line, LineBroken, LineFailed, LineServer
+from indexes.sharded.line import SECRET_BYTES, Line, LineBroken, LineFailed, LineServer
 
 
 def echoing(method: str, request: bytes) -> bytes:

@@ -1,4 +1,4 @@
-"""The sharded back-end's own promises (issue 18): its partition, its options, building parts
+"""The sharded back-end's own promises: its partition, its options, building parts
 inside the shards, and a dead shard. Its exactness against brute force is in the common suites
 (test_indexes.py, test_search.py), where it runs like every other back-end."""
 
@@ -14,10 +14,13 @@ from support import kill_shard
 
 from engine.codebook.distances import get_distance
 from indexes.errors import CodebookError, IndexFileError, IndexOptionError, ShardUnavailableError
-from indexes import shard_line, sharded
+from indexes.sharded import driver
 from indexes.registry import create_index
 from indexes.search import Match, SearchStats
-from indexes.sharded import decode_answer, decode_request, encode_answer, encode_request, part_path, shard_of
+from indexes.sharded.driver import part_path
+from indexes.sharded.line import Line, LineBroken
+from indexes.sharded.wire import decode_answer, decode_request, encode_answer, encode_request
+from indexes.sharded.worker import shard_of
 
 ray = pytest.importorskip("ray")
 
@@ -122,9 +125,9 @@ def test_a_line_that_cannot_be_opened_is_not_tried_again_and_searches_go_by_ray(
 
     def refused(address, secret, timeout):
         tried.append(address)
-        raise shard_line.LineBroken(f"cannot open a line to the shard at {address[0]}:{address[1]}: refused")
+        raise LineBroken(f"cannot open a line to the shard at {address[0]}:{address[1]}: refused")
 
-    monkeypatch.setattr(sharded, "Line", refused)
+    monkeypatch.setattr(driver, "Line", refused)
     distance = get_distance("hausdorff")
     for query in (books[1], books[2] + 0.1, books[3]):
         assert_same(index.top_k(query, 4, distance), oracle(books, query)[:4])
@@ -144,7 +147,7 @@ def test_an_interrupted_search_leaves_no_answer_on_a_line(monkeypatch):
         raise KeyboardInterrupt
 
     with monkeypatch.context() as patched:
-        patched.setattr(shard_line.Line, "answer", interrupted)
+        patched.setattr(Line, "answer", interrupted)
         with pytest.raises(KeyboardInterrupt):
             index.top_k(books[2], 3, distance)
     assert index._lines == [None, None]
@@ -237,11 +240,11 @@ def test_shards_start_only_on_free_cpus_with_a_clear_message():
 
 
 def test_an_address_is_checked_before_ray_is_asked():
-    from indexes.sharded import _check_reachable
+    from indexes.sharded.cluster import check_reachable
 
     with pytest.raises(ShardUnavailableError, match=r"cannot reach the Ray cluster at 127.0.0.1:1 \(.*\); start one"
                                                     r" with `ray start --head`"):
-        _check_reachable("127.0.0.1:1")  # port 1: nothing listens there
+        check_reachable("127.0.0.1:1")  # port 1: nothing listens there
     with pytest.raises(IndexOptionError, match="sharded option address is '127.0.0.1:1', but this process is"
                                                " already connected to the Ray cluster at"):
         create_index("sharded", 4, address="127.0.0.1:1")
