@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from engine.codebook.distances import occupancy
-from engine.codebook.transport import TRANSPORT_DISTANCES, EMDSearch
+from engine.codebook.transport import TRANSPORT_DISTANCES, emd_search
 from engine.config import STAGE_FIRST, STAGE_RERANK, CascadeSpec
 from engine.database import calibration
 from engine.database.index_cache import index_errors
@@ -121,7 +121,7 @@ class Cascade:
         if self._needs_emd() and ids:
             books = {m: (cache.codewords(m), weights[m]) for m in ids}
             with index_errors():
-                state.emd = EMDSearch(books, cache.new_index)
+                state.emd = emd_search(books, cache.new_index)
         self._state = state
         return state
 

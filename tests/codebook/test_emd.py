@@ -8,7 +8,8 @@ import pytest
 
 from engine import MotionDatabase, synthetic
 from engine.config import load_settings
-from engine.codebook.transport import centroid, emd
+from engine.codebook.transport import emd
+from indexes.transport_search import centroid
 
 
 def test_pot_and_linprog_agree_and_the_centroid_is_a_lower_bound():
