@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from typing import Callable
+from typing import Callable, Iterable
 
 from indexes.base import Aggregate, Neighbours, deflate
 from indexes.table import split_codeword_ids
@@ -260,6 +260,21 @@ def rows_within(queries: np.ndarray, table, radius: float,
         which, rows = hits()
         found = np.split(rows, np.searchsorted(which, np.arange(1, len(queries))))
     return [Neighbours(*rank_rows(query, vectors, ids, rows, radius=radius)) for query, rows in zip(queries, found)]
+
+
+def rows_knn(queries: np.ndarray, table, k: int,
+             proposals: Callable[[], Iterable[np.ndarray]]) -> Neighbours:
+    """Codeword ``k``-nearest answers, measured exactly: for each query, the ``k`` nearest of
+    the live rows that ``proposals()`` yields for it (rows among which its true ``k`` nearest
+    lie), in order; every neighbour missing in an empty table (``proposals`` is not called)."""
+    vectors, ids, _ = table.arrays()
+    result = Neighbours.missing(len(queries), k)
+    if len(table) == 0:
+        return result
+    for q, (query, rows) in enumerate(zip(queries, proposals())):
+        distances, found = rank_rows(query, vectors, ids, rows, k)
+        result.distances[q, : len(distances)], result.ids[q, : len(distances)] = distances, found
+    return result
 
 
 def seed_motions(query: np.ndarray, rows: np.ndarray, vectors: np.ndarray, ids: np.ndarray,

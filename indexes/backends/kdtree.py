@@ -23,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from indexes.backends.extent_tree import ExtentTreeIndex
 from indexes.base import Capabilities, CodewordQueries, Neighbours
 from indexes.bounds import PROJECTION_SLACK, exact_knn, exact_within, pca_basis, project_rows, rank_rows
-from indexes.backends.extent_tree import ExtentTreeIndex
 from indexes.options import PENDING, check_options, check_share
 from indexes.summaries import extent_tree_columns
 

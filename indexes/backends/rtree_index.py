@@ -22,12 +22,14 @@ saved; loading rebuilds them.
 
 from __future__ import annotations
 
+from typing import Iterator
+
 import numpy as np
 from rtree import index as rtree_index
 
-from indexes.base import Capabilities, CodewordQueries, Neighbours
-from indexes.bounds import PROJECTION_SLACK, pca_basis, project_rows, rank_rows, rows_within
 from indexes.backends.extent_tree import ExtentTreeIndex
+from indexes.base import Capabilities, CodewordQueries, Neighbours
+from indexes.bounds import PROJECTION_SLACK, pca_basis, project_rows, rank_rows, rows_knn, rows_within
 from indexes.options import check_options
 from indexes.summaries import extent_tree_columns
 
@@ -119,11 +121,13 @@ class RTreeIndex(CodewordQueries, ExtentTreeIndex):
 
     # -- codeword queries ---------------------------------------------------------------
     def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
+        return rows_knn(queries, self.table, k, lambda: self._knn_rows(queries, k))
+
+    def _knn_rows(self, queries: np.ndarray, k: int) -> Iterator[np.ndarray]:
+        """For each query, live rows among which its ``k`` nearest lie: the nearest in the
+        projection until ``k`` live rows are found, then every row within the ``k``-th exact
+        distance of those."""
         vectors, ids, alive = self.table.arrays()
-        result = Neighbours.missing(len(queries), k)
-        distances, found = result.distances, result.ids
-        if len(self.table) == 0:
-            return result
         projected, _ = self._query_points(queries)
         for q, query in enumerate(queries):
             want = k + 8
@@ -142,9 +146,7 @@ class RTreeIndex(CodewordQueries, ExtentTreeIndex):
                 _, rows, _ = self._box_pairs(query[None], np.array([reach]))
             else:
                 rows = np.flatnonzero(alive)
-            d, i = rank_rows(query, vectors, ids, rows, k)
-            distances[q, : len(d)], found[q, : len(d)] = d, i
-        return result
+            yield rows
 
     def _within(self, queries: np.ndarray, radius: float) -> list[Neighbours]:
         return rows_within(queries, self.table, radius, lambda: self._box_pairs(queries, np.full(len(queries), radius))[:2])
