@@ -67,6 +67,17 @@ def _norms(vectors: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", v, v)
 
 
+def _query_rows(query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The query codebook as float32 rows, and their squared norms."""
+    q32 = np.asarray(query, dtype=np.float32)
+    return q32, _norms(q32)
+
+
+def _no_slots() -> tuple[np.ndarray, np.ndarray]:
+    """``(slots, bounds)`` of no motion."""
+    return np.empty(0, dtype=np.int64), np.empty(0)
+
+
 def _segment_first(mask: np.ndarray, owner: np.ndarray, n_segments: int) -> np.ndarray:
     """Row index of the first True of ``mask`` in each segment (segments are contiguous)."""
     rows = np.flatnonzero(mask)
@@ -96,9 +107,9 @@ def _distance_error(dim: int) -> float:
 def rows_within(gaps: np.ndarray, reach: float) -> np.ndarray:
     """Which rows of a 2-D float32 array of coordinate gaps have every gap at most ``reach``
     (a boolean per row): ``gaps.max(axis=1) <= reach`` with ``reach`` rounded up to float32
-    (never down, so no row within it is dropped). numpy reduces a short row slowly (a loop
-    set up per row: 2 ms for 40,000 rows of 40), so the comparison runs on the whole array
-    and each row's flags are read as 64-bit words."""
+    (never down, so no row within it is dropped). numpy reduces a short row slowly (it sets a
+    loop up per row), so the comparison runs on the whole array and each row's flags are read
+    as 64-bit words."""
     limit = np.float32(reach)
     if float(limit) < reach:
         limit = np.nextafter(limit, np.float32(np.inf))
@@ -532,8 +543,8 @@ class MotionSummaries:
         :meth:`_extent_gaps` computes them) are at most ``reach`` on the screening columns
         (:data:`SCREEN_AXES`), read from their compact copy: most slots of a group near the
         query are far along one of the first principal axes, and their screening columns are
-        a fifth of the bytes of their whole rows (at 1,000,000 windows of ``bench segments``
-        the whole rows of 117,000 slots took 7 ms a query)."""
+        a fifth of the bytes of their whole rows, so reading them first saves most of the
+        memory traffic of a large collection."""
         if len(self.screen_columns) == 0:
             return slots
         return slots[rows_within(self._gaps_of(self.screen, slots, q_ext[self.screen_columns]), reach)]
@@ -660,13 +671,11 @@ class MotionSummaries:
                       slots: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(slots, bounds)`` of every live motion whose bound is at most ``radius``; with
         ``slots`` (max aggregate), only among those (a superset found by another structure)."""
-        q32 = np.asarray(query, dtype=np.float32)
         if len(self.slot_of) == 0:
-            return np.empty(0, dtype=np.int64), np.empty(0)
-        q_sq = _norms(q32)
+            return _no_slots()
+        q32, q_sq = _query_rows(query)
         if aggregate == "max":
-            q_ext, slack = self.query_extents(q32)
-            slots, bound = self._within_extents(q_ext, slack, radius, slots)
+            slots, bound = self._within_extents(*self.query_extents(q32), radius, slots)
         else:
             first = self._first_stage(q32, aggregate)
             slots = np.flatnonzero(first <= radius)
@@ -679,14 +688,12 @@ class MotionSummaries:
         with the smallest first-stage bounds (extents for the max aggregate, the query's
         summary against centroids for the mean), smallest first: seeds that give an exact
         top-k search its first threshold. With ``slots`` (max aggregate), only among those."""
-        q32 = np.asarray(query, dtype=np.float32)
-        pool = max(8 * count, 64) if pool is None else pool
         if len(self.slot_of) == 0:
-            return np.empty(0, dtype=np.int64), np.empty(0)
-        q_sq = _norms(q32)
+            return _no_slots()
+        q32, q_sq = _query_rows(query)
+        pool = max(8 * count, 64) if pool is None else pool
         if aggregate == "max":
-            q_ext, slack = self.query_extents(q32)
-            slots, bound = self._nearest_extents(q_ext, slack, pool, slots)
+            slots, bound = self._nearest_extents(*self.query_extents(q32), pool, slots)
         else:
             first = self._first_stage(q32, aggregate)
             take = min(pool, len(self.slot_of))
@@ -709,11 +716,9 @@ class MotionSummaries:
     SEED_POOL = 64
     """...the best by probe bounds among this many times as many, the best by extents (ranked
     by the quick probes first, see :meth:`nearest_slots`). The seeds set the first threshold,
-    and the candidate scan's cost grows steeply with its excess over the true k-th distance
-    (at 1,000,000 windows of ``bench segments`` a threshold 11% too loose doubles the scan).
-    Measured there, median over 40 queries, before the quick ranking: 4 of 16 leave the 10th
-    seed 11% above the 10th distance (seeds 1.1 ms, top-10 10.3 ms), 8 of 64 5% (1.8 ms,
-    8.1 ms), 16 of 128 2% (3.1 ms, 10.8 ms: more than the tighter scan saves)."""
+    and the candidate scan's cost grows steeply with its excess over the true k-th distance.
+    Fewer seeds leave the threshold looser and the scan longer; more cost more than the
+    tighter scan saves (as ``bench segments`` shows on a million windows)."""
 
     def measure(self, query: np.ndarray, slots: np.ndarray, radius: float, aggregate: Aggregate,
                 vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

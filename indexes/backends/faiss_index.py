@@ -26,7 +26,7 @@ import numpy as np
 
 from indexes.base import Aggregate, Capabilities, CodewordIndex, CodewordQueries, Neighbours, refit_due
 from indexes.bounds import (CodebookRows, candidate_probes, codebook_bounds, live_codebooks, motions_hit,
-                            rank_rows, rows_within, seed_motions)
+                            rank_rows, rows_knn, rows_within, seed_motions)
 from indexes.errors import IndexOptionError
 from indexes.options import check_options
 
@@ -224,7 +224,7 @@ class FaissHNSWIndex(FaissIndex):
 
     # -- persistence: the graph as plain integer arrays, checked before FAISS sees them ------
     def _state(self) -> dict[str, np.ndarray]:
-        """The HNSW graph (rebuilding it costs seconds per 100,000 codewords) as the arrays
+        """The HNSW graph (slow to rebuild on a large table, so saved) as the arrays
         FAISS keeps it in; the vectors are the saved codewords. Never a FAISS blob."""
         if len(self.table) != self._faiss.ntotal:
             return {}  # masked rows are not saved: the loaded table is compacted, so rebuild
@@ -287,13 +287,8 @@ class FaissHNSWIndex(FaissIndex):
         return faiss.SearchParametersHNSW(efSearch=self.options["ef_search"], sel=selector)
 
     def _knn(self, queries: np.ndarray, k: int) -> Neighbours:
-        vectors, ids, _ = self.table.arrays()
-        result = Neighbours.missing(len(queries), k)
-        distances, found = result.distances, result.ids
-        if len(self.table) == 0:
-            return result
-        _, batch_rows = self._search(queries, min(k, self._faiss.ntotal))
-        for q, query in enumerate(queries):
-            d, i = rank_rows(query, vectors, ids, batch_rows[q][batch_rows[q] >= 0], k)
-            distances[q, : len(d)], found[q, : len(d)] = d, i
-        return result
+        def proposals():
+            _, batch_rows = self._search(queries, min(k, self._faiss.ntotal))
+            return (rows[rows >= 0] for rows in batch_rows)
+
+        return rows_knn(queries, self.table, k, proposals)

@@ -7,11 +7,10 @@ about 64 similar motions first (one box of extents per group, and boxes over run
 bound all their members), then of the extents of the motions in groups that can still hold an
 answer, then of their probe codewords; the few dozen motions left are measured by one float32
 matrix product per batch, which gives bounds within rounding of the true distances, so the
-exact refinement in :mod:`indexes.search` measures little more than the answers (at 100,000
-motions of ``bench scale``: 11 of them, 4.3 ms, about 115 times faster than a numpy brute
-force; at a million: 27, 13.7 ms; docs/results/scale-perf). Bad at: small collections (a few ms of fixed cost per query, more
-than a brute force below about 1,000 motions); codeword-level k-nearest
-and radius queries, which scan every codeword; the modified (mean) Hausdorff distance, whose
+exact refinement in :mod:`indexes.search` measures little more than the answers
+(docs/results/scale-perf has the figures). Bad at: small collections (a fixed cost per query,
+which a plain brute force undercuts); codeword-level k-nearest and
+radius queries, which scan every codeword; the modified (mean) Hausdorff distance, whose
 summary bounds are weaker (no extents bound) and scanned for every motion; motions added
 since the last grouping sit in a tail scanned one by one (regrouped at an eighth of the
 grouped ones). Summaries are not saved: loading rebuilds them from the codewords.

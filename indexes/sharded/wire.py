@@ -1,8 +1,8 @@
 """A shard search's messages: plain numbers as bytes, both ways.
 
 Ray passes a bytes object as it is, without its own serializer, whose cost for a search's
-four arguments and its list of matches would be a large part of a shard's round trip
-(docs/scaling.md); the same bytes travel over a shard's line (:mod:`indexes.sharded.line`).
+four arguments and its list of matches would be a large part of a shard's round trip; the
+same bytes travel over a shard's line (:mod:`indexes.sharded.line`).
 Nothing here is unpickled.
 """
 
