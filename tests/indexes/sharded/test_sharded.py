@@ -248,3 +248,13 @@ def test_an_address_is_checked_before_ray_is_asked():
     with pytest.raises(IndexOptionError, match="sharded option address is '127.0.0.1:1', but this process is"
                                                " already connected to the Ray cluster at"):
         create_index("sharded", 4, address="127.0.0.1:1")
+
+
+def test_freeing_idle_shards_imports_no_ray_in_a_process_that_started_none():
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom indexes.sharded.pool import release_idle_shards\nrelease_idle_shards()\n"
+            "print('ray' in sys.modules)")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert run.stdout.strip() == "False"
