@@ -34,7 +34,7 @@ from typing import Any, Callable
 import numpy as np
 
 from engine.codebook.distances import CodebookDistance, occupancy
-from engine.codebook.transport import EMDSearch
+from engine.codebook.transport import emd_search
 from engine.settings.distances import TRANSPORT_DISTANCES
 from engine.settings.cascade import STAGE_FIRST, STAGE_RERANK
 from engine.settings import CascadeSpec, Settings
@@ -134,7 +134,7 @@ class Cascade:
         if self._needs_emd() and ids:
             books = {m: (cache.codewords(m), weights[m]) for m in ids}
             with index_errors():
-                state.emd = EMDSearch(books, cache.new_index)
+                state.emd = emd_search(books, cache.new_index)
         self._state = state
         return state
 

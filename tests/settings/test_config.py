@@ -64,7 +64,9 @@ def test_missing_config_file(tmp_path):
 
 def test_the_distance_names_are_the_registries():
     from engine.codebook.distances import DISTANCES
-    from engine.codebook.transport import TRANSPORT_DISTANCES as USED
     from engine.settings.distances import SET_DISTANCES, TRANSPORT_DISTANCES
 
-    assert tuple(DISTANCES) == SET_DISTANCES and USED is TRANSPORT_DISTANCES
+    # the set distances are the codebook registry's; the transport ones are the two the
+    # cascade dispatches to the transport search (EMD and the centroid distance)
+    assert tuple(DISTANCES) == SET_DISTANCES
+    assert set(TRANSPORT_DISTANCES) == {"emd", "centroid"} and not set(TRANSPORT_DISTANCES) & set(DISTANCES)
