@@ -33,9 +33,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import engine.database.check
+import engine.database.check.index_files
 from engine import MotionDatabase, Settings
-from engine.database.check import check_database, index_files, leftover_files
+from engine.database.check import check_database
+from engine.database.index_cache import index_files, leftover_files
 from engine.store import SQLiteStore, pack_array, unpack_array
 from support import fork_context
 from indexes.persist import read_index_file
@@ -307,7 +308,7 @@ def test_killed_index_saves_never_leave_a_torn_file(tmp_path, monkeypatch):
         counts[{"built": "no file yet, built", "rebuilt": "file stale, rebuilt", "loaded": "file loaded"}[status]] += 1
 
     leftovers = leftover_files(path)
-    monkeypatch.setattr(engine.database.check, "LEFTOVER_AGE_S", 0.0)
+    monkeypatch.setattr(engine.database.check.index_files, "LEFTOVER_AGE_S", 0.0)
     report = check_database(path, repair=True)
     assert report.healthy and not leftover_files(path)
     assert sum("interrupted index save" in action for action in report.actions) == len(leftovers)

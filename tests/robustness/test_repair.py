@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 from engine import MotionDatabase
-from engine.database.check import check_database, index_files, leftover_files
+from engine.database.check import check_database
+from engine.database.index_cache import index_files, leftover_files
 from engine.cli import main
 from engine.body.skeleton import Joint, Skeleton, default_biped
 from engine.store import SQLiteStore, pack_array, unpack_array

@@ -1,0 +1,129 @@
+"""Consistency check and repair of a motion database (what ``biped check`` runs).
+
+:func:`check_database` reads the file in one snapshot and reports :class:`Finding` s:
+
+* **integrity** — the store's own check: SQLite's ``PRAGMA integrity_check`` (pages, b-trees,
+  table indexes); on PostgreSQL the schema's tables and constraints, and b-trees by
+  ``amcheck`` where installed (:meth:`engine.store.postgres.PostgresSnapshot.integrity`);
+* **whole motions** — every ``animation`` row has its skeleton, its ``codebook`` row and its
+  codewords numbered 0..n-1; no ``codebook``, ``representation``, ``rig`` or ``source`` row belongs to a
+  motion that does not exist (orphans, which outside SQL with foreign keys off can leave);
+* **shapes and dtypes** — keyframe times float64 (n,) strictly increasing, state vectors
+  float64 (n, D) with D the layout's dimension, codewords float32 (D,), the index sequence
+  int32 (n,) with values in 0..n_codewords-1; every value finite;
+* **codebook parameters** — the quantizer JSON makes valid parameters, the stored distortion
+  is the one the stored codewords give the stored state vectors, and every keyframe's
+  codeword is a nearest one (what every quantizer guarantees when it stores a codebook);
+* **meta** — database id, generation counter, and the layout (skeleton, feature, dimension)
+  every motion must share;
+* **index files** kept beside the database (``DB.<backend>.index``) — readable (magic, version,
+  SHA-256), current (same database id and generation), and equal *by content* to the
+  database: the same motions with exactly the same codewords. The content comparison is
+  what catches edits made by outside SQL, which do not bump the generation and so leave a
+  saved index that looks current.
+
+Severity: a *problem* is something the program would not notice or cannot work around
+(a broken motion, an orphan, an index that looks current but is wrong); a *note* is a state
+the program already handles (a stale or corrupt index file is rebuilt when the database is
+next opened; a temporary file left by a killed save is ignored).
+
+``repair=True`` fixes what it can in one write transaction (``BEGIN IMMEDIATE``): a motion
+whose state vectors are sound but whose codebook is broken or missing is quantized again
+(with its stored parameters when they are valid: the codebook comes back bit for bit, as
+quantizing is deterministic); a motion whose own data is broken (times, state vectors,
+skeleton, feature) cannot be made whole and is removed with its codebook; orphan rows are
+deleted; a missing layout or generation is restored. Then every index file that is not
+current and equal to the database is rebuilt, leftover temporary files are removed, and the
+check runs again: :attr:`CheckReport.remaining` is what is still wrong (SQLite-level
+corruption is never "repaired" here: restore a backup or use ``sqlite3 DB .recover``).
+
+Every read goes through the store: one consistent :class:`~engine.store.protocol.Snapshot`
+(``store.snapshot()``, or ``store.repair()`` under the repair's write lock) with typed
+accessors, and every write through the store's ``repair_*`` methods. What an index file
+holds is read by :func:`engine.database.index_cache.read_saved`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from engine.config import Settings
+from engine.database.check.index_files import index_findings
+from engine.database.check.repair import CANNOT_MEND, predict_files, repair_database, repair_files
+from engine.database.check.report import CheckReport, Finding
+from engine.database.check.scan import Scan, scan_snapshot, snapshot_scan
+from engine.errors import MotionError
+from engine.store import MotionStore, is_server_location, open_store, shown_location
+
+__all__ = ["CheckReport", "Finding", "check_database"]
+
+
+def check_database(path: str | os.PathLike, *, repair: bool = False, settings: Settings | None = None,
+                   backends: tuple[str, ...] = (), dry_run: bool = False) -> CheckReport:
+    """Check the database at ``path`` (and its index files); with ``repair``, fix what can be
+    fixed and check again.
+
+    Parameters
+    ----------
+    path
+        A database file or server URL. A missing one, or one that is not a motion database,
+        raises the error :func:`~engine.store.open_store` raises; nothing is created or changed then.
+    repair
+        Fix what the module docstring lists, saying what was done in
+        :attr:`CheckReport.actions`.
+    settings
+        Quantizer parameters for a motion whose own are lost, back-end options for rebuilt
+        indexes (default: :class:`Settings`).
+    backends
+        Back-ends whose index file should exist; a repair builds any that is missing.
+    dry_run
+        With ``repair``: say in :attr:`CheckReport.actions` what the repair would do, and
+        change nothing (no file is written, removed or created).
+
+    Returns
+    -------
+    CheckReport
+        ``healthy`` is true when no problem is left (notes may remain).
+    """
+    settings = settings or Settings()
+    if str(path) == ":memory:":
+        raise MotionError("biped check needs a database file; an in-memory database has nothing to check")
+    path = str(path) if is_server_location(path) else Path(path)
+    store = open_store(path)  # refuses what is not a motion database, changing nothing
+    report = CheckReport(shown_location(path))
+    try:
+        first = snapshot_scan(store)
+        if repair and dry_run:
+            report.dry_run = True
+            _fill(report, first, store)
+            repair_database(store, first, settings, report, write=False)
+            predict_files(store, first, backends, report)
+        elif repair and first.integrity_ok:
+            with store.repair() as snapshot:
+                scan = scan_snapshot(snapshot)  # again, under the write lock: the state the repair acts on
+                _fill(report, scan, store)
+                repair_database(store, scan, settings, report, write=True)
+            report.repaired = True
+        else:
+            _fill(report, first, store)
+            if repair:  # never write to a file SQLite calls corrupt
+                report.actions.append(CANNOT_MEND)
+        if not report.repaired:
+            report.remaining = list(report.findings)
+            return report
+        repair_files(store, path, settings, backends, report)
+    finally:
+        store.close()
+    again = check_database(path, settings=settings)
+    report.remaining = again.findings
+    report.system = again.system
+    report.motions, report.codewords, report.generation = again.motions, again.codewords, again.generation
+    return report
+
+
+def _fill(report: CheckReport, scan: Scan, store: MotionStore) -> None:
+    report.system = scan.system
+    report.motions, report.codewords, report.generation = scan.motions, scan.codewords, scan.generation
+    report.integrity = scan.integrity
+    report.findings = list(scan.findings) + index_findings(store, scan)
