@@ -32,7 +32,8 @@ import numpy as np
 from bench.report import format_table, library_versions, strict_json, write_results
 from engine import progress
 from engine.config import Settings
-from engine.database import MotionDatabase, encoding
+from engine.database import MotionDatabase
+from engine.ingest import encoding
 from engine.errors import ConfigError
 from engine.features import FeatureSpec
 from engine.store import open_store, shown_location

@@ -498,7 +498,8 @@ def _add(db: MotionDatabase, args: argparse.Namespace) -> int:
 
 
 def _add_files(db: MotionDatabase, args: argparse.Namespace) -> int:
-    from engine.ingest import compile_pattern, expand_paths_found, ingest_files
+    from engine.database.writes import ingest_files
+    from engine.ingest import compile_pattern, expand_paths_found
 
     pattern = compile_pattern(args.label_pattern) if args.label_pattern is not None else None
     found = expand_paths_found(args.files)
@@ -511,7 +512,7 @@ def _add_files(db: MotionDatabase, args: argparse.Namespace) -> int:
 
     from contextlib import nullcontext
 
-    from engine.ingest import IngestInterrupted
+    from engine.database.writes import IngestInterrupted
     from engine.ingest.pools import RayPool, default_workers
 
     pool = RayPool(args.ray) if args.ray is not None else nullcontext()  # issue 18: Ray only when asked for

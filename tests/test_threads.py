@@ -58,6 +58,7 @@ def test_a_bad_thread_count_is_a_config_error_naming_the_variable(value, monkeyp
 def test_ingest_runs_on_one_blas_thread(two_threads, tmp_path, monkeypatch):
     from bench.accuracy import render_synthetic
     from engine import ingest
+    from engine.database.writes import ingest_files
 
     seen = []
     original = ingest.motion_from_clip
@@ -69,7 +70,7 @@ def test_ingest_runs_on_one_blas_thread(two_threads, tmp_path, monkeypatch):
     monkeypatch.setattr(ingest, "motion_from_clip", recording)
     paths = render_synthetic(tmp_path / "clips", 1)
     with MotionDatabase.open(tmp_path / "m.db", create=True) as db:
-        report = ingest.ingest_files(db, paths)
+        report = ingest_files(db, paths)
     assert len(report.added) == 1 and seen == [{1}]
     assert blas_threads_now() == {2}
 

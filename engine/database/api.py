@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -29,12 +29,14 @@ from engine.threads import limited
 from engine.codebook.distances import get_distance, occupancy
 from engine.codebook.quantize import Codebook, quantize
 from engine.config import Settings
-from engine.errors import (MotionError, CorruptDatabaseError, DuplicateMotionError, InvalidMotionError,
+from engine.errors import (MotionError, CorruptDatabaseError, InvalidMotionError,
                            SkeletonMismatchError, SourceChangedError, SourceUnavailableError, UnknownMotionError)
 from engine.features import FeatureSpec, state_vectors
 from engine.motion import Motion
+from engine.ingest import encoding
+from engine.ingest.encoding import Batch
 from engine.store import Layout, MotionRecord, MotionRow, MotionStore, StoredMotion, open_store
-from engine.database import calibration, cascade, encoding, recipe
+from engine.database import calibration, cascade, recipe, writes
 from engine.database.index_cache import IndexCache
 from engine.segments.hits import SegmentResult
 from engine.segments.session import Segments
@@ -247,7 +249,7 @@ class MotionDatabase:
         docs/rigs.md) in its meta, when one is set and the motion has none."""
         return encoding.joint_mapped(motion, self.settings)
 
-    # -- writes -------------------------------------------------------------------------
+    # -- writes (engine/database/writes.py: the one write path) ----------------------------
     def codebook(self, motion: Motion) -> Codebook:
         """The codebook of a motion under this database's quantizer settings."""
         return encoding.codebook_of(motion, self.settings, self.feature(motion))
@@ -263,69 +265,23 @@ class MotionDatabase:
         return self.add_many([motion], content_hashes=None if content_hash is None else [content_hash],
                              source_bytes=None if source_bytes is None else [source_bytes])[0]
 
-    @limited
     def add_many(self, motions: Iterable[Motion], *, progress: Callable[[int], None] | None = None,
                  content_hashes: Iterable[str | None] | None = None,
                  source_bytes: Iterable[bytes | None] | None = None) -> list[int]:
         """Store several motions in one transaction (all or none); returns their ids.
         ``content_hashes`` and ``source_bytes``, one per motion (None for none), as in :meth:`add`."""
-        motions = [self.with_joint_map(m) for m in motions]  # the user's joint map (docs/rigs.md)
-        if not motions:
-            return []
-        digests = [None] * len(motions) if content_hashes is None else list(content_hashes)
-        if len(digests) != len(motions):
-            raise InvalidMotionError(f"{len(digests)} content hashes for {len(motions)} motions")
-        kept = [None] * len(motions) if source_bytes is None else list(source_bytes)
-        if len(kept) != len(motions):
-            raise InvalidMotionError(f"{len(kept)} source files for {len(motions)} motions")
-        empty = self.store.count() == 0
-        self._check_layout(motions[0], encoding.described(motions[0]))
-        if not empty:
-            self.check_recipe()
-        records, layout, feature = encoding.encode(motions, digests, self.settings, self.store.layout(),
-                                                   self.store.meta("preset"), progress)
-        records = [record if data is None else replace(record, source_bytes=bytes(data))
-                   for record, data in zip(records, kept)]
-        return self._store_records(records, layout, feature, empty)
+        return writes.add_motions(self, motions, progress=progress, content_hashes=content_hashes,
+                                  source_bytes=source_bytes)
 
     def add_encoded(self, records: list[MotionRecord], layout: Layout, feature: FeatureSpec,
                     encoded_for: Layout | None) -> list[int]:
-        """Store records that :func:`encoding.encode <engine.database.encoding.encode>` made
-        elsewhere (a worker of a parallel ingest, issue 18) for this database when its layout
-        was ``encoded_for``, in one transaction; returns their ids. Records encoded for
-        another state of the database (emptied and refilled meanwhile) are refused."""
-        if not records:
-            return []
-        stored = self.store.layout()
-        if stored != encoded_for:
-            raise InvalidMotionError("the database's layout changed while the motion was encoded; add it again")
-        empty = stored is None or self.store.count() == 0
-        if not empty:
-            self.check_recipe()
-        return self._store_records(records, layout, feature, empty)
+        """Store records that :func:`encoding.encode <engine.ingest.encoding.encode>` made
+        elsewhere (a worker of a parallel ingest, say) for this database when its layout was
+        ``encoded_for``, in one transaction; returns their ids. Records encoded for another
+        state of the database (emptied and refilled meanwhile) are refused."""
+        return writes.add_encoded(self, Batch(records, layout, feature, encoded_for))
 
-    def _store_records(self, records: list[MotionRecord], layout: Layout, feature: FeatureSpec,
-                       empty: bool) -> list[int]:
-        """One transaction for the records (and their windows, issue 16), then the indexes follow."""
-        records, window_spec = self.segments.with_windows(records)
-        windows_before = self.segments.before_write()
-        cache = self.index_cache
-        cache.check_fresh()
-        previous = cache.generation
-        if empty and not self.store.read_only:  # the first motion fixes the recipe (issue 15)
-            self.store.set_meta(recipe.RECIPE_KEY, json.dumps(recipe.recipe_of(self.settings, feature), sort_keys=True))
-        ids = self.store.add_many(records, layout=layout, window_spec=window_spec)
-
-        def change() -> None:
-            for motion_id, record in zip(ids, records):
-                cache.add(motion_id, record.codewords)
-
-        cache.committed(previous, change, f"motion(s) {', '.join(map(str, ids))} stored")
-        if window_spec is not None:
-            self.segments.after_add(windows_before, ids)
-        return ids
-
-    # -- files (issue 15: what the command line does) --------------------------------------
+    # -- files (what the command line does) ----------------------------------------------
     def load_file(self, path: str | Path, *, label: str = "", amc_fps: float | None = None) -> tuple[Motion, str]:
         """The motion of a BVH, Milkshape 3D ASCII or AMC file as this database cuts and
         compares it (its keyframe rule and feature), and the SHA-256 of the file's bytes."""
@@ -338,34 +294,20 @@ class MotionDatabase:
         """Store one motion file (read, keyframes, features by the database's recipe) and
         return its id; a file whose bytes are already stored is not stored again: the id of
         the stored one is returned. A file that cannot be read raises its error."""
-        from engine.ingest import read_limited
-
-        data = read_limited(path)
-        digest = hashlib.sha256(data).hexdigest()
-        existing = self.find(content_hash=digest)
-        if existing is not None:
-            return existing
-        motion, digest = self.load_file(path, label=label or "", amc_fps=amc_fps)
-        try:
-            return self.add(motion, content_hash=digest, source_bytes=data if self.settings.keep_files else None)
-        except DuplicateMotionError as exc:  # another writer stored the same bytes since the look-up
-            return exc.motion_id
+        return writes.add_file(self, path, label=label, amc_fps=amc_fps)
 
     def add_files(self, paths: Iterable[str | Path], *, label: str | None = None, label_pattern: str | None = None,
                   amc_fps: float | None = None, workers: int = 1, executor=None):
         """Store many files, folders or glob patterns as ``biped add`` does, one transaction
-        per file; returns the :class:`~engine.ingest.IngestReport` (added, duplicates,
-        failed, skipped: files of a folder that are no motion files).
+        per file; returns the :class:`~engine.database.writes.IngestReport` (added,
+        duplicates, failed, skipped: files of a folder that are no motion files).
 
-        Issue 18: ``workers`` local processes read and quantize the files (1: all in this
-        process), or ``executor``, a pool of :mod:`engine.ingest.pools` (``RayPool()`` for
-        Ray), which the caller closes; the database is the same as a serial ingest's, and
-        Ctrl-C raises :class:`~engine.ingest.IngestInterrupted` with what was stored."""
-        from engine.ingest import expand_paths_found, ingest_files
-
-        found = expand_paths_found([paths] if isinstance(paths, (str, Path)) else paths)
-        return ingest_files(self, [p for p, _ in found], label=label, label_pattern=label_pattern, amc_fps=amc_fps,
-                            found_in_folder=[p for p, f in found if f], workers=workers, pool=executor)
+        ``workers`` local processes read and quantize the files (1: all in this process), or
+        ``executor``, a pool of :mod:`engine.ingest.pools` (``RayPool()`` for Ray), which the
+        caller closes; the database is the same as a serial ingest's, and Ctrl-C raises
+        :class:`~engine.database.writes.IngestInterrupted` with what was stored."""
+        return writes.add_files(self, paths, label=label, label_pattern=label_pattern, amc_fps=amc_fps,
+                                workers=workers, executor=executor)
 
     def query_file(self, path: str | Path, *, k: int | None = None, radius: float | str | None = None,
                    amc_fps: float | None = None) -> QueryResult:

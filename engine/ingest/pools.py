@@ -1,6 +1,6 @@
 """Where the per-file work of an ingest runs: in this process, in local worker processes, on Ray.
 
-The ingest (:func:`engine.ingest.ingest_files`) hands each file's work to a pool with
+The ingest (:func:`engine.database.writes.ingest_files`) hands each file's work to a pool with
 :meth:`~Pool.submit` and takes the results back with :meth:`~Pool.result`, in its own order
 (the input order); only the calling process writes to the database. While the result it
 commits next is not done, it asks :meth:`~Pool.wants_work` and reads the next file for a

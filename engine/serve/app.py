@@ -43,7 +43,7 @@ import asyncio
 import logging
 import math
 import re
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from importlib import resources
 from typing import Awaitable, Callable
 
@@ -55,9 +55,9 @@ from starlette.responses import HTMLResponse, JSONResponse, Response
 from starlette.routing import Route
 
 from engine import limits
-from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseReadOnlyError, DuplicateMotionError,
+from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseReadOnlyError,
                            InvalidMotionError, MotionError, SourceChangedError, SourceUnavailableError, UnknownMotionError)
-from engine.database import encoding
+from engine.database import writes
 from engine.database.api import offers_source_file
 from engine.serve import poses, uploads
 from engine.serve.security import Access
@@ -79,10 +79,6 @@ SEGMENT_PARAMS = ("from", "to", "per_motion")
 #: Times of a segment query's stretch, in seconds: a keyframe clock starts at 0, and no take
 #: is longer than a day.
 MAX_TIME_S = 86_400.0
-#: Encodings of one upload before its add gives up (503): the layout it was encoded for
-#: changes only when the database is emptied and refilled meanwhile, so a second change
-#: during one add is a database in churn.
-ADD_ATTEMPTS = 3
 #: What every response carries: no content sniffing, no framing, no referrer; the page's own
 #: scripts and styles only (they are inline: no file of any other origin is ever loaded).
 SECURITY_HEADERS = {
@@ -407,49 +403,15 @@ def create_app(shared: SharedDatabase, config: ServerConfig) -> Starlette:
         return ok({"id": new_id, "added": added, "duplicate_of": None if added else new_id}, 201 if added else 200)
 
     async def stored(loaded, upload: uploads.Upload, label: str) -> tuple[int, bool]:
-        """Store an upload's motion: (its id, whether it was added rather than found stored).
-        It is encoded (features, quantization) in a worker thread with no lock held, for the
-        database's layout read just before under the read lock; only the store's transaction
-        and the index update take the write lock, so queries go on meanwhile. When the layout changed in between (the
-        database emptied and refilled), it is encoded again for the new one. With
-        ``store.keep_files`` the uploaded bytes are kept, so the upload can be downloaded. The
-        same bytes stored meanwhile by another process (the store refuses them inside its
-        transaction) are answered as a look-up that found them is: not added, ``duplicate_of``."""
-        digest = upload.sha256
-
-        def prepare(db):
-            existing = db.find(content_hash=digest)
-            if existing is not None:
-                return existing
-            motion = db.with_joint_map(uploads.motion_of(loaded, upload.name, db, label=label))
-            return motion, db.settings, db.store.layout(), db.store.meta("preset")
-
-        for _ in range(ADD_ATTEMPTS):
-            prepared = await shared.read(prepare)
-            if isinstance(prepared, int):
-                return prepared, False
-            motion, settings, layout, preset = prepared
-            records, record_layout, feature = await run_in_threadpool(
-                encoding.encode, [motion], [digest], settings, layout, preset)
-            if settings.keep_files:  # issue 17: the upload's bytes, for its download
-                records = [replace(record, source_bytes=upload.data) for record in records]
-
-            def add(db):
-                existing = db.find(content_hash=digest)  # the same bytes, added while this one encoded
-                if existing is not None:
-                    return existing, False
-                if db.store.layout() != layout or db.settings is not settings:
-                    return None  # encoded for another state: encode again (add_encoded would refuse it)
-                try:
-                    return db.add_encoded(records, record_layout, feature, layout)[0], True
-                except DuplicateMotionError as exc:  # another process stored the same bytes since the look-up
-                    return exc.motion_id, False
-
-            outcome = await shared.write(add)
-            if outcome is not None:
-                return outcome
-        raise DatabaseBusyError(f"the database's layout changed during each of {ADD_ATTEMPTS} encodings of"
-                                f" {upload.name!r}; try again")
+        """Store an upload's motion through the library's write path
+        (:func:`~engine.database.writes.add_file_bytes`): (its id, whether it was added rather
+        than found stored). It is encoded in a worker thread with no lock held, for the
+        database's state read just before under the read lock; only the store's transaction
+        and the index update take the write lock, so queries go on meanwhile. With
+        ``store.keep_files`` the uploaded bytes are kept, so the upload can be downloaded."""
+        return await run_in_threadpool(writes.add_file_bytes, shared.read_now, shared.write_now,
+                                       lambda db: uploads.motion_of(loaded, upload.name, db, label=label),
+                                       upload.data, upload.name)
 
     async def remove_motion(request: Request) -> Response:
         Params(request, ())

@@ -281,7 +281,7 @@ def test_every_shared_file_maps():
 @pytest.mark.skipif(not (SHARED / "bandai-namco-1").is_dir() or not (SHARED / "cmu-asfamc-02").is_dir(),
                     reason="shared data absent")
 def test_bandai_and_cmu_in_one_database():
-    from engine.ingest import ingest_files
+    from engine.database.writes import ingest_files
 
     bandai, cmu = _shared_files()
     picked = [p for p in bandai if "_normal_001" in p.name][:6] + cmu[:4]

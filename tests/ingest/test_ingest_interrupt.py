@@ -1,4 +1,4 @@
-"""Issue 18: Ctrl-C (SIGINT) in the middle of a parallel ``biped add`` keeps what was committed,
+"""Ctrl-C (SIGINT) in the middle of a parallel ``biped add`` keeps what was committed,
 says so in one line, leaves no worker running and no half-stored motion (``biped check``)."""
 
 import os

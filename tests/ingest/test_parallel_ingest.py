@@ -1,4 +1,4 @@
-"""Issue 18: a parallel ingest (local processes, Ray) stores what a serial one stores, byte for
+"""A parallel ingest (local processes, Ray) stores what a serial one stores, byte for
 byte: the same ids in input order, codebooks and state vectors, duplicates and failures; the
 pools it runs on keep one contract, pin BLAS to one thread and survive a worker that dies."""
 

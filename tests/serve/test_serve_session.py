@@ -14,7 +14,8 @@ import httpx
 from support import bvh_library
 
 from engine.config import Settings
-from engine.database import MotionDatabase, encoding
+from engine.database import MotionDatabase
+from engine.ingest import encoding
 from engine.serve.app import ServerConfig, create_app
 from engine.serve.security import Access
 from engine.serve.session import SharedDatabase

@@ -14,7 +14,7 @@ import pytest
 from support import store_contents
 
 from engine.config import Settings
-from engine.database import encoding
+from engine.ingest import encoding
 from engine.errors import DuplicateMotionError, SchemaVersionError, SkeletonMismatchError, UnknownMotionError
 from engine.features import FeatureSpec
 from engine.errors import DatabaseError

@@ -14,7 +14,7 @@ import numpy as np
 from engine.body.skeleton import Skeleton
 from engine.codebook.quantize import QuantizerParams
 from engine.database.check.report import PROBLEM, Finding
-from engine.database.encoding import MAX_ABS_STATE
+from engine.ingest.encoding import MAX_ABS_STATE
 from engine.errors import ConfigError, MotionError, NotADatabaseError
 from engine.features import FeatureSpec
 from engine.store import WINDOW_DIGEST_KEY, MotionStore, Snapshot, SnapshotReadError, pack_array, unpack_array

@@ -10,7 +10,8 @@ onto (:mod:`engine.body.canonical`): its layout check is the feature's alone.
 from __future__ import annotations
 
 import hashlib
-from typing import Callable
+from dataclasses import dataclass, replace
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -137,8 +138,8 @@ def encode(motions: list[Motion], content_hashes: list[str | None], settings: Se
     """The store records of a batch of motions (already :func:`joint_mapped`) for a database
     whose layout is ``stored`` (None: empty), with the layout and feature they are stored
     under; every motion is checked first (a motion that does not fit raises, nothing is
-    returned). Needs no store, so the workers of a parallel ingest (issue 18) encode exactly
-    as :meth:`MotionDatabase.add_many <engine.database.MotionDatabase.add_many>` does.
+    returned). Needs no store, so the workers of a parallel ingest encode exactly as
+    :meth:`MotionDatabase.add_many <engine.database.MotionDatabase.add_many>` does.
     ``preset``: the database's, named in a rig mismatch message."""
     first = motions[0]
     feature = feature_of(settings, stored, first)
@@ -154,6 +155,44 @@ def encode(motions: list[Motion], content_hashes: list[str | None], settings: Se
         if progress:
             progress(1)
     return records, layout, feature
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Store records encoded for one state of a database, with the layout and feature they
+    are stored under; ``encoded_for`` is the database's layout they were encoded for (None:
+    empty). A database in another state refuses them."""
+
+    records: list[MotionRecord]
+    layout: Layout
+    feature: FeatureSpec
+    encoded_for: Layout | None
+
+    def keeping(self, files: Sequence[bytes | None]) -> Batch:
+        """The batch with each record's source file bytes (None: none kept), one per record."""
+        return replace(self, records=[record if data is None else replace(record, source_bytes=bytes(data))
+                                      for record, data in zip(self.records, files)])
+
+
+@dataclass(frozen=True)
+class EncodingTarget:
+    """The state of a database motions are encoded for: its settings, its layout (None while
+    it is empty) and its preset (named in a rig mismatch message). A record depends on these
+    and the motion alone, so it is the same in whichever process or thread it is made."""
+
+    settings: Settings
+    layout: Layout | None
+    preset: str | None = None
+
+    def feature(self, motion: Motion | None = None) -> FeatureSpec:
+        """The feature state vectors are computed with (:func:`feature_of`)."""
+        return feature_of(self.settings, self.layout, motion)
+
+    def encode(self, motions: list[Motion], content_hashes: list[str | None],
+               progress: Callable[[int], None] | None = None) -> Batch:
+        """The batch of ``motions`` (already :func:`joint_mapped`) for this state (:func:`encode`)."""
+        records, layout, feature = encode(motions, content_hashes, self.settings, self.layout, self.preset, progress)
+        return Batch(records, layout, feature, self.layout)
 
 
 def describe_feature(feature: dict) -> str:
