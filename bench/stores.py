@@ -32,7 +32,8 @@ import numpy as np
 from bench.report import format_table, library_versions, strict_json, write_results
 from engine import progress
 from engine.settings import FeatureSpec, Settings
-from engine.database import MotionDatabase, encoding
+from engine.database import MotionDatabase
+from engine.ingest import encoding
 from engine.errors import ConfigError
 from engine.store import open_store, shown_location
 from engine.synthetic import generate_many

@@ -5,7 +5,7 @@
   :class:`Hit`, :class:`QueryResult`;
 * :mod:`.sources` — :class:`SourceFile`: where a stored motion's file comes from;
 * :mod:`.info` — the summary ``biped info`` prints;
-* :mod:`.encoding` — motion -> state vectors -> codebook, the layout checks, the content hash;
+* :mod:`.writes` — the one write path: motions and files encoded for the database's state, then committed;
 * :mod:`.index_cache` — the index lifecycle (load, save, rebuild, freshness) and the one place
   where index-layer errors become engine errors;
 * :mod:`.calibration` — ``radius = "auto"``;
@@ -14,7 +14,7 @@
 
 from engine.database.api import MotionDatabase, read_stored, stored_preset
 from engine.database.check import CheckReport, Finding, check_database
-from engine.database.encoding import MAX_ABS_STATE, motion_content_hash
+from engine.ingest.encoding import MAX_ABS_STATE, motion_content_hash
 from engine.database.query import Hit, QueryRequest, QueryResult
 from engine.database.sources import SourceFile
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from engine.settings import Settings
 from engine.database.index_cache import IndexCache
-from engine.segments.windows import WindowSpec
+from engine.settings import WindowSpec
 from engine.store import MotionStore
 
 

@@ -26,7 +26,7 @@ from engine.codebook.distances import CodebookDistance, occupancy
 from engine.codebook.quantize import quantize
 from engine.settings import AUTO, Settings
 from engine.database import cascade as cascades
-from engine.database import encoding
+from engine.ingest import encoding
 from engine.database.calibration import Calibration
 from engine.database.index_cache import IndexCache
 from engine.errors import InvalidMotionError, UnknownMotionError
