@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Protocol, Sequence, TypeVar
 
 from engine.settings import Settings
-from engine.database import recipe
+from engine.settings import recipe
 from engine.database.index_cache import IndexCache
 from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseReadOnlyError, DuplicateMotionError,
                            InvalidMotionError, MotionError)
