@@ -99,21 +99,6 @@ def _fill(rng, vectors, offsets, labels, sizes, start, stop, mixing, centres, lo
     vectors[rows] = (latent @ mixing + noise).astype(np.float32)
 
 
-def brute_force_hausdorff(query: np.ndarray, vectors: np.ndarray, offsets: np.ndarray,
-                          vectors_sq: np.ndarray, dtype=np.float32) -> np.ndarray:
-    """Symmetric Hausdorff distance of the query codebook to every motion at once: one matrix
-    product against all codewords, then per-motion minima and maxima by ``reduceat``. This is
-    the numpy brute force the back-ends are measured against."""
-    q = np.asarray(query, dtype=dtype)
-    x = vectors if vectors.dtype == dtype else vectors.astype(dtype)
-    squared = (q * q).sum(axis=1)[:, None] + vectors_sq.astype(dtype)[None, :] - 2 * (q @ x.T)
-    np.maximum(squared, 0, out=squared)
-    starts = offsets[:-1]
-    forward = np.minimum.reduceat(squared, starts, axis=1).max(axis=0)   # h(Q, M)^2 per motion
-    backward = np.maximum.reduceat(squared.min(axis=0), starts)          # h(M, Q)^2 per motion
-    return np.sqrt(np.maximum(forward, backward).astype(np.float64))
-
-
 # -- how real do they look ---------------------------------------------------------------------
 def statistics(books: list[np.ndarray]) -> dict[str, float]:
     """Dimensionless statistics of a set of codebooks (all pairs are measured: a few hundred

@@ -14,16 +14,16 @@ from __future__ import annotations
 
 import argparse
 import gc
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from bench.codebooks import LATENT, SMALLEST, brute_force_hausdorff, make_codebooks
+from bench.codebooks import LATENT, SMALLEST, make_codebooks
 from bench.compare import backend_class_or_reason, versions
 from bench.metrics import percentile_ms, same_ranking
+from bench.references import hausdorff_to_every_motion, ranking, rss_bytes, squared_norms
 from bench.report import failure_status, plot_available, progress_log, publish, write_results
 from engine.codebook.distances import get_distance
 from engine.errors import MotionError
@@ -56,48 +56,19 @@ def unsharded_backends() -> list[str]:
     return [name for name in available_backends() if name != "sharded"]
 
 
-def _rss_bytes() -> int:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-
-
-def _squared_norms(vectors: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
-    """Squared norms in float64, a chunk at a time (a float64 copy of 22M x 48 is 8.6 GB)."""
-    out = np.empty(len(vectors))
-    for start in range(0, len(vectors), chunk):
-        block = vectors[start:start + chunk].astype(np.float64)
-        out[start:start + chunk] = np.einsum("ij,ij->i", block, block)
-    return out
-
-
-def _brute_force(query: np.ndarray, data, squared_norms: np.ndarray, dtype, chunk_rows: int = 2_000_000) -> np.ndarray:
-    """Brute-force Hausdorff to every motion, in motion-aligned chunks of codewords."""
-    out = np.empty(data.n_motions)
-    starts = data.offsets
-    motion = 0
-    while motion < data.n_motions:
-        stop = int(np.searchsorted(starts, starts[motion] + chunk_rows, side="right")) - 1
-        stop = max(stop, motion + 1)
-        rows = slice(starts[motion], starts[stop])
-        out[motion:stop] = brute_force_hausdorff(query, data.vectors[rows], starts[motion: stop + 1] - starts[motion],
-                                                 squared_norms[rows], dtype=dtype)
-        motion = stop
-    return out
-
-
 def references(data, queries) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[float]]:
     """Per query: the float64 brute-force distance to every stored codebook and their order
     (by distance, then id), and the time the float32 brute force took (what speed-ups are
     measured against)."""
-    norms = _squared_norms(data.vectors)
+    norms = squared_norms(data.vectors)
     reference, brute_s = [], []
     for i in range(queries.n_motions):
         q = queries.codebook(i)
         t = time.perf_counter()
-        _brute_force(q, data, norms, np.float32)
+        hausdorff_to_every_motion(q, data.vectors, data.offsets, norms, np.float32)
         brute_s.append(time.perf_counter() - t)
-        exact = _brute_force(q, data, norms, np.float64)
-        reference.append((exact, np.lexsort((np.arange(data.n_motions), exact))))
+        exact = hausdorff_to_every_motion(q, data.vectors, data.offsets, norms, np.float64)
+        reference.append((exact, ranking(exact, np.arange(data.n_motions))))
     return reference, brute_s
 
 
@@ -182,13 +153,13 @@ def threshold_radius(exact: np.ndarray, order: np.ndarray) -> float:
 
 def _measure(cls, data, queries, reference, distance, config: ScaleConfig, brute_p50: float) -> dict:
     gc.collect()
-    rss_before = _rss_bytes()
+    rss_before = rss_bytes()
     started = time.perf_counter()
     index = cls(config.dim)
     index.build(data.items())
     build_s = time.perf_counter() - started
     memory = index.memory_bytes()  # what the index declares (numpy arrays it holds)
-    rss_growth = _rss_bytes() - rss_before  # what the process grew by (includes library internals)
+    rss_growth = rss_bytes() - rss_before  # what the process grew by (includes library internals)
     topk_s, radius_s, agree, found, work = [], [], 0, 0, []
     for i in range(queries.n_motions):
         q = queries.codebook(i)

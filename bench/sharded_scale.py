@@ -23,13 +23,13 @@ from __future__ import annotations
 import functools
 import gc
 import math
-import os
 import time
 
 import numpy as np
 
-from bench.codebooks import brute_force_hausdorff, make_codebooks
+from bench.codebooks import make_codebooks
 from bench.metrics import percentile_ms, same_ranking
+from bench.references import hausdorff_to_every_motion, ranking, rss_bytes, squared_norms
 from engine.codebook.distances import get_distance
 from indexes.registry import backend_class
 from indexes.search import SearchStats
@@ -80,29 +80,13 @@ def make_codebooks_sizes(count: int, dim: int, seed: int, stream: int) -> np.nda
     return np.random.default_rng([seed, 1, stream]).integers(5, 41, size=count)
 
 
-def _rss_bytes() -> int:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-
-
 def _reference(queries, ids: np.ndarray, vectors: np.ndarray, offsets: np.ndarray) -> list[tuple]:
     """Per query: float64 Hausdorff to every motion (brute force), and the (distance, id) order."""
-    norms = np.empty(len(vectors))
-    for start in range(0, len(vectors), BRUTE_ROWS):
-        block = vectors[start: start + BRUTE_ROWS].astype(np.float64)
-        norms[start: start + BRUTE_ROWS] = np.einsum("ij,ij->i", block, block)
+    norms = squared_norms(vectors, BRUTE_ROWS)
     out = []
     for i in range(queries.n_motions):
-        exact = np.empty(len(ids))
-        motion = 0
-        while motion < len(ids):
-            stop = max(int(np.searchsorted(offsets, offsets[motion] + BRUTE_ROWS, side="right")) - 1, motion + 1)
-            rows = slice(offsets[motion], offsets[stop])
-            exact[motion:stop] = brute_force_hausdorff(queries.codebook(i), vectors[rows],
-                                                       offsets[motion: stop + 1] - offsets[motion], norms[rows],
-                                                       dtype=np.float64)
-            motion = stop
-        out.append((exact, np.lexsort((ids, exact))))
+        exact = hausdorff_to_every_motion(queries.codebook(i), vectors, offsets, norms, np.float64, BRUTE_ROWS)
+        out.append((exact, ranking(exact, ids)))
     return out
 
 
@@ -166,7 +150,7 @@ def _unsharded(n: int, maker, inner: str, query_set, k: int, log, reference=None
     from threadpoolctl import threadpool_limits
 
     gc.collect()
-    rss_before = _rss_bytes()
+    rss_before = rss_bytes()
     started = time.perf_counter()
     ids, vectors, offsets = maker(0, 1)
     made_s = time.perf_counter() - started
@@ -181,7 +165,7 @@ def _unsharded(n: int, maker, inner: str, query_set, k: int, log, reference=None
             reference = _reference(query_set, ids, vectors, offsets)
             log(f"N={n}: brute-force reference of {query_set.n_motions} queries done")
         measured = _measure(index, query_set, ids, reference, k, earlier)
-    growth = (_rss_bytes() - rss_before) / 2**20
+    growth = (rss_bytes() - rss_before) / 2**20
     row = {"n": n, "backend": inner, "shards": 0, "build_s": build_s, "make_s": made_s,
            "memory_mb": index.memory_bytes() / 2**20, "memory_per_shard_mb": index.memory_bytes() / 2**20,
            "rss_per_shard_mb": growth, "driver_rss_growth_mb": growth, "raw_mb": raw / 2**20, **_public(measured)}
@@ -208,7 +192,7 @@ def run_sharded_scale(sizes, shard_counts: list[int], *, inner: str = "fastscan"
         rows.append(baseline)
         sharded_rows = []
         for shards in shard_counts:
-            rss_before = _rss_bytes()
+            rss_before = rss_bytes()
             started = time.perf_counter()
             sharded = ShardedIndex(dim, inner=inner, shards=shards, shard_cpus=min(1.0, cpus / shards))
             reports = sharded.build_parts(maker)
@@ -219,7 +203,7 @@ def run_sharded_scale(sizes, shard_counts: list[int], *, inner: str = "fastscan"
                    "wall_s": wall_s, "memory_mb": sum(m["index_bytes"] for m in memory) / 2**20,
                    "memory_per_shard_mb": max(m["index_bytes"] for m in memory) / 2**20,
                    "rss_per_shard_mb": max(m["rss_bytes"] for m in memory) / 2**20,
-                   "driver_rss_growth_mb": (_rss_bytes() - rss_before) / 2**20, "raw_mb": baseline["raw_mb"],
+                   "driver_rss_growth_mb": (rss_bytes() - rss_before) / 2**20, "raw_mb": baseline["raw_mb"],
                    "shard_cpus": sharded.options["shard_cpus"],
                    **_public(_measure(sharded, query_set, ids, reference, k)),
                    "roundtrip_ms_p50": _roundtrip_ms(sharded, queries * REPEATS)}
