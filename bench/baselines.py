@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from engine.database.cascade import mean_pose
+
 
 def dtw_unavailable() -> str | None:
     """Why the DTW baseline cannot run here (None when it can)."""
@@ -50,25 +52,19 @@ class DTWBaseline:
         return np.array([self._distance(query, other) for other in self.sequences])
 
 
-def mean_pose_descriptor(vectors: np.ndarray) -> np.ndarray:
-    """Mean and standard deviation of a motion's state vectors, concatenated."""
-    vectors = np.asarray(vectors, dtype=np.float64)
-    return np.concatenate([vectors.mean(axis=0), vectors.std(axis=0)])
-
-
 class MeanPoseBaseline:
-    """Euclidean distance between mean-and-std descriptors."""
+    """Euclidean distance between mean-and-std descriptors (the cascade's ``mean_pose``)."""
 
     name = "mean-pose"
     description = "mean + std of the state vectors, Euclidean"
 
     def __init__(self, sequences: list[np.ndarray]) -> None:
-        self.descriptors = np.stack([mean_pose_descriptor(s) for s in sequences])
+        self.descriptors = np.stack([mean_pose(s) for s in sequences])
 
     def distances(self, query: np.ndarray) -> np.ndarray:
         """Distance of ``query``'s descriptor to every stored one (the descriptor is computed
         here, so a timing of this call is the full per-query cost)."""
-        diff = self.descriptors - mean_pose_descriptor(query)
+        diff = self.descriptors - mean_pose(query)
         return np.sqrt(np.einsum("ij,ij->i", diff, diff))
 
 
