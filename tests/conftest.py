@@ -107,3 +107,15 @@ def ray_cluster(local_ray):
     if "indexes.sharded" in sys.modules:
         sys.modules["indexes.sharded"].release_idle_shards()
     return local_ray
+
+
+@pytest.fixture
+def paper_db(tmp_path, capsys):
+    """A paper-preset database file made by the CLI: three walks and two runs."""
+    from support import run_cli as run
+
+    path = tmp_path / "p.db"
+    assert run(capsys, "init", path)[0] == 0
+    assert run(capsys, "add", path, "--synthetic", "walk", "--count", "3", "--quiet")[0] == 0
+    assert run(capsys, "add", path, "--synthetic", "run", "--count", "2", "--quiet")[0] == 0
+    return path

@@ -298,3 +298,15 @@ def kill_shard(actor) -> None:
             return
         time.sleep(0.05)
     raise AssertionError("the shard did not die")
+
+
+def one_line_error(err: str) -> bool:
+    """Whether ``err`` is the CLI's one-line error and nothing else."""
+    return err.count("\n") == 1 and err.startswith("biped: error: ")
+
+
+def write_bvh_files(folder: Path, count: int = 3, seed: int = 7) -> list[Path]:
+    """``count`` synthetic clips rendered as BVH files into ``folder``."""
+    from bench.accuracy import render_synthetic
+
+    return render_synthetic(folder, count, seed=seed)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import BANDAI
+from support import BANDAI, write_bvh_files
 
 from engine import MotionDatabase, Settings
 from engine.cli import main
@@ -234,3 +234,22 @@ def test_every_shared_bvh_file_ingests(tmp_path):
         again = ingest_files(db, files[:5])
         assert len(again.duplicates) == 5 and not again.added
     assert time.perf_counter() - started < 60
+
+
+def test_duplicates_are_named_and_a_readme_in_a_folder_is_skipped(tmp_path, capsys):
+    clips = write_bvh_files(tmp_path / "clips", 2)
+    (tmp_path / "clips" / "README.txt").write_text("these are my clips\n")
+    path = tmp_path / "d.db"
+    run(capsys, "init", path)
+    code, out, err = run(capsys, "add", path, tmp_path / "clips", "--json")
+    result = json.loads(out)
+    assert code == 0 and result["added"] == 2 and result["failed"] == []
+    assert result["skipped_not_motion"] == [str(tmp_path / "clips" / "README.txt")]
+    assert "skipped 1 file(s) that are not motion files" in err
+    code, out, err = run(capsys, "add", path, clips[0])
+    assert code == 0 and f"{clips[0]}: same bytes as stored motion " in err
+    code, out, _ = run(capsys, "add", path, clips[1], "--json")
+    [duplicate] = json.loads(out)["duplicates"]
+    assert duplicate["file"] == str(clips[1]) and duplicate["id"] in (1, 2)
+    code, _, err = run(capsys, "add", path, tmp_path / "clips" / "README.txt")  # named: it fails
+    assert code == 1 and "not a motion file" in err
