@@ -208,6 +208,39 @@ def _cycles(curves: Sequence[tuple[Sequence[float], Sequence[float], np.ndarray]
     return [out[:, column] for column in range(len(curves))]
 
 
+def _timed(p: dict[str, float], timeline: np.ndarray) -> dict[str, float]:
+    """``p`` with an action's timeline recorded: its duration, the share of the clip before the
+    action (``phase``) and each time of the timeline as ``t0``, ``t1``, ..."""
+    p["duration_s"] = float(timeline[-1])
+    p["phase"] = float(timeline[1] / timeline[-1])
+    for i, value in enumerate(timeline):
+        p[f"t{i}"] = float(value)
+    return p
+
+
+def _timeline(p: dict[str, float]) -> np.ndarray:
+    """The times of an action's timeline, as :func:`_timed` recorded them."""
+    times: list[float] = []
+    while f"t{len(times)}" in p:
+        times.append(p[f"t{len(times)}"])
+    return np.array(times)
+
+
+def _gait(p: dict[str, float], t: np.ndarray, slowest_mps: float, span_mps: float) -> tuple:
+    """What a gait's pose reads from its draw: how fast it goes (0 at the slowest speed drawn,
+    1 at the fastest), its amplitude and stiffness, and its phase in cycles at times ``t``."""
+    return (p["speed_mps"] - slowest_mps) / span_mps, p["amplitude"], p["stiffness"], p["phase"] + t / p["cycle_s"]
+
+
+def _legs(phase: np.ndarray, keys: Sequence[tuple[Sequence[float], Sequence[float]]]) -> list[tuple]:
+    """The two legs of a gait cycle, the left at ``phase`` and the right half a cycle later: per
+    leg its side, its phase and its hip flexion, knee flexion, dorsiflexion and abduction, the
+    curves through the four ``(knots, values)`` of ``keys`` (:func:`_cycles`)."""
+    sides = (("l", 0.0), ("r", 0.5))
+    curves = _cycles([(knots, values, phase - offset) for _, offset in sides for knots, values in keys])
+    return [(side, phase - offset, *curves[4 * n: 4 * n + 4]) for n, (side, offset) in enumerate(sides)]
+
+
 def _wave(phase: np.ndarray, peak_at: float) -> np.ndarray:
     """cos wave on the unit cycle, +1 at ``peak_at``."""
     return np.cos(2.0 * np.pi * (np.asarray(phase) - peak_at))
@@ -301,27 +334,19 @@ def _draw_walk(rng: np.random.Generator) -> dict[str, float]:
 
 def _pose_walk(p: dict[str, float], t: np.ndarray) -> _Pose:
     pose: _Pose = {}
-    fast = (p["speed_mps"] - 0.8) / 1.4
-    a, stiff = p["amplitude"], p["stiffness"]
-    phase = p["phase"] + t / p["cycle_s"]            # 0 = left heel strike
+    fast, a, stiff, phase = _gait(p, t, 0.8, 1.4)     # phase 0 = left heel strike
     flex_peak = (24.0 + 8.0 * fast) * a
     ext_peak = -(10.0 + 8.0 * fast) * a
     knee_peak = (56.0 + 8.0 * fast) * a * (1.0 - 0.12 * stiff)
     knee_bump = (10.0 + 8.0 * fast) * a * (1.0 - 0.35 * stiff)
-    legs = []
-    for offset in (0.0, 0.5):                        # the right leg half a cycle later
-        ph = phase - offset
-        legs += [([0.0, 0.1, 0.3, 0.5, 0.6, 0.75, 0.87],                                   # hip flexion
-                  [0.93 * flex_peak, 0.88 * flex_peak, 0.5 * (flex_peak + ext_peak), ext_peak,
-                   0.25 * flex_peak + 0.75 * ext_peak, 0.7 * flex_peak + 0.3 * ext_peak, flex_peak], ph),
-                 ([0.0, 0.15, 0.4, 0.6, 0.72, 0.86, 0.95],                                 # knee flexion
-                  [4.0, knee_bump, 3.0, 0.6 * knee_peak, knee_peak, 0.5 * knee_peak, 3.0], ph),
-                 ([0.0, 0.07, 0.45, 0.62, 0.75, 0.9], [0.0, -6.0, 10.0, -18.0, -4.0, 1.0], ph),  # dorsiflexion
-                 ([0.0, 0.2, 0.5, 0.75], [0.0, -1.0, 0.0, 0.7], ph)]                         # abduction
-    curves = _cycles(legs)
-    for n, (side, offset) in enumerate((("l", 0.0), ("r", 0.5))):
-        ph = phase - offset
-        flexion, knee, dorsi, abduction = curves[4 * n: 4 * n + 4]
+    keys = [([0.0, 0.1, 0.3, 0.5, 0.6, 0.75, 0.87],                                        # hip flexion
+             [0.93 * flex_peak, 0.88 * flex_peak, 0.5 * (flex_peak + ext_peak), ext_peak,
+              0.25 * flex_peak + 0.75 * ext_peak, 0.7 * flex_peak + 0.3 * ext_peak, flex_peak]),
+            ([0.0, 0.15, 0.4, 0.6, 0.72, 0.86, 0.95],                                      # knee flexion
+             [4.0, knee_bump, 3.0, 0.6 * knee_peak, knee_peak, 0.5 * knee_peak, 3.0]),
+            ([0.0, 0.07, 0.45, 0.62, 0.75, 0.9], [0.0, -6.0, 10.0, -18.0, -4.0, 1.0]),       # dorsiflexion
+            ([0.0, 0.2, 0.5, 0.75], [0.0, -1.0, 0.0, 0.7])]                                  # abduction
+    for side, ph, flexion, knee, dorsi, abduction in _legs(phase, keys):
         dorsi = a * dorsi
         abduction = p["step_width"] + 4.0 * a * abduction
         _leg(pose, side, flexion=flexion, abduction=abduction,
@@ -363,29 +388,21 @@ def _draw_run(rng: np.random.Generator) -> dict[str, float]:
 
 def _pose_run(p: dict[str, float], t: np.ndarray) -> _Pose:
     pose: _Pose = {}
-    fast = (p["speed_mps"] - 1.7) / 2.8
-    a, stiff = p["amplitude"], p["stiffness"]
-    phase = p["phase"] + t / p["cycle_s"]            # 0 = left foot strike
+    fast, a, stiff, phase = _gait(p, t, 1.7, 2.8)     # phase 0 = left foot strike
     toe_off = 0.42 - 0.08 * fast                     # stance gets shorter with speed
     flex_peak = (34.0 + 20.0 * fast) * a
     ext_peak = -(6.0 + 10.0 * fast) * a
     knee_peak = (78.0 + 32.0 * fast) * (1.0 + 0.5 * (a - 1.0)) * (1.0 - 0.08 * stiff)
     knee_stance = (27.0 + 15.0 * fast) * a
-    legs = []
-    for offset in (0.0, 0.5):
-        ph = phase - offset
-        legs += [([0.0, 0.5 * toe_off, toe_off, toe_off + 0.08, 0.65, 0.83],               # hip flexion
-                  [0.85 * flex_peak, 0.45 * flex_peak + 0.55 * ext_peak, ext_peak,
-                   0.9 * ext_peak + 0.1 * flex_peak, 0.6 * flex_peak, flex_peak], ph),
-                 ([0.0, 0.4 * toe_off, toe_off, 0.56, 0.7, 0.88],                          # knee flexion
-                  [18.0, knee_stance, 14.0, 0.6 * knee_peak, knee_peak, 0.4 * knee_peak], ph),
-                 ([0.0, 0.4 * toe_off, toe_off, 0.52, 0.75, 0.92],                         # dorsiflexion
-                  [4.0, 18.0, -22.0, -12.0, 4.0, 8.0], ph),
-                 ([0.0, 0.2, 0.5, 0.75], [0.0, -1.0, 0.0, 0.8], ph)]                         # abduction
-    curves = _cycles(legs)
-    for n, (side, offset) in enumerate((("l", 0.0), ("r", 0.5))):
-        ph = phase - offset
-        flexion, knee, dorsi, abduction = curves[4 * n: 4 * n + 4]
+    keys = [([0.0, 0.5 * toe_off, toe_off, toe_off + 0.08, 0.65, 0.83],                    # hip flexion
+             [0.85 * flex_peak, 0.45 * flex_peak + 0.55 * ext_peak, ext_peak,
+              0.9 * ext_peak + 0.1 * flex_peak, 0.6 * flex_peak, flex_peak]),
+            ([0.0, 0.4 * toe_off, toe_off, 0.56, 0.7, 0.88],                               # knee flexion
+             [18.0, knee_stance, 14.0, 0.6 * knee_peak, knee_peak, 0.4 * knee_peak]),
+            ([0.0, 0.4 * toe_off, toe_off, 0.52, 0.75, 0.92],                              # dorsiflexion
+             [4.0, 18.0, -22.0, -12.0, 4.0, 8.0]),
+            ([0.0, 0.2, 0.5, 0.75], [0.0, -1.0, 0.0, 0.8])]                                  # abduction
+    for side, ph, flexion, knee, dorsi, abduction in _legs(phase, keys):
         dorsi = a * dorsi
         abduction = p["step_width"] * 0.6 + 5.0 * abduction
         _leg(pose, side, flexion=flexion, abduction=abduction,
@@ -427,17 +444,13 @@ def _draw_jump(rng: np.random.Generator) -> dict[str, float]:
         "trunk_lean": rng.uniform(-1.0, 4.0),
         "elbow_flexion": rng.uniform(5.0, 20.0) + 55.0 * (1.0 - arm_swing),
         "asymmetry": rng.uniform(-0.06, 0.06),
-        "duration_s": float(timeline[-1]),
-        "phase": float(timeline[1] / timeline[-1]),   # fraction of the clip before the action
     })
-    for i, value in enumerate(timeline):
-        p[f"t{i}"] = float(value)
-    return p
+    return _timed(p, timeline)
 
 
 def _pose_jump(p: dict[str, float], t: np.ndarray) -> _Pose:
     pose: _Pose = {}
-    knots = np.array([p[f"t{i}"] for i in range(9)])
+    knots = _timeline(p)
     d, arms, tuck, lean0 = p["depth"], p["arm_swing"], p["tuck"], p["trunk_lean"]
     e0 = p["elbow_flexion"]
     stand_knee = 3.0 + 3.0 * p["stiffness"]
@@ -503,17 +516,13 @@ def _draw_kick(rng: np.random.Generator) -> dict[str, float]:
         "support_knee": rng.uniform(8.0, 20.0),
         "top_knee": rng.uniform(0.0, 12.0),       # residual knee flexion at the top
         "elbow_flexion": rng.uniform(15.0, 45.0),
-        "duration_s": float(timeline[-1]),
-        "phase": float(timeline[1] / timeline[-1]),
     })
-    for i, value in enumerate(timeline):
-        p[f"t{i}"] = float(value)
-    return p
+    return _timed(p, timeline)
 
 
 def _pose_kick(p: dict[str, float], t: np.ndarray) -> _Pose:
     pose: _Pose = {}
-    knots = np.array([p[f"t{i}"] for i in range(10)])
+    knots = _timeline(p)
     h, top_knee, sk = p["kick_height"], p["top_knee"], p["support_knee"]
     back, out, e0 = p["lean_back"], p["arm_out"], p["elbow_flexion"]
     kick = "l" if p["kick_side"] > 0 else "r"
@@ -716,7 +725,7 @@ def _trajectory(kind: str, p: dict[str, float], t: np.ndarray) -> tuple[np.ndarr
         bob = (5.0 if kind == "run" else 2.0) * p.get("amplitude", 1.0)
         height = height - bob * (1 + np.cos(4 * np.pi * (p["phase"] + t / p["cycle_s"]))) / 2
     elif "depth" in p:  # a jump: stand, crouch, push off, fly, land, recover
-        knots = np.array([p[f"t{i}"] for i in range(9)])
+        knots = _timeline(p)
         apex = _GRAVITY * (p["flight_s"] / 2) ** 2 / 2
         values = np.array([0.0, 0.0, -25.0 * p["depth"], 0.0, apex, 0.0, -15.0 * p["depth"], 0.0, 0.0])
         height = height + _pchip(knots, values[:, None], t[:, None])[:, 0]
