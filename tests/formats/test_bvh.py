@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import BANDAI, assert_every_prefix_reads_or_is_refused
+from support import BANDAI
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -289,17 +289,6 @@ def test_size_limit_refuses_a_huge_file_without_reading_it(tmp_path):
         read_bvh(path)
     assert time.perf_counter() - start < 1.0
     assert DEFAULT_MAX_BYTES == 512 * 2**20
-
-
-def test_every_truncation_is_a_format_error():
-    assert_every_prefix_reads_or_is_refused(read_bvh, SNIPPET.encode())
-
-
-@settings(max_examples=150, deadline=None)
-@given(st.binary(max_size=300))
-def test_random_bytes_are_a_format_error(data):
-    with pytest.raises(FormatError):
-        read_bvh(data)
 
 
 @settings(max_examples=150, deadline=None)

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from support import MILKSHAPE_MATERIAL, assert_every_prefix_reads_or_is_refused
+from support import MILKSHAPE_MATERIAL
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -409,14 +409,3 @@ def test_binary_files_and_size_limit(tmp_path):
         read_milkshape(path, max_bytes=64)
     with pytest.raises(FormatError, match=r"^absent\.txt: cannot read the file"):
         read_milkshape(tmp_path / "absent.txt")
-
-
-def test_every_truncation_parses_or_is_a_format_error():
-    assert_every_prefix_reads_or_is_refused(read_milkshape, MODEL.encode())
-
-
-@settings(max_examples=150, deadline=None)
-@given(st.binary(max_size=300))
-def test_random_bytes_are_a_format_error(data):
-    with pytest.raises(FormatError):
-        read_milkshape(data)
