@@ -324,25 +324,31 @@ def use_settings(settings, tally: Tally, what: str) -> None:
         pytest.fail(f"{what}: using the settings raised {type(exc).__name__}, not a MotionError: {exc}")
 
 
+def settings_case(load, tally: Tally, what: str) -> None:
+    """One configuration case: ``load()`` gives settings that work (:func:`use_settings`) or
+    raises a clean ConfigError; anything else fails the test, naming the case by ``what``."""
+    tally.cases += 1
+    started = time.perf_counter()
+    try:
+        loaded = load()
+    except ConfigError as exc:
+        assert_clean_refusal(exc)
+        tally.refused += 1
+        return
+    except Exception as exc:
+        pytest.fail(f"{what}: raised {type(exc).__name__}, not a ConfigError: {exc}")
+    tally.accepted += 1
+    use_settings(loaded, tally, what)
+    tally.slowest_s = max(tally.slowest_s, time.perf_counter() - started)
+
+
 def test_any_config_document_loads_and_works_or_is_a_config_error():
     tally = Tally()
 
     @HYPOTHESIS
     @given(documents)
     def case(document):
-        tally.cases += 1
-        started = time.perf_counter()
-        try:
-            loaded = settings_from_mapping(document, source="fuzz.toml")
-        except ConfigError as exc:
-            assert_clean_refusal(exc)
-            tally.refused += 1
-            return
-        except Exception as exc:
-            pytest.fail(f"{document}: raised {type(exc).__name__}, not a ConfigError: {exc}")
-        tally.accepted += 1
-        use_settings(loaded, tally, repr(document))
-        tally.slowest_s = max(tally.slowest_s, time.perf_counter() - started)
+        settings_case(lambda: settings_from_mapping(document, source="fuzz.toml"), tally, repr(document))
 
     case()
     assert tally.cases >= HYPOTHESIS_EXAMPLES // 2 and tally.accepted and tally.refused
@@ -356,23 +362,14 @@ def test_mutated_config_files_load_or_are_a_config_error(tmp_path):
     data = CONFIG.encode()
     path.write_bytes(data)
     load_settings(path, env={})  # the seed itself is valid
+
+    def load():
+        with time_limit(CASE_LIMIT_S):
+            return load_settings(path, env={})
+
     for kind, mutate in MUTATIONS.items():
         for n in range(2 * MUTANTS_PER_KIND):
             path.write_bytes(mutate(data, rng))
-            tally.cases += 1
-            what = f"config, {kind} #{n}: {path.read_bytes()[:300]!r}"
-            started = time.perf_counter()
-            try:
-                with time_limit(CASE_LIMIT_S):
-                    loaded = load_settings(path, env={})
-            except ConfigError as exc:
-                assert_clean_refusal(exc)
-                tally.refused += 1
-                continue
-            except Exception as exc:
-                pytest.fail(f"{what}: raised {type(exc).__name__}, not a ConfigError: {exc}")
-            tally.accepted += 1
-            use_settings(loaded, tally, what)
-            tally.slowest_s = max(tally.slowest_s, time.perf_counter() - started)
+            settings_case(load, tally, f"config, {kind} #{n}: {path.read_bytes()[:300]!r}")
     assert tally.accepted and tally.refused
     print(tally.line("mutated-config-file"))
