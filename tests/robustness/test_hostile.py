@@ -76,6 +76,27 @@ def frame_line(text: str, frame: int) -> int:
     return next(i for i, line in enumerate(lines) if line.startswith("Frame Time:")) + 2 + frame
 
 
+def write_bvh_with_value(path: Path, clip: Clip, frame: int, column: int, value: str) -> int:
+    """``clip`` written as BVH to ``path`` with number ``column`` of frame ``frame`` (0-based)
+    replaced by ``value``; returns the 1-based number of that line."""
+    write_bvh(clip, path)
+    text = path.read_text()
+    line = frame_line(text, frame)
+    path.write_text(with_value(text, line, column, value))
+    return line
+
+
+def write_milkshape_with_key(path: Path, clip: Clip, key: str) -> int:
+    """``clip`` written as a MilkShape text file to ``path`` with its first key at frame 5
+    replaced by ``key``; returns the 0-based index of that line."""
+    write_milkshape(clip, path)
+    lines = path.read_text().split("\n")
+    index = next(i for i, s in enumerate(lines) if re.fullmatch(r"5 \S+ \S+ \S+", s))  # a key at frame 5
+    lines[index] = key
+    path.write_text("\n".join(lines))
+    return index
+
+
 def assert_add_refused(capsys, db: Path, file: Path, message: str) -> None:
     """``biped add DB FILE`` fails that file with one line naming it, and changes nothing."""
     before = snapshot(db)
@@ -89,21 +110,14 @@ def assert_add_refused(capsys, db: Path, file: Path, message: str) -> None:
 # -- values ---------------------------------------------------------------------------------------
 def test_angles_of_1e308_are_refused_and_nothing_changes(filled, tmp_path, capsys):
     bvh = tmp_path / "spin.bvh"
-    write_bvh(clip_of("walk", 4), bvh)
-    text = bvh.read_text()
-    line = frame_line(text, 4)
-    bvh.write_text(with_value(text, line, 5, "1e308"))
+    line = write_bvh_with_value(bvh, clip_of("walk", 4), 4, 5, "1e308")
     with pytest.raises(FormatError, match=rf"^spin\.bvh line {line}: value 6 of frame 5 is 1e308; values must be"
                                           r" within ±1e\+09"):
         read_bvh(bvh)
     assert_add_refused(capsys, filled, bvh, rf"spin\.bvh line {line}: value 6 of frame 5 is 1e308")
 
     ms3d = tmp_path / "spin.txt"
-    write_milkshape(clip_of("walk", 4), ms3d)
-    lines = ms3d.read_text().split("\n")
-    key = next(i for i, s in enumerate(lines) if re.fullmatch(r"5 \S+ \S+ \S+", s))  # a key at frame 5
-    lines[key] = "5 1e308 0 0"
-    ms3d.write_text("\n".join(lines))
+    key = write_milkshape_with_key(ms3d, clip_of("walk", 4), "5 1e308 0 0")
     with pytest.raises(FormatError, match=rf"^spin\.txt line {key + 1}: .*1e308 is out of range"):
         read_milkshape(ms3d)
     assert_add_refused(capsys, filled, ms3d, r"1e308 is out of range")
@@ -131,20 +145,13 @@ def test_huge_offsets_cannot_reach_the_database_through_a_feature(filled):
 
 def test_nan_in_the_middle_of_a_clip_is_refused_and_nothing_changes(filled, tmp_path, capsys):
     bvh = tmp_path / "glitch.bvh"
-    write_bvh(clip_of("run", 6), bvh)
-    text = bvh.read_text()
-    line = frame_line(text, 5)
-    bvh.write_text(with_value(text, line, 9, "nan"))
+    line = write_bvh_with_value(bvh, clip_of("run", 6), 5, 9, "nan")
     with pytest.raises(FormatError, match=rf"^glitch\.bvh line {line}: value 10 of frame 6 is nan; values must be finite"):
         read_bvh(bvh)
     assert_add_refused(capsys, filled, bvh, rf"glitch\.bvh line {line}: value 10 of frame 6 is nan")
 
     ms3d = tmp_path / "glitch.txt"
-    write_milkshape(clip_of("run", 6), ms3d)
-    lines = ms3d.read_text().split("\n")
-    key = next(i for i, s in enumerate(lines) if re.fullmatch(r"5 \S+ \S+ \S+", s))
-    lines[key] = "5 0 nan 0"
-    ms3d.write_text("\n".join(lines))
+    key = write_milkshape_with_key(ms3d, clip_of("run", 6), "5 0 nan 0")
     assert_add_refused(capsys, filled, ms3d, rf"glitch\.txt line {key + 1}: .*nan is not a finite number")
 
     motion = generate("run", 6)
