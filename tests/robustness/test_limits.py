@@ -35,6 +35,7 @@ from engine.body.skeleton import Joint, Skeleton
 from engine.synthetic import generate, generate_many
 from indexes.bounds import pca_basis
 from indexes.errors import IndexOptionError
+from indexes.persist import write_index_file
 from indexes.registry import backend_class, create_index
 from indexes.summaries import MotionSummaries
 from support import ROOT, memory_cap  # noqa: F401  (memory_cap is autouse: a regression here must not exhaust the machine)
@@ -330,16 +331,9 @@ def test_handmade_faiss_blob_with_a_valid_checksum_is_never_deserialized(tmp_pat
     blob = np.frombuffer(b"\xff" * 4096, dtype=np.uint8)  # arbitrary bytes for the C++ reader
     arrays = {"vectors": vectors, "ids": ids, "state.faiss": blob,
               "state.geometry": np.zeros(38)}
-    header = {"backend": "faiss", "dim": 36, "token": "t", "options": index.options, "arrays": []}
-    offset = 0
-    for name, value in arrays.items():
-        header["arrays"].append({"name": name, "dtype": value.dtype.str, "shape": list(value.shape),
-                                 "offset": offset, "nbytes": value.nbytes})
-        offset += value.nbytes
-    text = json.dumps(header).encode()
-    body = b"BIPEDIDX" + struct.pack("<II", 1, len(text)) + text + b"".join(a.tobytes() for a in arrays.values())
+    header = {"backend": "faiss", "dim": 36, "token": "t", "options": index.options}
     path = tmp_path / "x.index"
-    path.write_bytes(body + hashlib.sha256(body).digest())
+    write_index_file(path, header, arrays)  # the file format's own writer: a valid checksum
     called = []
     monkeypatch.setattr(faiss, "deserialize_index", lambda *a, **k: called.append(1))
     loaded = type(index).load(path, token="t")
