@@ -195,7 +195,7 @@ def render_travel(folder: Path, count: int, *, seed: int = 13, fps: float = 30.0
 
 def _data_folder(config: AccuracyConfig) -> tuple[Path, str]:
     """The folder to read and its display name (rendering ``synthetic:N`` first)."""
-    # issue 13: synthetic-travel:N renders the travel set the same way
+    # synthetic-travel:N renders the travel set the same way
     for prefix, render, name in ((TRAVEL_PREFIX, render_travel, "synthetic-travel"),
                                  (SYNTHETIC_PREFIX, render_synthetic, "synthetic")):
         if not config.data.startswith(prefix):
@@ -403,7 +403,7 @@ def run_codebook_variant(variant: Variant, motions: list[Motion]) -> tuple[Metho
         dtw = _sequence_dtw() if variant.rerank else None
         feature = db.feature()
         features_s: list[float] = []
-        product = cascade_active(settings)  # issue 13: the cascade / EMD go through engine.database.cascade
+        product = cascade_active(settings)  # the cascade / EMD go through engine.database.cascade
         if product and n > 1:
             db.cascade.medians()  # cached per database, like the calibrated radius: not per query
         with progress.progress(n, variant.name) as bar:
@@ -481,7 +481,7 @@ def feature_label(spec: FeatureSpec) -> str:
     text = spec.kind
     if params.get("velocity_horizon_s"):
         text += f"+v{params['velocity_horizon_s']:g}"
-    if params.get("trajectory_weight"):  # issue 13
+    if params.get("trajectory_weight"):
         text += f"+traj{params['trajectory_horizon_s']:g}"
     if params.get("column_weights"):
         text += "+scaled"
@@ -727,7 +727,7 @@ def variants_from_args(args: argparse.Namespace) -> tuple[list[Variant], list[Fe
         spec = variant.settings.feature
         plain = FeatureSpec(spec.kind, {**spec.params, "velocity_horizon_s": 0.0})
         bare = FeatureSpec(spec.kind, {**{k: v for k, v in spec.params.items() if not k.startswith("trajectory_")},
-                                       "velocity_horizon_s": 0.0})  # issue 13: the pose alone first
+                                       "velocity_horizon_s": 0.0})  # the pose alone first
         for candidate in (bare, plain, spec):
             if candidate.resolved and candidate not in features:
                 features.append(candidate)

@@ -6,8 +6,8 @@ kind), so a difference in the table is a difference of method, not of input.
 * **DTW** — dynamic time warping between the two keyframe sequences, with dtaidistance's
   compiled C kernel (``dtw_ndim.distance_fast``: square root of the summed squared Euclidean
   distances along the best warping path, no window). It keeps temporal order, which a
-  codebook throws away. Without the C extension it is about a hundred times slower, so it is
-  reported as unavailable instead of being run in pure Python.
+  codebook throws away. Without the C extension DTW would run in pure Python, far too slowly
+  for a leave-one-out table, so it is reported as unavailable instead.
 * **Mean pose** — each motion becomes one vector, the mean and the standard deviation of its
   state vectors side by side; motions are compared by the Euclidean distance of those.
   Cheapest possible; no order, no shape of the distribution beyond two moments.

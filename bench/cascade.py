@@ -1,6 +1,6 @@
 """``bench cascade``: the cascade of a preset against DTW scans on a large synthetic collection.
 
-Issue 13's fallback target: where a full DTW scan is what the preset replaces (at least
+The target: where a full DTW scan is what the preset replaces (at least
 10,000 clips), the preset's per-query latency must be at most 1/100 of it. Three ways to find
 the 10 nearest clips of a query that is not stored:
 

@@ -1,12 +1,12 @@
 """``bench ingest``: clips per second of the file ingest, serial, in local processes and on Ray.
 
-Issue 18's target: a parallel ingest at least 1.8x the serial one on 2 cores, with identical
+The target: a parallel ingest at least 1.8x the serial one on 2 cores, with identical
 databases. Each data set is ingested into a new, empty database (:meth:`MotionDatabase.add_files
 <engine.database.MotionDatabase.add_files>`, what ``biped add`` runs) in three ways, side by side
 in one run, ``--repeats`` times, the ways interleaved within each repeat so that other load on
 the machine falls on all of them alike:
 
-``serial``     ``workers=1``: everything in this process (today's path);
+``serial``     ``workers=1``: everything in this process (the default path);
 ``processes``  ``workers=--workers`` (default: every core) forked worker processes; the time
                includes starting them;
 ``ray``        the per-file work as Ray tasks on a local Ray of ``--workers`` CPUs, started

@@ -144,7 +144,7 @@ def query_motion(source: Source, window_s: float, step_s: float, offset_s: float
 def synthetic_sources(takes: int, seed: int) -> tuple[list[Source], list[Source]]:
     """Clips of the paper's synthetic kinds (walk, run, jump, kick): those to plant (``takes *
     SEGMENTS_PER_TAKE``) and, with other seeds, one query clip per planted stretch. The travel
-    kinds of issue 13 (walking back or sideways, turning) are left out: they differ from a walk
+    kinds (walking back or sideways, turning) are left out: they differ from a walk
     by where the body goes, which the paper's joint-angle feature leaves out by design."""
     from engine.synthetic import KINDS, generate
 

@@ -14,7 +14,7 @@ Three phases against one real server process on loopback (:class:`engine.serve.p
                 after the restart every acknowledged write must be there, and the write in
                 flight either whole (listed, and its own nearest hit at distance 0) or absent.
 
-The phases run on each store ``--stores`` names, one after the other in one run (issue 17):
+The phases run on each store ``--stores`` names, one after the other in one run:
 ``sqlite``, a file filled with ``--motions`` generated clips the first time and reused after (a
 cache: every motion the benchmark wrote is removed again at the end), and ``postgres``, a
 database on a throwaway cluster (:mod:`bench.postgres_cluster`: loopback, ``fsync`` on, stopped

@@ -10,8 +10,8 @@ back-end's ``id mod shards`` rule), so each shard draws only its own blocks, ins
 count. Answers are checked against a float64 numpy brute force over the unsharded table; the
 latencies (medians over every query, repeated) and the ratios to the unsharded back-end are
 measured in the same run (the unsharded back-end is built and measured again after the sharded
-ones, and the ratios are to the samples of both, since this machine's speed drifts by tens of
-percent over minutes and the sharded and unsharded tables do not fit in memory together), and so are a query's round trip to the shards without the scan (a
+ones, and the ratios are to the samples of both, since a machine's speed drifts over minutes
+and the sharded and unsharded tables do not fit in memory together), and so are a query's round trip to the shards without the scan (a
 call that does nothing on every shard at once, :meth:`~indexes.sharded.ShardedIndex.ping`) and
 the slowest shard's own search time of each top-k (``last_scan_s``): what a query costs beyond
 those two is the wait for a core. Memory: what each shard's index declares and its process's resident

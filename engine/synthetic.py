@@ -59,9 +59,9 @@ The classes overlap a little on purpose, as real clips do: the fastest walks (po
 bent elbows, long strides) come close to the slowest jogs, a low kick with little arm action
 resembles an exaggerated walking step, a small hop with the arms held resembles a bouncy
 stride, and clips of less than a cycle or with long standing parts blur the averages. A
-1-nearest-neighbour classifier on each clip's mean pose (leave-one-out, 200 clips of
-:func:`generate_many`, 20 seeds) is right 88-97% of the time (mean 93%); mostly walks are
-mistaken for jumps or kicks and back.
+1-nearest-neighbour classifier on each clip's mean pose (leave-one-out over clips of
+:func:`generate_many`) is right most of the time but not always (docs/synthetic.md has the
+measured figure); mostly walks are mistaken for jumps or kicks and back.
 
 Examples
 --------
@@ -582,7 +582,7 @@ _KIND_FUNCTIONS: dict[str, tuple[Callable[[np.random.Generator], dict], Callable
 }
 
 
-# -- issue 13: contents that differ by direction of travel, turning, and acting side --------------
+# -- contents that differ by direction of travel, turning, and acting side -----------------------
 # The trajectory of every kind (pelvis position and heading per keyframe) is a deterministic
 # function of the drawn parameters: no random number is drawn for it, so the angles of the
 # original kinds (and the ``30motions`` set) are bit-identical to what they were.
@@ -818,7 +818,7 @@ def generate(kind: str, seed: int, *, n_keyframes: int | None = None,
         full[:, columns] = angles
         angles = full
     meta = {key: value for key, value in params.items() if not (key[0] == "t" and key[1:].isdigit())}
-    pelvis, heading = _trajectory(kind, params, times)  # issue 13: no random draw, angles unchanged
+    pelvis, heading = _trajectory(kind, params, times)  # draws no random number: the angles stay as drawn
     return Motion(skeleton=skeleton, times_s=times, angles_deg=angles, name=f"{kind}-{seed:04d}",
                   label=kind, source=f"{SYNTHETIC_PREFIX}{kind}:{seed}", meta=meta, pelvis_positions=pelvis,
                   heading_deg=heading)

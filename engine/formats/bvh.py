@@ -11,7 +11,7 @@ The reader is tolerant on layout (tabs, runs of spaces, CRLF, blank lines, any c
 of keywords and channel names, names with spaces, colons and dots: the rest of the line after
 ``ROOT``/``JOINT`` is the name) and strict on content: every problem is a
 :class:`~engine.errors.FormatError` whose message starts with ``"FILE line N:"``. The MOTION
-block is parsed by numpy's C reader in one pass (about 2 s for 100k frames of 132 values);
+block is parsed by numpy's C reader in one pass (so that long captures read quickly);
 only when that fails is the block re-read line by line to say where and why.
 
 Tolerances: the writer prints OFFSETs and the frame time exactly (shortest round-trip text)

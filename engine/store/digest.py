@@ -14,7 +14,7 @@ DIGEST_KEY = "codebook_digest"
 """The ``meta`` key of the running digest of the stored codebooks (64 hex digits)."""
 DIGEST_MODULUS = 1 << 256
 WINDOW_DIGEST_KEY = "window_digest"
-"""Issue 16: the ``meta`` key of the same running digest over the window codebooks (each
+"""The ``meta`` key of the same running digest over the window codebooks (each
 window's id and its one codewords blob)."""
 
 

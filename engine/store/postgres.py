@@ -79,7 +79,7 @@ _WINDOW_TABLE = (
 )""",
     "CREATE INDEX motion_window_by_motion ON motion_window (number_animation)",
 )
-"""The windows of segment search (issue 16), as SQLite's schema 3 added them."""
+"""The windows of segment search, as SQLite's schema 3 added them."""
 
 _SCHEMA = (
     "CREATE TABLE biped_schema (version INTEGER NOT NULL, application TEXT NOT NULL)",

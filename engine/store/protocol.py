@@ -96,13 +96,13 @@ class MotionRecord:
     """The source file's bytes, kept in the database when ``store.keep_files`` is on (schema
     4); :meth:`MotionStore.get` leaves it None (read it with :meth:`MotionStore.source`)."""
     windows: tuple | None = None
-    """Issue 16: the motion's windows (:class:`engine.segments.windows.WindowRecord` s), stored
+    """The motion's windows (:class:`engine.segments.windows.WindowRecord` s), stored
     with it when the database keeps windows; :meth:`MotionStore.get` leaves it None."""
 
 
 @dataclass(frozen=True)
 class WindowRow:
-    """One stored window (issue 16): its id, its motion, its time range and its keyframes."""
+    """One stored window of segment search: its id, its motion, its time range and its keyframes."""
 
     id: int
     motion_id: int
@@ -124,7 +124,7 @@ class MotionRow:
     n_codewords: int
     added_at: str
     file_kept: bool = False
-    """Issue 17: whether the store keeps the source file's bytes (``store.keep_files``)."""
+    """Whether the store keeps the source file's bytes (``store.keep_files``)."""
 
 
 @dataclass(frozen=True)
@@ -239,7 +239,7 @@ class MotionStore(Protocol):
     written_digest: str | None
     """The codebook digest this store's last write committed (None before any write)."""
     written_window_digest: str | None
-    """The window digest this store's last write committed (None before any write; issue 16)."""
+    """The window digest this store's last write committed (None before any write)."""
 
     # -- lifetime, transactions, meta --
     def close(self) -> None: ...
@@ -274,7 +274,7 @@ class MotionStore(Protocol):
     def add_many(self, records: list[MotionRecord], *, layout: Layout | None = None,
                  window_spec: str | None = None) -> list[int]:
         """All or none; records carrying windows have them stored in the same transaction, and
-        ``window_spec`` (JSON) is recorded when the store has none (issue 16)."""
+        ``window_spec`` (JSON) is recorded when the store has none."""
         ...
 
     def remove(self, motion_id: int) -> None: ...
@@ -308,11 +308,11 @@ class MotionStore(Protocol):
         ...
 
     def sequences(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
-        """Every motion's ``(id, state vectors, index sequence)``, in id order (issue 13: the
-        cascade's alignment and the occupancy weights of EMD)."""
+        """Every motion's ``(id, state vectors, index sequence)``, in id order (what the
+        cascade's alignment and the occupancy weights of EMD read)."""
         ...
 
-    # -- windows (issue 16: segment search) --
+    # -- windows (segment search) --
     def add_windows(self, windows: dict, window_spec: str) -> None:
         """Store windows of motions already stored (motion id -> window records) and record
         ``window_spec``, in one transaction."""

@@ -14,7 +14,7 @@ Write semantics (the same on every store): each write is one transaction that fi
 the store's single writer lock, so writers queue and every read inside sees the latest
 committed state; the transaction bumps the ``generation`` counter in ``meta`` and keeps the
 running ``codebook_digest`` (:mod:`engine.store.digest`), and ``window_digest`` over the
-windows of segment search (issue 16) when the database keeps them; a motion whose content hash
+windows of segment search when the database keeps them; a motion whose content hash
 is already stored is refused (:class:`~engine.errors.DuplicateMotionError`, naming the stored
 one), so two writers racing with the same file store it once.
 """
@@ -244,7 +244,7 @@ class SQLStore:
         if digest is None:  # a writer that does not keep the running digest (repair): recompute it
             digest = self._computed_digest(db)
         self.written_digest = self._store_digest(db, digest)
-        if self._has_table(db, "motion_window"):  # issue 16: what a window index of this state must match
+        if self._has_table(db, "motion_window"):  # what a window index of this state must match
             self.written_window_digest = digest_text(self._digest_in(db, WINDOW_DIGEST_KEY))
 
     # -- the codebook digest ------------------------------------------------------------------
@@ -314,7 +314,7 @@ class SQLStore:
                  window_spec: str | None = None) -> list[int]:
         """Store several motions in one transaction: all or none. A motion whose content hash
         is stored already (also by another writer a moment ago) raises DuplicateMotionError.
-        Records that carry windows (issue 16) have them stored in the same transaction;
+        Records that carry windows have them stored in the same transaction;
         ``window_spec`` (JSON) is recorded as the database's window spec when it has none yet."""
         with self.transaction() as db:
             digest = self._digest_in(db)
@@ -389,7 +389,7 @@ class SQLStore:
                 digest -= motion_digest(int(motion_id), blobs)
             windows = self._run(db, "SELECT number_window, codewords FROM motion_window WHERE number_animation = ?",
                                 (int(motion_id),)).fetchall() if self._has_table(db, "motion_window") else []
-            if windows:  # issue 16: the motion's windows go by cascade; the window digest follows
+            if windows:  # the motion's windows go by cascade; the window digest follows
                 self._store_digest(db, self._digest_in(db, WINDOW_DIGEST_KEY)
                                    - sum(motion_digest(int(w), [bytes(b)]) for w, b in windows), WINDOW_DIGEST_KEY)
             deleted = self._run(db, "DELETE FROM animation WHERE number_animation = ?", (int(motion_id),)).rowcount
@@ -397,7 +397,7 @@ class SQLStore:
                 raise UnknownMotionError(f"no motion with id {motion_id} in {self.path}")
             self._bump(db, digest)
 
-    # -- windows (issue 16: segment search) ------------------------------------------------------
+    # -- windows (segment search) ---------------------------------------------------------------
     def add_windows(self, windows: dict, window_spec: str) -> None:
         """Store the windows of motions already stored (motion id -> window records) and record
         ``window_spec``, in one transaction (a database that starts keeping windows)."""
@@ -505,7 +505,7 @@ class SQLStore:
 
     # -- reads --------------------------------------------------------------------------------
     def content(self) -> dict[str, list[tuple]]:
-        """Issue 18: every stored row of every table, in key order, as stored (BLOBs as
+        """Every stored row of every table, in key order, as stored (BLOBs as
         ``bytes``), except the time each motion was added and the database's random identity:
         what two ingests of the same files must agree on byte for byte (``bench ingest``,
         tests/ingest). A table an older schema lacks is left out."""
@@ -641,7 +641,7 @@ class SQLStore:
             yield int(current), np.stack(vectors)
 
     def sequences(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
-        """Every motion's ``(id, state vectors, index sequence)``, in id order (issue 13)."""
+        """Every motion's ``(id, state vectors, index sequence)``, in id order."""
         for motion_id, vectors, sequence in self._stream(
                 "SELECT a.number_animation, a.state_vectors, c.index_sequence FROM animation a"
                 " JOIN codebook c USING (number_animation) ORDER BY a.number_animation"):
@@ -765,7 +765,7 @@ class SQLSnapshot:
         return self._orphans("rig")
 
     def orphan_windows(self) -> list[tuple[int, int]]:
-        """``(motion id, window rows)`` of motions that have windows but no ``animation`` row (issue 16)."""
+        """``(motion id, window rows)`` of motions that have windows but no ``animation`` row."""
         return self._orphan_counts("motion_window")
 
     def orphan_sources(self) -> list[int]:

@@ -13,10 +13,10 @@ Tables (docs/architecture.md draws them):
 * ``rig`` (schema 2) — per motion stored with the rig-free ``canonical`` feature: its rig's
   name and how its joints map onto the canonical body (JSON, :meth:`Rig.to_dict
   <engine.body.canonical.Rig.to_dict>`), gone with its ``animation`` row;
-* ``motion_window`` (schema 3, issue 16) — the windows of segment search: per window its
+* ``motion_window`` (schema 3) — the windows of segment search: per window its
   motion, time range, keyframes and codebook (one BLOB), gone with its ``animation`` row; the
   ``meta`` keys ``windows`` (the window spec) and ``window_digest`` (as ``codebook_digest``);
-* ``source`` (schema 4, issue 17) — the bytes of a motion's source file, when
+* ``source`` (schema 4) — the bytes of a motion's source file, when
   ``store.keep_files`` kept them, gone with its ``animation`` row; since schema 4 the content
   hash is unique;
 * ``meta`` — the database's id, its write generation (bumped by every write transaction, so an index file
@@ -56,9 +56,9 @@ from engine.store.protocol import SnapshotReadError
 from engine.store.text import shown_text
 
 SCHEMA_VERSION = 4
-"""1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping, issue 14);
-3: adds ``motion_window`` (the windows of segment search, issue 16); 4: adds ``source`` (a
-motion's file bytes, kept on request) and makes the content hash unique (issue 17)."""
+"""1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping);
+3: adds ``motion_window`` (the windows of segment search); 4: adds ``source`` (a
+motion's file bytes, kept on request) and makes the content hash unique."""
 APPLICATION_ID = 0x42495044  # "BIPD": marks the file as a motion database
 BUSY_TIMEOUT_MS = 5000
 

@@ -1,5 +1,5 @@
-"""``bench compare --db PATH``: the back-ends compared on a user's own database (issue 15,
-item 14): its stored codebooks, each stored motion a leave-one-out query."""
+"""``bench compare --db PATH``: the back-ends compared on a user's own database:
+its stored codebooks, each stored motion a leave-one-out query."""
 
 import json
 

@@ -1,4 +1,4 @@
-"""``bench scale --backends sharded`` (issue 18): the parts the shards draw are the unsharded
+"""``bench scale --backends sharded``: the parts the shards draw are the unsharded
 collection split by the back-end's rule, and a small run agrees with brute force."""
 
 import numpy as np

@@ -1,5 +1,5 @@
 """Every JSON document a bench writes is strict JSON (RFC 8259): no ``NaN`` or ``Infinity``;
-a value that is not a number is ``null`` (issue 15, item 9)."""
+a value that is not a number is ``null``."""
 
 import json
 import math

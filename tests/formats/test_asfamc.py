@@ -1,4 +1,4 @@
-"""ASF/AMC reader (issue 14): skeleton, motion, pairing, frame rate, errors."""
+"""ASF/AMC reader: skeleton, motion, pairing, frame rate, errors."""
 
 from __future__ import annotations
 

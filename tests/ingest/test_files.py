@@ -87,7 +87,7 @@ def test_add_files_labels_duplicates_and_query_by_file(tmp_path, capsys, db_path
     found = json.loads(out)
     assert code == 0 and {k: found[k] for k in ("added", "skipped_duplicates", "failed", "ids")} == \
         {"added": 0, "skipped_duplicates": 8, "failed": [], "ids": []}
-    assert len(found["duplicates"]) == 8 and found["skipped_not_motion"] == []  # each duplicate named (issue 15)
+    assert len(found["duplicates"]) == 8 and found["skipped_not_motion"] == []  # each duplicate named
     listing = json.loads(run(capsys, "list", db_path, "--json")[1])
     assert [r["label"] for r in listing] == ["wave"] * 3 + ["kick"] * 3 + ["wave"]
     assert listing[0]["name"] == "set_wave_0" and listing[0]["file"] == str(files[0]) and listing[0]["n_keyframes"] == 6
@@ -112,7 +112,7 @@ def test_feature_flag_and_the_databases_own_feature(tmp_path, capsys, db_path):
     assert info["keyframes"] == 20
     assert run(capsys, "add", db_path, files[2])[0] == 0  # no flag: the database's own feature
     code, _, err = run(capsys, "query", db_path, files[0], "--feature", "angles")
-    # issue 15: refused before the file is read, saying what the database holds
+    # refused before the file is read, saying what the database holds
     assert code == 2 and "holds codebooks made with feature 'positions'" in err and "feature 'angles'" in err
     code, out, err = run(capsys, "add", db_path, bvh(tmp_path, "other.bvh", 5, skeleton=Skeleton("two", (
         Joint("a", None, "ZYX"), Joint("b", "a", "X", (0.0, 1.0, 0.0))))))

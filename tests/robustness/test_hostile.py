@@ -324,7 +324,7 @@ def test_outside_sql_that_keeps_the_generation_is_found_by_content_and_repaired(
                                                     pack_array(np.asarray(book.assignment, dtype=np.int32)),
                                                     # the recipe's parameters, so that only the index
                                                     # content tells (a codebook made by another recipe
-                                                    # is a finding of its own: issue 15)
+                                                    # is a finding of its own)
                                                     json.dumps(QuantizerParams().to_dict(), sort_keys=True)))
     with MotionDatabase.open(filled) as db:
         assert db.index_status == "loaded"  # the gap: the token looks current

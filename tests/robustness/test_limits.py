@@ -1,7 +1,7 @@
 """Limits that hold: every number a user or a file controls has a bound checked up front
 (engine/limits.py), and the costs that grew faster than the input are now in proportion to it.
 
-Each test reproduces one case of issue 11 that used to crash, hang or exhaust memory: an
+Each test reproduces one case that used to crash, hang or exhaust memory: an
 identity-sized PCA basis for a 10,000-joint rig, a quadratic pelvis scan, a frame time of
 1e-310, a bad value at the end of a large BVH read line by line, hostile back-end options
 (one segfaulted libspatialindex), a deeply nested TOML config, an unbounded LBG run, and faiss
