@@ -6,8 +6,8 @@ kind), so a difference in the table is a difference of method, not of input.
 * **DTW** — dynamic time warping between the two keyframe sequences, with dtaidistance's
   compiled C kernel (``dtw_ndim.distance_fast``: square root of the summed squared Euclidean
   distances along the best warping path, no window). It keeps temporal order, which a
-  codebook throws away. Without the C extension it is about a hundred times slower, so it is
-  reported as unavailable instead of being run in pure Python.
+  codebook throws away. Without the C extension DTW would run in pure Python, far too slowly
+  for a leave-one-out table, so it is reported as unavailable instead.
 * **Mean pose** — each motion becomes one vector, the mean and the standard deviation of its
   state vectors side by side; motions are compared by the Euclidean distance of those.
   Cheapest possible; no order, no shape of the distribution beyond two moments.
@@ -16,6 +16,8 @@ kind), so a difference in the table is a difference of method, not of input.
 from __future__ import annotations
 
 import numpy as np
+
+from engine.database.cascade import mean_pose
 
 
 def dtw_unavailable() -> str | None:
@@ -50,25 +52,19 @@ class DTWBaseline:
         return np.array([self._distance(query, other) for other in self.sequences])
 
 
-def mean_pose_descriptor(vectors: np.ndarray) -> np.ndarray:
-    """Mean and standard deviation of a motion's state vectors, concatenated."""
-    vectors = np.asarray(vectors, dtype=np.float64)
-    return np.concatenate([vectors.mean(axis=0), vectors.std(axis=0)])
-
-
 class MeanPoseBaseline:
-    """Euclidean distance between mean-and-std descriptors."""
+    """Euclidean distance between mean-and-std descriptors (the cascade's ``mean_pose``)."""
 
     name = "mean-pose"
     description = "mean + std of the state vectors, Euclidean"
 
     def __init__(self, sequences: list[np.ndarray]) -> None:
-        self.descriptors = np.stack([mean_pose_descriptor(s) for s in sequences])
+        self.descriptors = np.stack([mean_pose(s) for s in sequences])
 
     def distances(self, query: np.ndarray) -> np.ndarray:
         """Distance of ``query``'s descriptor to every stored one (the descriptor is computed
         here, so a timing of this call is the full per-query cost)."""
-        diff = self.descriptors - mean_pose_descriptor(query)
+        diff = self.descriptors - mean_pose(query)
         return np.sqrt(np.einsum("ij,ij->i", diff, diff))
 
 

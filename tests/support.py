@@ -322,3 +322,15 @@ def dense_clips(tmp_path_factory) -> list[Path]:
     from bench.accuracy import render_synthetic
 
     return render_synthetic(tmp_path_factory.mktemp("clips"), 5, seed=11)
+
+
+def one_line_error(err: str) -> bool:
+    """Whether ``err`` is the CLI's one-line error and nothing else."""
+    return err.count("\n") == 1 and err.startswith("biped: error: ")
+
+
+def write_bvh_files(folder: Path, count: int = 3, seed: int = 7) -> list[Path]:
+    """``count`` synthetic clips rendered as BVH files into ``folder``."""
+    from bench.accuracy import render_synthetic
+
+    return render_synthetic(folder, count, seed=seed)
