@@ -10,7 +10,7 @@
 A :class:`MotionDatabase` is a facade over the parts of :mod:`engine.database`, each given
 the collaborators it needs: the store (:mod:`engine.store`), the encoding of motions into
 codebooks (:mod:`.encoding`), the codeword index kept equal to the store (:mod:`.index_cache`),
-the cascade (:mod:`.cascade`), the windows (:mod:`engine.segments.session`), the radius
+the cascade (:mod:`.cascade`), the windows (:mod:`.segments`), the radius
 calibration (:mod:`.calibration`), the queries (:mod:`.query`), the source files
 (:mod:`.sources`) and the summary (:mod:`.info`). Every change goes to the store first, in one
 transaction, and reaches the index only once it is committed.
@@ -37,7 +37,7 @@ from engine.database.index_cache import IndexCache
 from engine.database.query import Queries, QueryRequest, QueryResult, checked_radius
 from engine.database.sources import SourceFile
 from engine.segments.hits import SegmentResult
-from engine.segments.session import Segments
+from engine.database.segments import Segments
 from indexes import CodewordIndex
 from indexes.search import Match
 

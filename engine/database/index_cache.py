@@ -201,7 +201,7 @@ def _saved_codewords(file: Path, header: dict, arrays: dict) -> tuple[np.ndarray
 @dataclass(frozen=True)
 class IndexSource:
     """What an index of a store holds and how to read it: the whole motions (:data:`MOTIONS`),
-    or the windows of segment search (:data:`engine.segments.index.WINDOWS`), each with its own file
+    or the windows of segment search (:data:`engine.database.segments.WINDOWS`), each with its own file
     (``DB.<backend><suffix>``), its own committed state (generation and content digest) and
     its own rows (what names a hit). The lifecycle rules are the same for both."""
 

@@ -34,7 +34,7 @@ from engine.features import state_vectors
 from engine.limits import MAX_K, MAX_RADIUS, bounded
 from engine.motion import Motion
 from engine.segments.hits import SegmentResult
-from engine.segments.session import Segments
+from engine.database.segments import Segments
 from engine.store import MotionStore
 from indexes.search import SearchStats
 

@@ -1,9 +1,9 @@
-"""Segment search inside long takes (issue 16): windows, their codebooks and index, hits with
-time ranges. docs/segments.md says how windows are made and what a hit means.
+"""Segment search inside long takes: windows, their codebooks, the window search, hits with
+time ranges. docs/segments.md says how windows are made and what a hit means; what a database
+does with its windows (keeping them, their index, the queries) is :mod:`engine.database.segments`.
 
 * :mod:`.windows` — cutting a motion into overlapping windows and quantizing each; the
   ``[segments]`` settings and the query range (``--from``/``--to``);
-* :mod:`.index` — the window index's source for :class:`~engine.database.index_cache.IndexCache`;
 * :mod:`.search` — the exact window search with non-maximum suppression;
 * :mod:`.hits` — :class:`SegmentHit`, :class:`SegmentResult`.
 """

@@ -67,7 +67,7 @@ def check_index(backend: str, file: Path, scan: Scan) -> IndexState:
 
 def window_indexes(store: MotionStore) -> list[Path]:
     """The saved window index files (``DB.<backend>.window-index``)."""
-    from engine.segments.index import WINDOW_INDEX_SUFFIX
+    from engine.database.segments import WINDOW_INDEX_SUFFIX
 
     return [f for f in store.sidecar_files(f"*{WINDOW_INDEX_SUFFIX}").values() if f.is_file()]
 

@@ -1,5 +1,8 @@
-"""The segment search of one database session: which windows it keeps, their index, and the
-queries.
+"""The segment search of one database session: which windows it keeps, their index (a second
+codeword index keyed by window id, under the same rules as the motions' one: saved as
+``DB.<backend>.window-index``, loaded when current, else rebuilt from the ``motion_window``
+table), and the queries. The method itself (cutting windows, the window search, the hits) is
+:mod:`engine.segments`'.
 
 A database keeps windows once it has a window spec recorded (``meta`` key ``windows``); from
 then on every motion it stores is windowed by that spec in the motion's own transaction, and
@@ -24,13 +27,22 @@ from engine.settings import Settings
 from engine.errors import ConfigError
 from engine.segments import search
 from engine.segments.hits import SegmentHit, SegmentResult
-from engine.segments.index import WINDOWS
 from engine.segments.windows import TIME_SLACK_S, keyframe_range, window_records
 from engine.settings.segments import DEFAULT_HOP_S, DEFAULT_WINDOW_S
 from engine.settings import WindowSpec
-from engine.database.index_cache import IndexCache
+from engine.database.index_cache import IndexCache, IndexSource
 from engine.store import MotionRecord, MotionStore
 from indexes.search import SearchStats
+
+
+WINDOW_INDEX_SUFFIX = ".window-index"
+"""``DB.<backend>.window-index``: not ``*.index``, so nothing that reads the motions' index files takes it for one."""
+
+WINDOWS = IndexSource("windows", WINDOW_INDEX_SUFFIX, lambda store: store.window_state(),
+                      lambda store: store.window_count(), lambda store: store.window_codebooks(),
+                      lambda store: store.written_window_digest,
+                      lambda store: {row.id: row for row in store.window_rows()})
+"""The windows of segment search: the source the window index is built and checked from."""
 
 
 class Segments:
