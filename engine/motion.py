@@ -39,7 +39,7 @@ class Motion:
     label: str = ""
     source: str = ""
     meta: dict = field(default_factory=dict, compare=False)
-    # -- issue 13: the pelvis trajectory (engine/features/trajectory.py) ------------------------
+    # -- the pelvis trajectory (engine/features/trajectory.py) ------------------------
     pelvis_positions: np.ndarray | None = field(default=None, compare=False)
     """World position of the pelvis per keyframe (keyframes, 3), in the skeleton's units; None
     when the source gives no translation (the trajectory block then takes it as standing)."""
@@ -79,7 +79,7 @@ class Motion:
         times.setflags(write=False)
         object.__setattr__(self, "angles_deg", wrapped)
         object.__setattr__(self, "times_s", times)
-        for name, width in (("pelvis_positions", 3), ("heading_deg", None)):  # issue 13 hook
+        for name, width in (("pelvis_positions", 3), ("heading_deg", None)):  # the trajectory's inputs
             value = getattr(self, name)
             if value is None:
                 continue

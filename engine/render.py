@@ -136,7 +136,7 @@ class StickMotion:
         return int(self.vectors.shape[0])
 
     def between(self, start_s: float | None, end_s: float | None) -> StickMotion:
-        """The keyframes from ``start_s`` to ``end_s`` (issue 16: ``biped render --from --to``,
+        """The keyframes from ``start_s`` to ``end_s`` (``biped render --from --to``,
         a segment hit on the query sheet); a range that is reversed, outside the motion or holds
         no keyframe is an InvalidMotionError."""
         from engine.segments.windows import keyframe_range
@@ -555,7 +555,7 @@ def query_sheet_figure(query: StickMotion, hits: Sequence[SheetRow], path: str |
 
     frames = _check_frames(frames)
     rows = [(None, query_id, None, query)] + [(h.rank, h.id, h.distance, h.stick) for h in hits]
-    segments = any(h.segment is not None for h in hits)  # issue 16: a column of time ranges
+    segments = any(h.segment is not None for h in hits)  # segment hits get a column of time ranges
     titles = SHEET_COLUMNS + (("segment",) if segments else ())
     ranges = [_span(query_segment)] + [_span(h.segment) for h in hits]
     chosen = [pick_keyframes(stick.n_keyframes, frames) for *_, stick in rows]

@@ -61,7 +61,7 @@ def configured_threads(threads: int | str | None = None) -> int | None:
 def _blas_controller():
     """A threadpoolctl controller of the loaded libraries, made again only when modules were
     imported since (a new library may have come with them): making one scans the process's
-    shared libraries (about 1 ms), limiting through a kept one costs about 40 us."""
+    shared libraries, which costs far more than limiting through a kept one."""
     global _controller, _controller_key
     key = len(sys.modules)
     if _controller is None or _controller_key != key:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.ingest import stored_content  # noqa: F401 - issue 18: what two ingests must agree on
+from bench.ingest import stored_content  # noqa: F401 - what two ingests must agree on
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED_DATA = ROOT.parent / "shared" / "data"
@@ -28,10 +28,10 @@ def snapshot(path: Path) -> list[str]:
 #: What each older SQLite schema lacks of today's (engine/store/sqlite.py counts the versions):
 #: the statements that take it out of a file of the next version.
 _OLDER_SCHEMA = {
-    3: ["DROP TABLE source", "DROP INDEX animation_by_hash",  # schema 4 (issue 17): kept files, unique hash
+    3: ["DROP TABLE source", "DROP INDEX animation_by_hash",  # schema 4: kept files, unique hash
         "CREATE INDEX animation_by_hash ON animation(content_hash)"],
-    2: ["DROP TABLE motion_window", "DELETE FROM meta WHERE key = 'window_digest'"],  # schema 3 (issue 16)
-    1: ["DROP TABLE rig"],  # schema 2 (issue 14)
+    2: ["DROP TABLE motion_window", "DELETE FROM meta WHERE key = 'window_digest'"],  # schema 3: windows
+    1: ["DROP TABLE rig"],  # schema 2: rigs
 }
 
 
@@ -224,7 +224,7 @@ def memory_cap():
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
 
 
-# -- a throwaway PostgreSQL cluster (issue 17) --------------------------------------------------
+# -- a throwaway PostgreSQL cluster --------------------------------------------------------
 REQUIRE_POSTGRES = "BIPED_REQUIRE_POSTGRES"
 """Set to 1 (CI does) and missing PostgreSQL binaries fail the tests that need them instead of
 skipping them."""

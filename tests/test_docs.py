@@ -274,7 +274,7 @@ def test_relative_links_resolve(page):
 
 
 def test_getting_started_runs_from_a_fresh_clone():
-    """The tour works with the clone alone (issue 15, item 18): no block it runs needs
+    """The tour works with the clone alone: no block it runs needs
     ``../shared``, and section 4 (a database from a folder of files) runs one; the shared
     data may only appear in blocks marked skip."""
     page = ROOT / "docs" / "getting-started.md"

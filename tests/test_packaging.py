@@ -1,4 +1,4 @@
-"""The package metadata installs without deprecation warnings (issue 15, item 17): the
+"""The package metadata installs without deprecation warnings: the
 license is an SPDX expression (a ``LicenseRef-`` for a proprietary one), not the TOML table
 setuptools deprecates, and the build requires a setuptools that reads that form (77+)."""
 

@@ -1,4 +1,4 @@
-"""The query sheet and the strips lay out real names and labels (issue 15, item 13): table
+"""The query sheet and the strips lay out real names and labels: table
 cells do not overlap one another or the poses, names are not cut, joint names do not overlap."""
 
 import pytest

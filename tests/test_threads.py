@@ -1,6 +1,7 @@
 """One BLAS thread by default for ingest and the command entry points, more on request with
-``BIPED_THREADS`` (issue 15, item 11: on 2 cores, default BLAS threading made library queries
-p95 about 17 ms against 1.5 ms with one thread, and ingest 3-4 times slower)."""
+``BIPED_THREADS``: on a small machine, BLAS's default of a thread per core oversubscribes the
+cores that the processes and pools of the engine already use (the measured cost is in
+docs/configuration.md)."""
 
 import pytest
 from threadpoolctl import threadpool_info, threadpool_limits

@@ -143,7 +143,7 @@ def _heading(body: Body, world: np.ndarray) -> np.ndarray:
 
 def pelvis_heading(skeleton: Skeleton, angles_deg: np.ndarray) -> np.ndarray:
     """The heading psi (radians, in (-pi, pi]) of the pelvis' forward axis per frame: zero
-    for every frame when the root chain has no rotation about Y (issue 13: the trajectory
+    for every frame when the root chain has no rotation about Y (the trajectory
     block turns the pelvis velocity into this frame)."""
     body = body_of(skeleton)
     if not body.remove_heading:

@@ -207,7 +207,7 @@ def _finish(data: np.ndarray, codewords: np.ndarray, params: QuantizerParams, it
 def distinct_rows(data: np.ndarray, first_index: bool = False) -> np.ndarray:
     """The distinct rows of ``data`` in order of first occurrence, or with ``first_index``
     their indices. (Rows compared as raw bytes, -0.0 made 0.0 first: ``np.unique(axis=0)``
-    is ten times slower on the small arrays of one motion.)"""
+    sorts structured rows, which costs more than hashing on the small arrays of one motion.)"""
     normal = np.ascontiguousarray(data, dtype=np.float64) + 0.0  # -0.0 becomes 0.0
     rows = normal.view(np.dtype((np.void, normal.dtype.itemsize * max(normal.shape[1], 1))))
     _, first = np.unique(rows.ravel(), return_index=True)

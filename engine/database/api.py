@@ -269,7 +269,7 @@ class MotionDatabase:
     def remove(self, motion_id: int) -> None:
         """Delete one motion (its codebook and codewords go with it)."""
         cache = self.index_cache
-        windows_before = self.segments.before_write()  # issue 16: its windows go in the same transaction
+        windows_before = self.segments.before_write()  # its windows go in the same transaction
         window_ids = self.segments.window_ids(int(motion_id)) if windows_before is not None else []
         cache.check_fresh()
         previous = cache.generation

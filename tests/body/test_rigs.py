@@ -1,4 +1,4 @@
-"""One library for every rig (issue 14): canonical body mapping, rig-free features, mixed databases.
+"""One library for every rig: canonical body mapping, rig-free features, mixed databases.
 
 The same synthetic motions are written out as BVH under several naming conventions, with extra
 twist bones, other units (cm, m, inches), other Euler orders, another rest pose (T-pose) and a
@@ -299,7 +299,7 @@ def test_bandai_and_cmu_in_one_database():
 
 def test_v1_database_is_migrated_on_open_and_answers(tmp_path):
     """A schema-1 file (today's tables without ``rig``, user_version 1) opens, is migrated to the
-    current schema (4: with issue 16's windows and issue 17's kept files) and answers the same as before."""
+    current schema (4: with windows and kept files) and answers the same as before."""
     import sqlite3
 
     path = tmp_path / "v1.db"

@@ -40,7 +40,7 @@ def test_schema_follows_the_papers_entities(filled):
         columns = {t: [r[1] for r in db.execute(f"PRAGMA table_info({t})")]
                    for t in ("animation", "representation", "codebook", "skeleton", "meta")}
         assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-        assert db.execute("PRAGMA user_version").fetchone()[0] == 4  # 2: rigs (docs/rigs.md); 3: windows (issue 16); 4: kept source files
+        assert db.execute("PRAGMA user_version").fetchone()[0] == 4  # 2: rigs (docs/rigs.md); 3: windows; 4: kept source files
     assert columns["animation"][:3] == ["number_animation", "file_animation", "name"]
     assert {"label", "skeleton_id", "n_keyframes", "state_vectors", "keyframe_times"} <= set(columns["animation"])
     assert columns["representation"] == ["number_animation", "number_representation", "codeword"]

@@ -105,7 +105,7 @@ def test_a_database_remembers_its_preset(tmp_path, capsys):
     # the library opens it the same way when given no settings
     with MotionDatabase.open(path) as db:
         assert db.settings.preset == "mocap" and db.distance.name == "modified_hausdorff"
-    # an explicit preset that asks for another codebook recipe is refused (issue 15: one recipe a database)
+    # an explicit preset that asks for another codebook recipe is refused (one recipe a database)
     before = Path(path).read_bytes()
     assert biped(["query", path, "--id", "1", "-k", "2", "--preset", "paper"]) == 2
     err = capsys.readouterr().err

@@ -42,7 +42,7 @@ def test_a_schema_2_database_is_upgraded_once_and_answers_as_before(tmp_path):
         with pytest.raises(ConfigError, match="keeps no windows"):
             db.query_segments_id(ids[0], k=2)
     upgraded = snapshot(path)
-    assert _sql(path, "PRAGMA user_version") == [(4,)]  # 3: windows; 4: kept files (issue 17)
+    assert _sql(path, "PRAGMA user_version") == [(4,)]  # 3: windows; 4: kept files
     added = [line for line in upgraded if line not in old]
     assert added and all(any(part in line for part in ("motion_window", "window_digest", "source", "animation_by_hash"))
                          for line in added), added

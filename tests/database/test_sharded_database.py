@@ -1,4 +1,4 @@
-"""The sharded back-end under a database (issue 18): saved and loaded beside it through the
+"""The sharded back-end under a database: saved and loaded beside it through the
 index cache, rebuilt when stale or corrupt, a dead shard rebuilt from the database, and
 ``biped check`` reading its parts."""
 

@@ -1,5 +1,5 @@
 """The library and the command line on a PostgreSQL URL as on a file: add, query, remove, check
-and repair, segment search (issue 16), the same answers as the SQLite store's and as brute
+and repair, segment search, the same answers as the SQLite store's and as brute
 force; a motion's source file handed back on both stores."""
 
 from __future__ import annotations

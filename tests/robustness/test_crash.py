@@ -283,7 +283,7 @@ def test_killed_index_saves_never_leave_a_torn_file(tmp_path, monkeypatch):
     while counts["inside an index save"] < SAVE_KILLS:
         attempts += 1
         # a bound on tries, not on luck: about a third of the kills land inside the save call
-        # on an idle machine (47 of 150 on CI after issue 16-18's merges), fewer under load
+        # on an idle machine, fewer under load
         assert attempts <= 6 * SAVE_KILLS, f"too few kills landed inside a save: {counts}"
         backend = backends[attempts % len(backends)]
         lines = run_and_kill(context, SAVE_SCRIPT, rng.uniform(0.002, 0.06), wait_ready=True, DB=str(path),

@@ -1,4 +1,4 @@
-"""The database file under hostile conditions (issue 11): an empty database on every back-end,
+"""The database file under hostile conditions: an empty database on every back-end,
 a file name that is not UTF-8, damaged SQLite pages, read-only files and folders, a copied
 database beside another copy's index, and failures that must cost no other file."""
 

@@ -1,4 +1,4 @@
-"""SQLite schema 2 -> 3 -> 4 and 3 -> 4 (issues 16 and 17): on open, each step in one
+"""SQLite schema 2 -> 3 -> 4 and 3 -> 4 (windows, then kept files): on open, each step in one
 transaction, a file gains the window table (3) and then the ``source`` table and a unique
 content hash (4); a file with a repeated hash keeps its plain index (new repeats are still
 refused); a file that cannot be written is read at its version as it is."""

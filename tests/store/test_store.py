@@ -1,6 +1,6 @@
 """The store contract (engine/store/protocol.py) on both stores: the same test, a SQLite file
 and a PostgreSQL database (the ``location`` fixture of tests/conftest.py), the same answers;
-the windows of segment search (issue 16) included."""
+the windows of segment search included."""
 
 from __future__ import annotations
 
