@@ -16,7 +16,8 @@ from typing import Callable, Sequence
 from engine import progress
 from engine.settings import load_settings
 from engine.database import MotionDatabase
-from engine.database.query import QueryRequest, k_from_text, per_motion_from_text, radius_from_text
+from engine.database.query import QueryRequest
+from engine.settings.query import k_from_text, per_motion_from_text, radius_from_text
 from engine.errors import DuplicateMotionError, MotionError
 from engine.settings.presets import PRESETS
 from engine.threads import limited

@@ -20,6 +20,10 @@ class InvalidMotionError(MotionError, ValueError):
     """A motion that cannot be used: empty, wrong shape, NaN or infinite values."""
 
 
+class QueryError(InvalidMotionError):
+    """A query option that is not valid; the message names it and its value."""
+
+
 class SkeletonError(MotionError, ValueError):
     """A skeleton definition that is inconsistent (unknown parent, cycle, bad axes)."""
 

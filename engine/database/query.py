@@ -5,8 +5,8 @@ siblings), ``biped query`` and ``biped serve`` all build a :class:`QueryRequest`
 option means the same and is refused with the same words wherever it is given: ``k`` (1 to
 :data:`~engine.limits.MAX_K`) or ``radius`` (a finite distance up to
 :data:`~engine.limits.MAX_RADIUS`, or ``"auto"``), not both; ``from``/``to``/``per_motion``
-only with a segment query. Options given as text (a command line, a URL) are parsed by the
-``*_from_text`` functions, which refuse with the same message.
+only with a segment query. The rules of each option, and the readers of options given as text,
+are :mod:`engine.settings.query`'s, which a config file's defaults go through too.
 
 :class:`Queries` runs a request against the index cache, the cascade or the window index and
 names the hits with the stored rows.
@@ -14,104 +14,30 @@ names the hits with the stored rows.
 
 from __future__ import annotations
 
-import math
-import numbers
 import time
 from dataclasses import dataclass, replace
-from typing import Callable, TypeVar
+from typing import Callable
 
 import numpy as np
 
 from engine.codebook.distances import CodebookDistance, occupancy
 from engine.codebook.quantize import quantize
-from engine.settings import AUTO, Settings
+from engine.settings import Settings
+from engine.settings.query import (AUTO, checked_k, checked_per_motion, checked_radius, checked_seconds)
 from engine.database import cascade as cascades
 from engine.ingest import encoding
 from engine.database.calibration import Calibration
 from engine.database.index_cache import IndexCache
-from engine.errors import InvalidMotionError, UnknownMotionError
+from engine.errors import QueryError, UnknownMotionError
 from engine.features import state_vectors
-from engine.limits import MAX_K, MAX_RADIUS, bounded
 from engine.motion import Motion
 from engine.segments.hits import SegmentResult
 from engine.database.segments import Segments
 from engine.store import MotionStore
 from indexes.search import SearchStats
 
-MAX_TIME_S = 86_400.0
-"""Latest time of a segment query's stretch (``from``/``to``), in seconds: a keyframe clock
-starts at 0, and no take is longer than a day."""
-
-_T = TypeVar("_T")
-
 SEGMENT_OPTIONS = (("start_s", "from"), ("end_s", "to"), ("per_motion", "per_motion"))
 """The options of a segment query: (field, the name a message gives it)."""
-
-
-class QueryError(InvalidMotionError):
-    """A query option that is not valid; the message names it and its value."""
-
-
-# -- the rules, one a parameter ------------------------------------------------------------------
-_RADIUS_RANGE = f"a number >= 0 or \"{AUTO}\" (at most {MAX_RADIUS:g})"
-
-
-def checked_k(k: object) -> int:
-    """``k``: an integer from 1 to :data:`~engine.limits.MAX_K`."""
-    if isinstance(k, np.integer):
-        k = int(k)
-    return int(bounded("k", k, low=1, high=MAX_K, integer=True, error=QueryError))
-
-
-def checked_radius(radius: object) -> float | str:
-    """``radius``: a finite number from 0 to :data:`~engine.limits.MAX_RADIUS`, or ``"auto"``."""
-    if radius == AUTO:
-        return AUTO
-    if isinstance(radius, bool) or not isinstance(radius, numbers.Real) or not math.isfinite(radius) \
-            or not 0 <= radius <= MAX_RADIUS:
-        raise QueryError(f"radius must be {_RADIUS_RANGE}, got {radius!r}")
-    return float(radius)
-
-
-def checked_per_motion(per_motion: object) -> int:
-    """``per_motion``: how many hits one motion may give, an integer from 1 to :data:`~engine.limits.MAX_K`."""
-    if isinstance(per_motion, np.integer):
-        per_motion = int(per_motion)
-    return int(bounded("per_motion", per_motion, low=1, high=MAX_K, integer=True, error=QueryError))
-
-
-def checked_seconds(name: str, value: object) -> float:
-    """A time of a segment query's stretch: a number of seconds from 0 to :data:`MAX_TIME_S`."""
-    return float(bounded(name, value, low=0.0, high=MAX_TIME_S, unit="seconds", error=QueryError))
-
-
-def _from_text(text: str, number: Callable[[str], int | float], check: Callable[[object], _T]) -> _T:
-    """``text`` read as a ``number`` and checked; text that is no number is refused by ``check`` too."""
-    try:
-        value: object = number(text)
-    except ValueError:
-        value = text
-    return check(value)
-
-
-def k_from_text(text: str) -> int:
-    """``k`` given as text (a flag, a URL parameter), checked by :func:`checked_k`."""
-    return _from_text(text, int, checked_k)
-
-
-def radius_from_text(text: str) -> float | str:
-    """``radius`` given as text, checked by :func:`checked_radius`."""
-    return AUTO if text == AUTO else _from_text(text, float, checked_radius)
-
-
-def per_motion_from_text(text: str) -> int:
-    """``per_motion`` given as text, checked by :func:`checked_per_motion`."""
-    return _from_text(text, int, checked_per_motion)
-
-
-def seconds_from_text(name: str, text: str) -> float:
-    """A time given as text, checked by :func:`checked_seconds`."""
-    return _from_text(text, float, lambda value: checked_seconds(name, value))
 
 
 @dataclass(frozen=True)

@@ -57,7 +57,8 @@ from starlette.routing import Route
 from engine import limits
 from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseReadOnlyError,
                            InvalidMotionError, MotionError, SourceChangedError, SourceUnavailableError, UnknownMotionError)
-from engine.database import query, writes
+from engine.database import writes
+from engine.settings import query as options
 from engine.database.query import QueryRequest
 from engine.database.sources import offers_source_file
 from engine.serve import poses, uploads
@@ -198,11 +199,11 @@ class Params:
         checked by :class:`~engine.database.query.QueryRequest`: ``k`` or ``radius``, and with
         ``segments=true`` the stretch ``from``/``to`` and ``per_motion``, which go only with it."""
         return QueryRequest(
-            k=self.parsed("k", query.k_from_text), radius=self.parsed("radius", query.radius_from_text),
+            k=self.parsed("k", options.k_from_text), radius=self.parsed("radius", options.radius_from_text),
             segments=self.flag("segments", False),
-            start_s=self.parsed("from", lambda text: query.seconds_from_text("from", text)),
-            end_s=self.parsed("to", lambda text: query.seconds_from_text("to", text)),
-            per_motion=self.parsed("per_motion", query.per_motion_from_text),
+            start_s=self.parsed("from", lambda text: options.seconds_from_text("from", text)),
+            end_s=self.parsed("to", lambda text: options.seconds_from_text("to", text)),
+            per_motion=self.parsed("per_motion", options.per_motion_from_text),
             include_self=self.flag("include_self", False) if include_self else False)
 
 

@@ -14,7 +14,8 @@ kinds) lives here, and the higher module takes it from here.
 """
 
 from engine.settings.cascade import CascadeSpec
-from engine.settings.config import AUTO, Settings, settings_from_mapping
+from engine.settings.config import Settings, settings_from_mapping
+from engine.settings.query import AUTO
 from engine.settings.feature import FeatureSpec
 from engine.settings.keyframes import KeyframeSpec
 from engine.settings.quantizer import QuantizerParams

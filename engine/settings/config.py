@@ -52,18 +52,16 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any, Mapping
 
 from engine.errors import ConfigError
-from engine.limits import MAX_K, MAX_RADIUS, bounded
 from engine.settings.cascade import CASCADE_KEYS, CascadeSpec
 from engine.settings.distances import SET_DISTANCES, TRANSPORT_DISTANCES
 from engine.settings.feature import FeatureSpec
 from engine.settings.keyframes import KeyframeSpec
 from engine.settings.presets import PRESETS, layered, preset_document
+from engine.settings.query import checked_k, checked_radius
 from engine.settings.quantizer import QuantizerParams
 from engine.settings.segments import SEGMENT_KEYS, SegmentSettings
 
 
-AUTO = "auto"
-"""The radius that is calibrated to the database (:meth:`MotionDatabase.calibrated_radius`)."""
 
 
 # The bounds on every number here (k, radius, max_iterations, nesting depth, ...) and their
@@ -101,10 +99,8 @@ class Settings:
         if self.distance not in SET_DISTANCES and self.distance not in TRANSPORT_DISTANCES:
             raise ConfigError(f"unknown distance {self.distance!r}; valid:"
                               f" {', '.join(sorted(SET_DISTANCES) + list(TRANSPORT_DISTANCES))}")
-        bounded("k", self.k, low=1, high=MAX_K, integer=True)
-        if self.radius != AUTO and (not isinstance(self.radius, (int, float)) or isinstance(self.radius, bool)
-                                    or not 0 <= self.radius <= MAX_RADIUS):
-            raise ConfigError(f"radius must be a number >= 0 or \"auto\" (at most {MAX_RADIUS:g}), got {self.radius!r}")
+        checked_k(self.k, error=ConfigError)  # a config's defaults obey the rules of a query's options
+        checked_radius(self.radius, error=ConfigError)
         quantile = self.radius_quantile
         if isinstance(quantile, bool) or not isinstance(quantile, (int, float)) or not 0 < quantile < 1:
             raise ConfigError(f"radius_quantile must be a number between 0 and 1 (exclusive), got {quantile!r}")

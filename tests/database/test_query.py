@@ -8,7 +8,8 @@ import pytest
 
 from engine.cli import main
 from engine.database import MotionDatabase, QueryRequest
-from engine.database.query import (MAX_TIME_S, QueryError, k_from_text, per_motion_from_text, radius_from_text,
+from engine.errors import QueryError
+from engine.settings.query import (MAX_TIME_S, k_from_text, per_motion_from_text, radius_from_text,
                                    seconds_from_text)
 from engine.errors import InvalidMotionError
 from engine.limits import MAX_K, MAX_RADIUS
