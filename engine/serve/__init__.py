@@ -7,7 +7,10 @@ library. FastAPI, built on top of it, adds pydantic models and a generated OpenA
 document: for a dozen routes whose inputs are query parameters and a file, that is a second
 large dependency to describe what a short hand-written schema (:mod:`.openapi`) says.
 
-* :mod:`.app` — the routes, parameters, errors as JSON, the Host check;
+* :mod:`.app` — the application assembled: routes mounted, Starlette's errors as JSON, the Host check;
+* :mod:`.routes` — the route handlers by resource (meta, motions, query);
+* :mod:`.context` — the state the handlers share: the database, the server's rules, the upload slots;
+* :mod:`.handling` — parameters, errors as JSON, the token guard, reading an upload;
 * :mod:`.session` — one database shared by worker threads: reads together, writes alone;
 * :mod:`.security` — the bearer token, loopback binding, which requests need what;
 * :mod:`.uploads` — request bodies to motions in memory, within the upload limit;

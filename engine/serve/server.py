@@ -42,7 +42,7 @@ def bind(host: str, port: int) -> socket.socket:
     sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     # accepted connections inherit it (Linux): a response's headers and body go out as two
-    # writes, and Nagle's algorithm would hold the second until the client's delayed ACK (40 ms)
+    # writes, and Nagle's algorithm would hold the second until the client's delayed ACK
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     try:
         sock.bind((host.strip("[]"), port))
@@ -58,7 +58,9 @@ def serve(db, options: ServeOptions) -> int:
     stopped; returns the exit code. The caller closes the database."""
     import uvicorn
 
-    from engine.serve.app import ServerConfig, create_app, without_passwords
+    from engine.serve.app import create_app
+    from engine.serve.context import ServerConfig
+    from engine.serve.handling import without_passwords
     from engine.serve.session import SharedDatabase
     from engine.store import shown_text
     from engine.threads import blas_threads

@@ -11,12 +11,13 @@ to the index, and the index holds every acknowledged write before the next read 
 
 Three things a read would otherwise change are done under the write lock instead: re-reading
 the index when another process (``biped add``, a second server on the same PostgreSQL
-database) wrote; for a segment query, loading or building the window index (issue 16) at the
-first one and re-reading it after another process wrote; and measuring the calibrated radius of ``radius=auto`` (it is written to
-the database's ``meta``). After a write, the motion rows that name the hits are read again
-under the write lock, once (a write costs that read: 0.1 to 0.3 s for 10,000 motions). BLAS is held at the configured thread count for the whole serve
-(:func:`engine.threads.blas_threads`), so the per-call limits of the library, entered from
-many threads, always set the same count.
+database) wrote; for a segment query, loading or building the window index at the first
+one and re-reading it after another process wrote; and measuring the calibrated radius of
+``radius=auto`` (it is written to the database's ``meta``). After a write, the motion rows
+that name the hits are read again under the write lock, once, so the write pays for that
+read rather than the first queries after it. BLAS is held at the configured thread count
+for the whole serve (:func:`engine.threads.blas_threads`), so the per-call limits of the
+library, entered from many threads, always set the same count.
 """
 
 from __future__ import annotations

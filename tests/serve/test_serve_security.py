@@ -156,7 +156,8 @@ def test_a_client_file_name_is_reduced_to_a_bare_name(given, kept):
 
 def test_the_openapi_document_describes_every_route_and_only_those(tokenless):
     from engine.database import MotionDatabase
-    from engine.serve.app import ServerConfig, create_app
+    from engine.serve.app import create_app
+    from engine.serve.context import ServerConfig
     from engine.serve.security import Access
     from engine.serve.session import SharedDatabase
 
@@ -170,7 +171,7 @@ def test_the_openapi_document_describes_every_route_and_only_those(tokenless):
 
 
 def test_a_password_in_a_database_url_never_reaches_a_reader():
-    from engine.serve.app import without_passwords
+    from engine.serve.handling import without_passwords
 
     assert without_passwords("no motion 3 in postgresql://bob:s3cr%40t@db:5432/m") == \
         "no motion 3 in postgresql://bob:***@db:5432/m"

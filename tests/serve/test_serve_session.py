@@ -16,7 +16,8 @@ from support import bvh_library
 from engine.settings import Settings
 from engine.database import MotionDatabase
 from engine.ingest import encoding
-from engine.serve.app import ServerConfig, create_app
+from engine.serve.app import create_app
+from engine.serve.context import ServerConfig
 from engine.serve.security import Access
 from engine.serve.session import SharedDatabase
 
