@@ -1,4 +1,4 @@
-"""Segment queries over HTTP (issue 16 in ``biped serve``): a real server on a database (a
+"""Segment queries over HTTP (``biped serve``): a real server on a database (a
 SQLite file, a PostgreSQL database) cut into windows, its answers compared with the library's
 on the same database; a database without
 windows and every misuse of the segment parameters answered 400."""
