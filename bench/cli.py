@@ -16,7 +16,8 @@ import importlib
 import sys
 from typing import Sequence
 
-from engine.cli import Parser, run_guarded
+from engine.cli.parser import Parser
+from engine.cli.running import run_guarded
 from engine.threads import limited
 
 # sub-command -> (module, help)

@@ -13,10 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from support import cli_run as run, dense_clips  # noqa: F401 - dense_clips is the fixture clips
-
-ROOT = Path(__file__).resolve().parent.parent
-
+from support import ROOT, cli_run as run, dense_clips  # noqa: F401 - dense_clips is the fixture clips
 
 
 def documented_flags() -> dict[str, set[str]]:
@@ -96,7 +93,7 @@ FLAG_CASES = {
                                                      "--preset", "--quiet")}),
 }
 # --json is the base of every case (its effect: the JSON the others are compared by);
-# --quiet hides progress bars, which appear on a terminal only (tests/test_cli.py);
+# --quiet hides progress bars, which appear on a terminal only (tests/cli/test_commands.py);
 # render --seed goes with --synthetic (the --synthetic case draws seed 0: see the bench check).
 NOT_RUN = {"--json", "--quiet"}
 
