@@ -9,20 +9,22 @@ import sys
 
 from engine import progress
 from engine.cli.output import print_json
-from engine.cli.parser import common_options, database_argument, feature_options, refuse_file_flags
+from engine.cli.parser import common_options, database_command, one_line, feature_options, refuse_file_flags
 from engine.database import MotionDatabase
 from engine.errors import DuplicateMotionError, MotionError
+
+_DESCRIPTION = one_line("""
+Add motion files to a database, one transaction per file. A file that fails is reported on stderr as
+'FILE: reason' and the others go on; a file whose bytes are already stored is skipped. Exit code 0
+when no file failed, 1 when some did.
+""")
 
 
 def define_parsers(commands) -> None:
     from engine.synthetic import KINDS
 
-    add = commands.add_parser("add", help="add motion files (BVH, Milkshape 3D ASCII) or generated clips",
-                              description="Add motion files to a database, one transaction per file. A file"
-                              " that fails is reported on stderr as 'FILE: reason' and the others go on; a"
-                              " file whose bytes are already stored is skipped. Exit code 0 when no file"
-                              " failed, 1 when some did.")
-    database_argument(add)
+    add = database_command(commands, "add", help="add motion files (BVH, Milkshape 3D ASCII) or generated clips",
+                           description=_DESCRIPTION)
     add.add_argument("files", nargs="*", metavar="FILE",
                      help="motion files (the format is told by content), folders (their .bvh and .txt"
                           " files) or quoted glob patterns")

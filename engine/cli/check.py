@@ -7,21 +7,23 @@ from __future__ import annotations
 import argparse
 
 from engine.cli.output import print_json
-from engine.cli.parser import common_options, database_argument
+from engine.cli.parser import common_options, database_command, one_line
 from engine.errors import MotionError
+
+_DESCRIPTION = one_line("""
+Run the store's integrity check (SQLite's, or PostgreSQL's schema and constraints) and the
+database's own consistency checks (whole motions, no orphan rows, array shapes and dtypes, codebook
+parameters, index files current and equal to the database by content) and report problems and notes.
+--repair quantizes broken codebooks again, removes motions that cannot be made whole and orphan
+rows, rebuilds index files, and checks again. Exit code 0 when no problem is left, 1 when some is
+(notes, such as a stale index that the next open rebuilds, do not count), 2 when DB is not a motion
+database.
+""")
 
 
 def define_parsers(commands) -> None:
-    check = commands.add_parser(
-        "check", help="check a database and its index files; --repair fixes what it can",
-        description="Run the store's integrity check (SQLite's, or PostgreSQL's schema and constraints) and"
-        " the database's own consistency checks (whole"
-        " motions, no orphan rows, array shapes and dtypes, codebook parameters, index files current and"
-        " equal to the database by content) and report problems and notes. --repair quantizes broken"
-        " codebooks again, removes motions that cannot be made whole and orphan rows, rebuilds index"
-        " files, and checks again. Exit code 0 when no problem is left, 1 when some is (notes, such as a"
-        " stale index that the next open rebuilds, do not count), 2 when DB is not a motion database.")
-    database_argument(check)
+    check = database_command(commands, "check", help="check a database and its index files; --repair fixes what it can",
+                             description=_DESCRIPTION)
     check.add_argument("--repair", action="store_true", help="fix what can be fixed, saying what was done")
     check.add_argument("--dry-run", action="store_true",
                        help="with --repair: print what the repair would do, and change nothing")
@@ -45,6 +47,7 @@ def run(args: argparse.Namespace, settings) -> int:
 
 
 def _print_report(report, repaired: bool) -> None:
+    """The report as a user reads it: a summary line, each finding and action, then the verdict."""
     integrity = "ok" if report.integrity == ["ok"] else "FAILED"
     print(f"{report.path}: {report.motions} motion(s), {report.codewords} codeword(s), generation {report.generation};"
           f" {report.system} integrity check {integrity}")
@@ -61,4 +64,5 @@ def _print_report(report, repaired: bool) -> None:
     if not problems:
         print("healthy" + (" after repair" if repaired and report.actions else ""))
     else:
-        print(f"{problems} problem(s)" + ("" if repaired else f"; to fix what can be fixed: biped check {report.path} --repair"))
+        hint = "" if repaired else f"; to fix what can be fixed: biped check {report.path} --repair"
+        print(f"{problems} problem(s){hint}")

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from engine.cli.parser import common_options, database_argument
+from engine.cli.parser import common_options, database_command
 from engine.database import MotionDatabase
 
 
 def define_parsers(commands) -> None:
-    init = commands.add_parser("init", help="create an empty motion database")
-    database_argument(init)
+    init = database_command(commands, "init", help="create an empty motion database")
     common_options(init)
 
 

@@ -6,26 +6,23 @@ from __future__ import annotations
 import argparse
 
 from engine.cli.output import print_csv, print_json, print_table
-from engine.cli.parser import common_options, database_argument
+from engine.cli.parser import common_options, database_command
 from engine.database import MotionDatabase
 
 
 def define_parsers(commands) -> None:
-    listing = commands.add_parser("list", help="list the stored motions")
-    database_argument(listing)
+    listing = database_command(commands, "list", help="list the stored motions")
     listing.add_argument("--label", help="only the motions with this label")
     shown = listing.add_mutually_exclusive_group()
     shown.add_argument("--json", action="store_true")
     shown.add_argument("--csv", action="store_true", help="CSV: a header row, then one row a motion")
     common_options(listing)
 
-    info = commands.add_parser("info", help="counts, layout and settings of a database")
-    database_argument(info)
+    info = database_command(commands, "info", help="counts, layout and settings of a database")
     info.add_argument("--json", action="store_true")
     common_options(info)
 
-    remove = commands.add_parser("remove", help="delete a motion")
-    database_argument(remove)
+    remove = database_command(commands, "remove", help="delete a motion")
     remove.add_argument("id", type=int, metavar="ID")
     common_options(remove)
 

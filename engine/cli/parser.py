@@ -26,9 +26,17 @@ class Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def database_argument(parser: argparse.ArgumentParser) -> None:
-    """The DB positional: a database file or a server URL."""
+def one_line(text: str) -> str:
+    """A help paragraph written across lines, as the one line argparse re-wraps."""
+    return " ".join(text.split())
+
+
+def database_command(commands, name: str, help: str, description: str | None = None) -> argparse.ArgumentParser:
+    """The parser of a sub-command that works on a database: its DB positional (a database
+    file or a server URL) comes first."""
+    parser = commands.add_parser(name, help=help, description=description)
     parser.add_argument("db", metavar="DB", help=DB_HELP)
+    return parser
 
 
 def common_options(parser: argparse.ArgumentParser) -> None:

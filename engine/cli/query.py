@@ -11,7 +11,7 @@ from typing import Callable
 
 from engine import progress
 from engine.cli.output import print_csv, print_json, print_table
-from engine.cli.parser import (common_options, database_argument, feature_options, refuse_file_flags,
+from engine.cli.parser import (common_options, database_command, feature_options, refuse_file_flags,
                                time_range_options)
 from engine.database import MotionDatabase
 from engine.database.query import QueryRequest, k_from_text, per_motion_from_text, radius_from_text
@@ -21,8 +21,7 @@ from engine.errors import MotionError
 def define_parsers(commands) -> None:
     from engine.synthetic import KINDS
 
-    query = commands.add_parser("query", help="find the motions nearest to a query motion")
-    database_argument(query)
+    query = database_command(commands, "query", help="find the motions nearest to a query motion")
     query.add_argument("file", nargs="*", metavar="FILE",
                        help="query with a motion file (BVH, Milkshape 3D ASCII, AMC); several files, a folder or a"
                             " quoted glob pattern: one query each, one table")

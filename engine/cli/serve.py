@@ -6,17 +6,19 @@ from __future__ import annotations
 
 import argparse
 
-from engine.cli.parser import common_options, database_argument
+from engine.cli.parser import common_options, database_command, one_line
 from engine.database import MotionDatabase
+
+_DESCRIPTION = one_line("""
+Serve DB over HTTP: the JSON API under /api and the web page at /. Binds 127.0.0.1 by default;
+adding and removing need the bearer token of --token-file or $BIPED_TOKEN; another host than
+loopback needs a token, which reads then need too. Stops on Ctrl-C (SIGINT) or SIGTERM.
+""")
 
 
 def define_parsers(commands) -> None:
-    serve = commands.add_parser("serve", help="serve the database as an HTTP JSON API and a web page",
-                                description="Serve DB over HTTP: the JSON API under /api and the web page at /."
-                                " Binds 127.0.0.1 by default; adding and removing need the bearer token of"
-                                " --token-file or $BIPED_TOKEN; another host than loopback needs a token, which"
-                                " reads then need too. Stops on Ctrl-C (SIGINT) or SIGTERM.")
-    database_argument(serve)
+    serve = database_command(commands, "serve", help="serve the database as an HTTP JSON API and a web page",
+                             description=_DESCRIPTION)
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     serve.add_argument("--port", type=int, default=8000, help="TCP port (default 8000; 0: a free one, printed)")
     serve.add_argument("--token-file", metavar="FILE", help="file whose first line is the bearer token"

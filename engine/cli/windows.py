@@ -6,18 +6,20 @@ from __future__ import annotations
 import argparse
 
 from engine.cli.output import print_json
-from engine.cli.parser import common_options, database_argument
+from engine.cli.parser import common_options, database_command, one_line
 from engine.database import MotionDatabase
+
+_DESCRIPTION = one_line("""
+Turn on segment search (docs/segments.md): every stored motion that has no windows is cut into
+overlapping windows, each with its own codebook, in one transaction; later adds window their motions
+too. The window spec comes from --window/--hop, else [segments] in the config, else the defaults (2
+s windows every 0.5 s); a database that has windows keeps its spec.
+""")
 
 
 def define_parsers(commands) -> None:
-    windows = commands.add_parser(
-        "windows", help="cut the windows of segment search for every stored motion that has none",
-        description="Turn on segment search (docs/segments.md): every stored motion that has no windows is"
-        " cut into overlapping windows, each with its own codebook, in one transaction; later adds window"
-        " their motions too. The window spec comes from --window/--hop, else [segments] in the config, else"
-        " the defaults (2 s windows every 0.5 s); a database that has windows keeps its spec.")
-    database_argument(windows)
+    windows = database_command(commands, "windows", description=_DESCRIPTION,
+                               help="cut the windows of segment search for every stored motion that has none")
     windows.add_argument("--window", type=float, metavar="SECONDS", help="window length (default 2.0)")
     windows.add_argument("--hop", type=float, metavar="SECONDS", help="seconds between window starts (default 0.5)")
     windows.add_argument("--json", action="store_true", help="print the result as JSON")
