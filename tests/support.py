@@ -81,7 +81,7 @@ def fork_context():
     return context
 
 
-# -- docs/cli.md against the parsers (tests/test_docs.py, tests/test_cli_flags.py) ---
+# -- docs/cli.md against the parsers (tests/test_docs.py, tests/cli/test_documented_flags.py) ---
 def cli_subcommands():
     """(program, command, its option strings) for every sub-command of ``biped`` and ``bench``."""
     import argparse

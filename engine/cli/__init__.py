@@ -26,7 +26,7 @@ from engine.threads import limited
 # in the order `biped --help` lists them
 _COMMAND_MODULES = (init, add, query, render, windows, listing, rig, serve, check)
 
-# commands that read no database (render reads a stored motion itself), and need no settings
+# commands that open no session: render reads a stored motion itself, rig a file only
 _WITHOUT_DATABASE = {"render": render.run, "rig": rig.run}
 # flags refused before any settings are read or any database opened
 _FLAG_CHECKS = {"add": add.check_flags, "query": query.check_flags}
