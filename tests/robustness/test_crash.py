@@ -221,6 +221,7 @@ def test_killed_ingests_leave_only_whole_motions_and_lose_nothing(tmp_path):
               "batches interrupted and absent": 0, "batches interrupted but committed": 0,
               "index loaded": 0, "index rebuilt": 0}
     committed_in_all = 0
+    pace = 1.0  # the scale of the delays after ready
     for run in range(INGEST_KILLS):
         if run % KILLS_PER_DATABASE == 0:
             committed_in_all += len(every_commit) if run else 0
@@ -230,9 +231,12 @@ def test_killed_ingests_leave_only_whole_motions_and_lose_nothing(tmp_path):
             seen: set[int] = set()
         backend = backends[run // RUNS_PER_BACKEND % len(backends)]
         early = rng.random() < 0.15  # some kills land while the process opens the database
-        lines = run_and_kill(context, INGEST_SCRIPT, rng.uniform(0, 0.06) if early else rng.uniform(0, 0.15),
+        lines = run_and_kill(context, INGEST_SCRIPT, rng.uniform(0, 0.06) if early else rng.uniform(0, 0.15) * pace,
                              wait_ready=not early, DB=str(path), LOG=str(tmp_path / "run.log"),
                              BACKEND=backend, START=1000 * (run + 1))
+        if not early:  # follow the machine's speed: a loaded one needs longer delays to reach its writes
+            commits = sum(line.startswith("commit") for line in lines)
+            pace = min(16.0, pace * 2) if commits == 0 else max(1.0, pace / 2) if commits >= 3 else pace
         counts["kills"] += 1
         if "ready" not in lines:
             counts["during open"] += 1
