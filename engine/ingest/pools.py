@@ -17,16 +17,22 @@ Every worker runs on :data:`~engine.threads.WORKER_THREADS` BLAS thread, so N wo
 cores and no more. A worker that dies answers :class:`~engine.errors.WorkerDiedError` for the
 work it was doing; the work queued behind it goes to a fresh worker. Workers ignore SIGINT:
 Ctrl-C on a terminal reaches every process of its group, and the parent alone decides what it
-means (what is committed stays, the pool is terminated).
+means (what is committed stays, the pool is terminated). A worker ends when its parent dies
+(:func:`die_with_parent`), so a killed ingest leaves no worker behind: a pool is used by the
+thread that made it, as the kernel's parent-death signal follows that thread.
 """
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import multiprocessing
 import os
 import re
 import signal
+import sys
+import threading
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
@@ -45,6 +51,13 @@ it, so a worker never waits for the parent (busy committing a file) to hand it t
 JOIN_TIMEOUT_S = 5.0
 """How long a closing pool waits for a worker to exit before it is killed: far longer than a
 worker needs to leave its loop, which it does as soon as it reads the end marker."""
+
+PR_SET_PDEATHSIG = 1
+"""The ``prctl`` option that sets a process's parent-death signal (Linux ``<sys/prctl.h>``)."""
+
+PARENT_POLL_S = 1.0
+"""How often a worker without a parent-death signal looks whether its parent is still there:
+a worker orphaned by a killed parent lingers at most this long."""
 
 LOCAL = "local"
 """``--ray local`` (or ``--ray`` alone): start a Ray on this machine for the run."""
@@ -143,9 +156,41 @@ class InlinePool(_Lifetime):
 
 # -- local worker processes -----------------------------------------------------------------------
 
-def _serve(tasks, answers) -> None:
+def _parent_death_signal(number: int) -> bool:
+    """Ask the kernel to send this process ``number`` when the thread that forked it ends
+    (Linux ``prctl(PR_SET_PDEATHSIG)``); False where that is not there."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return False
+    prctl.restype = ctypes.c_int
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+    return prctl(PR_SET_PDEATHSIG, number, 0, 0, 0) == 0
+
+
+def _watch_parent(parent: int) -> None:
+    """End this process once its parent is gone (it is reparented, so its parent id changes)."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def die_with_parent(parent: int) -> None:
+    """End this worker process when its parent ``parent`` dies, as a killed ``biped add`` must
+    leave no worker blocked on its queue: by a parent-death signal, else by a thread watching
+    the parent's id. A parent that died before the signal was asked for ends it here."""
+    if not _parent_death_signal(signal.SIGKILL):
+        threading.Thread(target=_watch_parent, args=(parent,), name="biped-parent-watch", daemon=True).start()
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def _serve(tasks, answers, parent: int) -> None:
     """A worker process: run work from ``tasks`` until the end marker (None), answering
-    ``(ticket, ok, value)`` on ``answers``, on one BLAS thread."""
+    ``(ticket, ok, value)`` on ``answers``, on one BLAS thread; it ends with its ``parent``."""
+    die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C means
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # terminate() ends it quietly, whatever handler a fork inherited
     with blas_threads(WORKER_THREADS):
@@ -204,7 +249,8 @@ class ProcessPool(_Lifetime):
     def _start(self) -> _Worker:
         tasks = self._context.Queue()
         receive, send = self._context.Pipe(duplex=False)
-        process = self._context.Process(target=_serve, args=(tasks, send), daemon=True, name="biped-ingest-worker")
+        process = self._context.Process(target=_serve, args=(tasks, send, os.getpid()), daemon=True,
+                                        name="biped-ingest-worker")
         process.start()
         send.close()  # the worker's end: closed here, so a dead worker reads as end of file
         return _Worker(process, tasks, receive)
