@@ -25,7 +25,7 @@ import signal
 import threading
 from collections import deque
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterable, Protocol, Sequence, TypeVar
 
@@ -42,7 +42,7 @@ from engine.ingest import encoding
 from engine.ingest.encoding import Batch, EncodingTarget
 from engine.ingest.pools import InlinePool, Pool, ProcessPool, check_workers
 from engine.motion import Motion
-from engine.store import MotionRecord, MotionStore, shown_text
+from engine.store import Layout, MotionRecord, MotionStore, shown_text
 from engine.threads import limited
 
 
@@ -127,13 +127,26 @@ def add_motions(db: WritableDatabase, motions: Iterable[Motion], *, progress: Ca
     return add_encoded(db, state.encode(motions, digests, progress).keeping(kept))
 
 
+def fits(stored: Layout | None, batch: Batch) -> bool:
+    """Whether a batch may be stored under the database's layout ``stored``: the layout it was
+    encoded for, or the very layout the batch made. The second is a new database whose first
+    motion another writer stored while this batch was encoded for the empty one: encoding for
+    that layout gives the same records. (The store checks the layout again in its transaction.)"""
+    shown = None if stored is None else stored.to_json()
+    return shown == _json(batch.encoded_for) or shown == _json(batch.layout)
+
+
+def _json(layout: Layout | None) -> str | None:
+    return None if layout is None else layout.to_json()
+
+
 def add_encoded(db: WritableDatabase, batch: Batch) -> list[int]:
     """Store a batch in one transaction; returns the ids. A batch encoded for another state
     of the database (emptied and refilled meanwhile) is refused (:class:`EncodedForAnotherState`)."""
     if not batch.records:
         return []
     stored = db.store.layout()
-    if stored != batch.encoded_for:
+    if not fits(stored, batch):
         raise EncodedForAnotherState("the database's layout changed while the motion was encoded; add it again")
     empty = stored is None or db.store.count() == 0
     if not empty:
@@ -292,6 +305,9 @@ class _Pending:
     """The file's bytes held while a worker has them (0 when the work runs here)."""
     kept: bytes | None = None
     """The file's bytes, held for the database when ``store.keep_files`` is on."""
+    task: FileTask | None = None
+    """The work of a file encoded here for an empty database, kept to encode it again when
+    another writer's first motion fixed another layout before this file's commit."""
 
 
 @contextmanager
@@ -387,8 +403,10 @@ class _IngestRun:
             item.pool = self.pool or self.owned or self.inline
             item.size = 0 if item.pool is self.inline else len(data)
             work = self.work
-        item.ticket = item.pool.submit(encode_file, FileTask(item.path, data, item.digest,
-                                                             os.path.abspath(item.path) in self.found, work))
+        task = FileTask(item.path, data, item.digest, os.path.abspath(item.path) in self.found, work)
+        if not fixed:
+            item.task = task
+        item.ticket = item.pool.submit(encode_file, task)
 
     def _settle(self, reading: bool) -> None:
         """Commit the files whose results are in, oldest first; when the oldest is still being
@@ -432,7 +450,14 @@ class _IngestRun:
             self._fail(item, outcome.failure)
         else:
             batch = outcome.batch if item.kept is None else outcome.batch.keeping([item.kept])
-            motion_id, added = _added_or_stored(self.db, batch)
+            try:
+                motion_id, added = _added_or_stored(self.db, batch)
+            except EncodedForAnotherState:
+                if item.task is None:
+                    raise
+                task, item.task = item.task, None  # once: the layout another writer fixed is fixed
+                self._store(item, encode_file(replace(task, work=self.file_work())))
+                return
             (self.report.added if added else self.report.duplicates).append((item.shown, motion_id))
 
     def _fail(self, item: _Pending, line: str) -> None:
