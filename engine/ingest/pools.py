@@ -39,8 +39,9 @@ from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
-from engine.errors import ConfigError, MotionError, WorkerDiedError
+from engine.errors import BackendUnavailableError, ConfigError, MotionError, WorkerDiedError
 from engine.threads import WORKER_THREADS, blas_threads
+from indexes.errors import ShardUnavailableError
 from indexes.sharded.cluster import at_normal_priority, start_ray
 from indexes.sharded.pool import release_idle_shards
 
@@ -431,6 +432,8 @@ class RayPool(_Lifetime):
                               include_dashboard=False, runtime_env=_same_engine(), **options)
                 else:
                     start_ray(address, **options)
+            except ShardUnavailableError as exc:  # nothing listens at the address
+                raise BackendUnavailableError(str(exc)) from None
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 raise MotionError(f"could not start or reach Ray{f' at {address}' if address else ''}: {exc}") from None
         release_idle_shards()  # idle shards of a dropped index hold CPUs our tasks need

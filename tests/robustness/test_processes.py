@@ -176,3 +176,65 @@ def test_a_layout_that_really_differs_fails_the_file_with_its_skeleton_error(wri
     assert [file for file, _ in report.failed] == [str(f) for f in files]
     assert all("layout changed" not in line and "skeleton" in line for _, line in report.failed), report.failed
     assert len(second) == 1
+
+
+# -- a local Ray goes with the process that started it -------------------------------------------
+
+def _descendants(pid: int) -> set[int]:
+    found, todo = set(), [pid]
+    while todo:
+        children = _children(todo.pop()) - found
+        found |= children
+        todo.extend(children)
+    return found
+
+
+STARTS_RAY = """
+import sys
+from indexes.sharded.cluster import connect
+connect()  # what `biped query --backend sharded` does: a local Ray on this machine's CPUs
+print("ready", flush=True)
+sys.stdin.read()
+"""
+
+
+def test_no_process_of_a_local_ray_outlives_the_killed_process_that_started_it():
+    pytest.importorskip("ray")
+    environment = {key: value for key, value in _environment().items() if key != "RAY_ADDRESS"}
+    parent = subprocess.Popen([sys.executable, "-c", STARTS_RAY], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              stderr=subprocess.DEVNULL, env=environment, text=True)
+    try:
+        assert parent.stdout.readline() == "ready\n", "the local Ray did not start"
+        ray = _descendants(parent.pid)
+    finally:
+        parent.kill()
+        parent.wait()
+    assert len(ray) >= 2  # at least the GCS and the raylet
+    gone = _wait_until(lambda: not any(map(_alive, ray)), GONE_WITHIN_S)
+    survivors = _reap(ray)
+    assert gone, f"Ray processes {survivors} outlived the killed process that started them"
+
+
+# -- an address where no Ray listens ------------------------------------------------------------
+
+def _free_port() -> int:
+    """A loopback port that nothing listens on (bound, then let go)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_an_address_where_no_ray_listens_is_one_line_of_error(tmp_path):
+    pytest.importorskip("ray")
+    db = tmp_path / "m.db"
+    files = write_bvh_files(tmp_path / "clips", 2)
+    address = f"127.0.0.1:{_free_port()}"
+    biped = [sys.executable, "-c", "import sys; from engine.cli import main; sys.exit(main(sys.argv[1:]))"]
+    subprocess.run([*biped, "init", str(db), "--quiet"], check=True, env=_environment(), capture_output=True)
+    run = subprocess.run([*biped, "add", str(db), *map(str, files), "--ray", address], capture_output=True,
+                         text=True, env=_environment(), timeout=120)
+    assert run.returncode != 0
+    assert one_line_error(run.stderr), run.stderr
+    assert f"cannot reach the Ray cluster at {address}" in run.stderr
+    with MotionDatabase.open(db) as stored:
+        assert len(stored) == 0
