@@ -132,12 +132,10 @@ def fits(stored: Layout | None, batch: Batch) -> bool:
     encoded for, or the very layout the batch made. The second is a new database whose first
     motion another writer stored while this batch was encoded for the empty one: encoding for
     that layout gives the same records. (The store checks the layout again in its transaction.)"""
-    shown = None if stored is None else stored.to_json()
-    return shown == _json(batch.encoded_for) or shown == _json(batch.layout)
+    def text(layout: Layout | None) -> str | None:  # compared as stored: JSON of sorted keys
+        return None if layout is None else layout.to_json()
 
-
-def _json(layout: Layout | None) -> str | None:
-    return None if layout is None else layout.to_json()
+    return text(stored) in (text(batch.encoded_for), text(batch.layout))
 
 
 def add_encoded(db: WritableDatabase, batch: Batch) -> list[int]:

@@ -32,6 +32,9 @@ GONE_WITHIN_S = 30.0
 """How long the processes of a killed parent may take to go: far beyond a signal's delivery,
 and beyond Ray's own checks of its parent (every 0.4 s, five times)."""
 
+BIPED = [sys.executable, "-c", "import sys; from engine.cli import main; sys.exit(main(sys.argv[1:]))"]
+"""``biped`` of this tree, run as its own process."""
+
 
 def _children(pid: int) -> set[int]:
     """The processes whose parent is ``pid`` (from /proc: psutil may not be installed)."""
@@ -102,9 +105,8 @@ def _variants(folder: Path, count: int) -> list[Path]:
 def test_the_workers_of_a_killed_parallel_add_end_with_it(tmp_path):
     files = _variants(tmp_path / "clips", 150)
     db = tmp_path / "m.db"
-    biped = [sys.executable, "-c", "import sys; from engine.cli import main; sys.exit(main(sys.argv[1:]))"]
-    subprocess.run([*biped, "init", str(db), "--quiet"], check=True, env=_environment())
-    parent = subprocess.Popen([*biped, "add", str(db), *map(str, files), "--workers", "2", "--quiet"],
+    subprocess.run([*BIPED, "init", str(db), "--quiet"], check=True, env=_environment())
+    parent = subprocess.Popen([*BIPED, "add", str(db), *map(str, files), "--workers", "2", "--quiet"],
                               env=_environment(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         assert _wait_until(lambda: len(_children(parent.pid)) >= 2, 120), "the ingest never started its workers"
@@ -229,9 +231,8 @@ def test_an_address_where_no_ray_listens_is_one_line_of_error(tmp_path):
     db = tmp_path / "m.db"
     files = write_bvh_files(tmp_path / "clips", 2)
     address = f"127.0.0.1:{_free_port()}"
-    biped = [sys.executable, "-c", "import sys; from engine.cli import main; sys.exit(main(sys.argv[1:]))"]
-    subprocess.run([*biped, "init", str(db), "--quiet"], check=True, env=_environment(), capture_output=True)
-    run = subprocess.run([*biped, "add", str(db), *map(str, files), "--ray", address], capture_output=True,
+    subprocess.run([*BIPED, "init", str(db), "--quiet"], check=True, env=_environment(), capture_output=True)
+    run = subprocess.run([*BIPED, "add", str(db), *map(str, files), "--ray", address], capture_output=True,
                          text=True, env=_environment(), timeout=120)
     assert run.returncode != 0
     assert one_line_error(run.stderr), run.stderr
