@@ -166,14 +166,14 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
     data = {k: v for k, v in data.items() if k != "preset"}
     unknown = set(data) - set(_SECTIONS)
     if unknown:
-        raise ConfigError(f"{source}: unknown section(s) {sorted(unknown)}; valid: {', '.join(sorted(_SECTIONS))}")
+        raise ConfigError(f"{source}: unknown section(s) {_listed(unknown)}; valid: {', '.join(sorted(_SECTIONS))}")
     for section, keys in _SECTIONS.items():
         values = data.get(section, {})
         if not isinstance(values, Mapping):
             raise ConfigError(f"{source}: [{section}] must be a table")
         bad = set(values) - keys
         if bad:
-            raise ConfigError(f"{source}: unknown key(s) {sorted(bad)} in [{section}]; valid: {', '.join(sorted(keys))}")
+            raise ConfigError(f"{source}: unknown key(s) {_listed(bad)} in [{section}]; valid: {', '.join(sorted(keys))}")
     user_search = dict(data.get("search", {}))
     data = layered(preset_document(preset), data)
     index = data.get("index", {})
@@ -209,6 +209,21 @@ def settings_from_mapping(data: Mapping[str, Any], source: str = "config") -> Se
         raise ConfigError(f"{source}: {exc}") from None
     except TypeError as exc:
         raise ConfigError(f"{source}: {exc}") from None
+
+
+#: Unknown names an error shows, and the characters of each: enough to spot a typo, and a file
+#: of thousands of wrong keys still gives one readable line.
+_SHOWN_NAMES = 5
+_SHOWN_NAME_CHARS = 40
+
+
+def _listed(names: set[str]) -> str:
+    """``['a', 'b']``, or the first few names (each cut short) and how many there are in all."""
+    ordered = sorted(names)
+    shown = [repr(n) if len(n) <= _SHOWN_NAME_CHARS else repr(n[:_SHOWN_NAME_CHARS]) + "..."
+             for n in ordered[:_SHOWN_NAMES]]
+    more = f" and {len(ordered) - _SHOWN_NAMES} more ({len(ordered)} in all)" if len(ordered) > _SHOWN_NAMES else ""
+    return f"[{', '.join(shown)}]{more}"
 
 
 def _joint_map_path(value: Any) -> str | None:
