@@ -71,9 +71,15 @@ MAX_K = 100_000
 MAX_RADIUS = 1e12
 
 # -- configuration files ------------------------------------------------------------------------
-#: Nesting of arrays and tables in a TOML config: the schema nests three deep
-#: (``[features.keyframes]``, a list in it); the TOML reader recurses once a level.
+#: Nesting of arrays and tables in a TOML config, each part of a dotted key or a table header
+#: a level: the schema nests four deep (the document, ``[features.keyframes]``, a list in
+#: it); the TOML reader recurses once a level and costs more than linear time in a key's parts.
 MAX_CONFIG_DEPTH = 16
+
+#: Bytes of a config file or joint map, checked from the file's size before a byte is read:
+#: every key of the schema with its comment fits in a few kilobytes, so 256 KiB is over fifty
+#: times any real file, and the reading and parsing time, linear in the bytes, stays short.
+MAX_CONFIG_BYTES = 256 * 2**10
 
 
 def bounded(name: str, value, *, low: float | None = None, high: float | None = None, integer: bool = False,

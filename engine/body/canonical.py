@@ -42,7 +42,7 @@ from engine.body.rig import body_of, children_of
 from engine.body.rotations import axis_rotation
 from engine.body.skeleton import Joint, Skeleton
 from engine.errors import ConfigError, SkeletonMismatchError
-from engine.settings.toml import parse_toml
+from engine.settings.toml import read_toml_file
 
 CENTRE_POINTS = ("pelvis", "spine", "chest", "neck", "head")
 SIDE_POINTS = ("shoulder", "elbow", "wrist", "hip", "knee", "ankle", "toe")
@@ -431,12 +431,7 @@ def load_joint_map(path: str | Path | None) -> dict | None:
     :data:`POINTS`, e.g. ``l_knee = "Bone.012"``); None for no file."""
     if path is None or path == "":
         return None
-    file = Path(path)
-    try:
-        text = file.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read joint map {path}: {exc}") from None
-    data = parse_toml(text, str(path))
+    data = read_toml_file(path, "joint map")
     if isinstance(data.get("joints"), dict) and len(data) == 1:
         data = data["joints"]
     out = {}

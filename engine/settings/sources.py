@@ -12,7 +12,7 @@ from engine.errors import ConfigError
 from engine.settings.recipe import adopt
 from engine.settings.config import Settings, settings_from_mapping
 from engine.settings.feature import FeatureSpec
-from engine.settings.toml import parse_toml
+from engine.settings.toml import read_toml_file
 
 _KEYFRAME_FLAGS = {"keyframe_rule": "rule", "keyframe_step_s": "step_s"}
 
@@ -58,14 +58,7 @@ def _from_sources(path: str | Path | None, env: Mapping[str, str], preset: str |
     preset = preset or env.get("BIPED_PRESET") or None
     document: dict = {}
     if path:
-        file = Path(path)
-        try:
-            text = file.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ConfigError(f"config file {file} does not exist") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"config file {file} cannot be read: {exc}") from None
-        document = parse_toml(text, str(file))
+        document = read_toml_file(Path(path), "config file")
     if preset is not None:
         document["preset"] = preset
     elif database_preset is not None:
