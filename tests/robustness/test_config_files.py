@@ -5,8 +5,8 @@ Each case used to hang, grow without bound or take minutes: ``/dev/zero`` as ``-
 grew until the kernel killed it, a FIFO hung forever, a dotted key tens of thousands of
 levels deep ran for minutes before "nest too deep", a file with a hundred thousand unknown
 sections gave a megabyte-long error line. Every case runs in a child process under a timeout
-and an address-space cap, so the old behaviour fails the test instead of hanging it or the
-machine; the library (``load_settings``, ``load_joint_map``) and the command line
+and an address-space cap, so the old behaviour (minutes, gigabytes) fails the test instead of
+hanging it or the machine; the library (``load_settings``, ``load_joint_map``) and the command line
 (one line on stderr, exit 2) are both checked.
 """
 
@@ -30,9 +30,9 @@ ROOT = Path(__file__).resolve().parents[2]
 #: Seconds a child may take: an engine import and a refusal, on a busy machine.
 CHILD_TIMEOUT_S = 60
 
-#: Address space of a child: far above what importing the engine and refusing a file take,
-#: far below what reading /dev/zero to the end would.
-CHILD_ADDRESS_SPACE = 4 << 30
+#: Address space of a child: well above what importing the engine and refusing a file take,
+#: below what reading /dev/zero or parsing a key 20,000 levels deep took (gigabytes).
+CHILD_ADDRESS_SPACE = 1 << 30
 
 LIBRARY = {
     "config": ("from engine.settings import load_settings as load\n"
