@@ -223,6 +223,16 @@ class Snapshot(Protocol):
         """``(motion id, window rows)`` of motions that have windows but no ``animation`` row."""
         ...
 
+    def damaged_text(self) -> list[tuple[int, str, bytes]]:
+        """``(motion id, column, stored bytes)`` of every ``animation`` TEXT value that is not
+        valid UTF-8 (read as :func:`~engine.store.text.read_text` shows it); none on a system
+        that refuses such text on write."""
+        ...
+
+    def source_of(self, motion_id: int) -> tuple[str, str, bytes | None]:
+        """``(source path, content hash, kept file bytes or None)`` of one motion."""
+        ...
+
 
 # -- the contract ------------------------------------------------------------------------------
 @runtime_checkable
@@ -377,6 +387,18 @@ class MotionStore(Protocol):
 
     def repair_remove_orphans(self, motion_id: int) -> None:
         """Delete every row (codebook, codewords, rig, windows) of a motion that does not exist."""
+        ...
+
+    def repair_text(self, motion_id: int, column: str, value: str | bytes) -> None:
+        """Store ``value`` in one text column of a motion's ``animation`` row (bytes: a source path's)."""
+        ...
+
+    def repair_replace_states(self, motion_id: int, keyframe_times: np.ndarray, state_vectors: np.ndarray) -> None:
+        """Store a motion's keyframe times and state vectors again (rebuilt from its source file)."""
+        ...
+
+    def repair_reindex(self) -> None:
+        """Rebuild every index of the store's tables from the tables (they hold the data)."""
         ...
 
     def repair_bump_generation(self) -> None: ...

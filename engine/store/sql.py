@@ -690,6 +690,23 @@ class SQLStore:
         for table in self._motion_tables():
             self._run(self._db, f"DELETE FROM {table} WHERE number_animation = ?", (int(motion_id),))
 
+    #: The ``animation`` columns a repair may rewrite as text (:meth:`repair_text`).
+    REPAIRABLE_TEXT = ("name", "label", "file_animation", "added_at", "content_hash")
+
+    def repair_text(self, motion_id: int, column: str, value: str | bytes) -> None:
+        if column not in self.REPAIRABLE_TEXT:
+            raise ValueError(f"{column!r} is not a text column a repair rewrites")
+        self._run(self._db, f"UPDATE animation SET {column} = ? WHERE number_animation = ?", (value, int(motion_id)))
+
+    def repair_replace_states(self, motion_id: int, keyframe_times: np.ndarray, state_vectors: np.ndarray) -> None:
+        self._run(self._db, "UPDATE animation SET n_keyframes = ?, keyframe_times = ?, state_vectors = ?"
+                            " WHERE number_animation = ?",
+                  (len(keyframe_times), pack_array(np.asarray(keyframe_times, dtype=np.float64)),
+                   pack_array(np.asarray(state_vectors, dtype=np.float64)), int(motion_id)))
+
+    def repair_reindex(self) -> None:
+        self._run(self._db, "REINDEX")
+
     def repair_bump_generation(self) -> None:
         """The repair is a write like any other: saved indexes become stale (the window digest
         is recomputed too: the repair may have deleted windows)."""
@@ -771,3 +788,17 @@ class SQLSnapshot:
     def orphan_sources(self) -> list[int]:
         """Motions that have a kept file (``source`` row) but no ``animation`` row."""
         return self._orphans("source")
+
+    def damaged_text(self) -> list[tuple[int, str, bytes]]:
+        """None here: a system that checks text on write (PostgreSQL's UTF8) holds no such value."""
+        return []
+
+    def source_of(self, motion_id: int) -> tuple[str, str, bytes | None]:
+        keeps = self._has_table("source")
+        rows = self._rows("SELECT a.file_animation, a.content_hash"
+                          + (", s.data FROM animation a LEFT JOIN source s USING (number_animation)" if keeps
+                             else ", NULL FROM animation a") + " WHERE a.number_animation = ?", (int(motion_id),))
+        if not rows:
+            return "", "", None
+        file, content_hash, data = rows[0]
+        return path_text(file), str(content_hash), data

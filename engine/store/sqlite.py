@@ -53,7 +53,7 @@ from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseErro
 from engine.store.digest import DIGEST_KEY, digest_text
 from engine.store.sql import Dialect, SQLSnapshot, SQLStore, path_bytes
 from engine.store.protocol import SnapshotReadError
-from engine.store.text import shown_text
+from engine.store.text import read_text, shown_text
 
 SCHEMA_VERSION = 4
 """1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping);
@@ -268,6 +268,7 @@ class SQLiteStore(SQLStore):
         try:
             connection = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=BUSY_TIMEOUT_MS / 1000,
                                          check_same_thread=False)
+            connection.text_factory = read_text
         except sqlite3.Error as exc:
             if not memory and not create and _read_only_failure(exc):
                 raise _NeedsReadOnly() from None
@@ -412,6 +413,7 @@ class SQLiteStore(SQLStore):
         try:
             db = self._db if memory else sqlite3.connect(reader_uri(self.path), uri=True, isolation_level=None,
                                                          timeout=BUSY_TIMEOUT_MS / 1000)
+            db.text_factory = read_text
         except sqlite3.Error as exc:
             raise DatabaseError(f"cannot read database {self.path}: {exc}") from None
         try:
@@ -461,6 +463,14 @@ class SQLiteStore(SQLStore):
             source.close()
 
 
+def _is_utf8(data: bytes) -> bool:
+    try:
+        data.decode("utf-8")
+        return True
+    except UnicodeDecodeError:
+        return False
+
+
 def _has_table(db: sqlite3.Connection, name: str) -> bool:
     return db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)).fetchone() is not None
 
@@ -477,6 +487,19 @@ class SQLiteSnapshot(SQLSnapshot):
 
     def _has_table(self, name: str) -> bool:
         return bool(self._rows("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)))
+
+    def damaged_text(self) -> list[tuple[int, str, bytes]]:
+        """Read as bytes (a source path kept as a BLOB is not text), each checked for UTF-8."""
+        columns = [c for c in SQLiteStore.REPAIRABLE_TEXT]
+        rows = self._rows("SELECT number_animation, " + ", ".join(
+            f"CASE WHEN typeof({c}) = 'text' THEN CAST({c} AS BLOB) END" for c in columns) + " FROM animation"
+            " ORDER BY number_animation")
+        found = []
+        for motion_id, *values in rows:
+            for column, value in zip(columns, values):
+                if isinstance(value, bytes) and not _is_utf8(value):
+                    found.append((int(motion_id), column, value))
+        return found
 
     def integrity(self, limit: int = 20) -> list[str]:
         rows = [str(row[0]) for row in self._rows(f"PRAGMA integrity_check({int(limit)})")]

@@ -17,3 +17,14 @@ def shown_text(text: str) -> str:
         return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
     except UnicodeEncodeError:  # a lone surrogate that is no escaped byte
         return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def read_text(data: bytes) -> str:
+    """A stored TEXT value as a ``str``, whatever its bytes: valid UTF-8 as it is, anything else
+    (a flipped byte, text written by outside SQL) as :func:`shown_text` shows it (``\\xNN``
+    escapes), so one damaged value never makes a read fail and prints as what it holds.
+    ``biped check`` finds such values by their bytes and mends them."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        return shown_text(data.decode("utf-8", "surrogateescape"))

@@ -98,6 +98,11 @@ def repair_database(store: MotionStore, scan: Scan, settings: Settings, report: 
             store.repair_skeleton_hash(skeleton_id, layout_hash)
         report.actions.append(f"recomputed the layout hash of skeleton row {skeleton_id} from its definition")
         changed = True
+    for (motion_id, column), value in sorted(scan.text_fix.items()):
+        if write:
+            store.repair_text(motion_id, column, value)
+        report.actions.append(f"mended the {column} of motion {motion_id}, which was not valid UTF-8 text")
+        changed = True
     tokens = _saved_tokens(store)
     if scan.database_id is None:
         ids = {database_id for database_id, _ in tokens}

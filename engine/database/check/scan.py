@@ -17,6 +17,7 @@ from engine.database.check.report import PROBLEM, Finding
 from engine.ingest.encoding import MAX_ABS_STATE
 from engine.errors import ConfigError, MotionError, NotADatabaseError
 from engine.features import state_dimension
+from engine.store.text import read_text
 from engine.store import WINDOW_DIGEST_KEY, MotionStore, Snapshot, SnapshotReadError, pack_array, unpack_array
 
 _DISTORTION_RTOL = 1e-6
@@ -50,6 +51,7 @@ class Scan:
     system: str = "SQLite"
     codebooks: dict[int, np.ndarray] = field(default_factory=dict)  # what an index built now would hold
     recipe: QuantizerParams | None = None      # the quantizer of the database's recorded recipe
+    text_fix: dict[tuple[int, str], str | bytes] = field(default_factory=dict)  # (motion, column) -> value to store
 
     def problem(self, kind: str, message: str, motion_id: int | None = None) -> None:
         self.findings.append(Finding(PROBLEM, kind, message, motion_id))
@@ -117,6 +119,7 @@ def scan_snapshot(db: Snapshot) -> Scan:
             scan.problem("integrity", f"{scan.system} integrity check: {len(scan.integrity) - shown} more message(s)")
     try:
         _scan_meta(db, scan)
+        _scan_text(db, scan)
         scan.recipe = _recipe_quantizer(db, scan)
         _scan_motions(db, scan)
         _scan_orphans(db, scan)
@@ -151,6 +154,22 @@ def _scan_meta(db: Snapshot, scan: Scan) -> None:
             scan.layout = layout
         except (ValueError, TypeError, AttributeError, ConfigError) as exc:
             scan.layout_error = f"meta layout is not valid ({exc})"
+
+
+def _scan_text(db: Snapshot, scan: Scan) -> None:
+    """Text values that are not UTF-8 (a flipped byte, outside SQL): each read as shown (the
+    reads never fail on them) and mended as stored. A source path keeps its very bytes (stored
+    as a path that is not UTF-8 is); any other column keeps the shown text, its ``\\xNN``
+    escapes marking the bytes that were not text."""
+    for motion_id, column, data in db.damaged_text():
+        shown = read_text(data)
+        if column == "file_animation":
+            scan.text_fix[(motion_id, column)] = data
+            how = "--repair keeps its bytes as a source path that is not UTF-8"
+        else:
+            scan.text_fix[(motion_id, column)] = shown
+            how = f"--repair stores it as the shown text '{shown}'"
+        scan.problem("text", f"motion {motion_id}: its {column} is not valid UTF-8 text ('{shown}'); {how}", motion_id)
 
 
 def _scan_motions(db: Snapshot, scan: Scan) -> None:

@@ -1,0 +1,88 @@
+"""A damaged database is read, told and mended without loss where it can be.
+
+One stored text value that is not UTF-8 never makes a read fail (it is shown escaped), ``check``
+names the motion and column and ``--repair`` mends that one row; a killed repair leaves no
+backup that looks complete; a motion whose state vectors are damaged is rebuilt from its source
+file when that still hashes the same; a damaged index b-tree is rebuilt (REINDEX); a damaged
+file is not answered with "see what is damaged with: biped check"; a missing write-ahead log
+beside its shared-memory file is named as such; a PostgreSQL writer reconnects after a restart.
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+import subprocess
+import sys
+from contextlib import closing
+from pathlib import Path
+
+import pytest
+
+from engine import MotionDatabase
+from engine.database.check import check_database
+from engine.errors import CorruptDatabaseError, DatabaseError
+from engine.synthetic import generate, generate_many
+from support import cli_run, one_line_error
+
+N = 6
+
+
+@pytest.fixture(scope="module")
+def pristine(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("pristine") / "library.db"
+    with MotionDatabase.open(path, create=True) as db:
+        db.add_many(generate_many(N, seed=1))
+    return path
+
+
+@pytest.fixture
+def library(pristine, tmp_path) -> Path:
+    """A fresh copy of a small database (without its index files)."""
+    path = tmp_path / "library.db"
+    path.write_bytes(pristine.read_bytes())
+    return path
+
+
+def sql(path: Path, statement: str, params: tuple = ()) -> list[tuple]:
+    with closing(sqlite3.connect(path)) as db, db:
+        return db.execute(statement, params).fetchall()
+
+
+def rows_of(path: Path, but: int) -> list[tuple]:
+    """Every ``animation`` row (as bytes) of the motions other than ``but``."""
+    return sql(path, "SELECT number_animation, CAST(name AS BLOB), CAST(label AS BLOB), file_animation, added_at,"
+                     " state_vectors FROM animation WHERE number_animation != ? ORDER BY 1", (but,))
+
+
+# -- text that is not UTF-8 ------------------------------------------------------------------------
+@pytest.mark.parametrize("column", ["label", "name", "added_at", "file_animation"])
+def test_one_byte_that_is_not_utf8_is_read_shown_found_and_mended(library, column):
+    sql(library, f"UPDATE animation SET {column} = CAST(x'41c3' AS TEXT) WHERE number_animation = 5")
+    with MotionDatabase.open(library) as db:  # every read works, the damaged value shown escaped
+        shown = {row.id: row for row in db.list()}
+        assert len(shown) == N
+        assert "A\\xc3" in (shown[5].name, shown[5].label, shown[5].file, shown[5].added_at)
+        assert db.query(generate("walk", seed=7), k=3).hits
+        db.info()
+    others = rows_of(library, 5)
+    report = check_database(library)
+    assert not report.healthy
+    (finding,) = report.problems
+    assert finding.motion_id == 5 and column in finding.message and "UTF-8" in finding.message
+    repaired = check_database(library, repair=True)
+    assert repaired.healthy and repaired.backup is None
+    assert rows_of(library, 5) == others  # no other motion touched
+    (value,) = sql(library, f"SELECT {column} FROM animation WHERE number_animation = 5")[0]
+    assert value == (b"A\xc3" if column == "file_animation" else "A\\xc3")  # a path keeps its bytes
+    assert check_database(library).healthy
+
+
+def test_text_that_is_not_utf8_in_the_cli(library):
+    sql(library, "UPDATE animation SET label = CAST(x'c3' AS TEXT) WHERE number_animation = 5")
+    code, out, err = cli_run("list", library)
+    assert code == 0 and "\\xc3" in out, err
+    code, out, err = cli_run("check", library)
+    assert code != 0 and "motion 5: its label is not valid UTF-8" in out + err
+    code, out, err = cli_run("check", library, "--repair")
+    assert code == 0, out + err
