@@ -86,3 +86,45 @@ def test_text_that_is_not_utf8_in_the_cli(library):
     assert code != 0 and "motion 5: its label is not valid UTF-8" in out + err
     code, out, err = cli_run("check", library, "--repair")
     assert code == 0, out + err
+
+
+# -- a killed repair -------------------------------------------------------------------------------
+_KILLED_IN_BACKUP = """
+import os, signal, sys
+from engine.store import sqlite
+from engine.database.check import check_database
+
+def killed(self, target):
+    with open(target, "wb") as half:
+        half.write(b"SQLite format 3\\0")  # the first bytes of the copy, then the kill
+    open(str(target) + "-journal", "wb").close()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+sqlite.SQLiteStore.repair_backup = killed
+check_database(sys.argv[1], repair=True)
+"""
+
+
+def break_one_motion(path: Path, motion_id: int = 3) -> None:
+    """Damage a motion's state vectors (one wrong dtype byte): it cannot be made whole from the database."""
+    (blob,) = sql(path, "SELECT state_vectors FROM animation WHERE number_animation = ?", (motion_id,))[0]
+    sql(path, "UPDATE animation SET state_vectors = ? WHERE number_animation = ?", (blob[:-3], motion_id))
+
+
+def test_a_repair_killed_while_writing_its_backup_leaves_no_backup_and_the_next_run_removes_the_torn_one(library):
+    break_one_motion(library)
+    before = sql(library, "SELECT number_animation FROM animation ORDER BY 1")
+    run = subprocess.run([sys.executable, "-c", _KILLED_IN_BACKUP, str(library)], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert run.returncode == -9, run.stderr
+    beside = sorted(f.name for f in library.parent.iterdir() if ".backup-" in f.name)
+    assert beside and all(".partial" in name for name in beside)  # nothing that looks like a complete backup
+    assert sql(library, "SELECT number_animation FROM animation ORDER BY 1") == before
+    report = check_database(library)
+    assert any(f.kind == "leftover" and "half-written" in f.message for f in report.findings)
+    repaired = check_database(library, repair=True)
+    assert any("half-written" in action for action in repaired.actions)
+    left = sorted(f.name for f in library.parent.iterdir() if ".backup-" in f.name)
+    assert left == [Path(repaired.backup).name]
+    with closing(sqlite3.connect(repaired.backup)) as copy:  # the backup is whole
+        assert copy.execute("SELECT count(*) FROM animation").fetchone()[0] == N

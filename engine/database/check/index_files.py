@@ -20,6 +20,16 @@ from engine.store import MotionStore
 LEFTOVER_AGE_S = 10.0
 
 
+#: What a repair's backup is written as until it is complete: ``DB.backup-<time>.partial`` (and
+#: the ``-journal`` SQLite keeps beside it while writing), renamed to ``DB.backup-<time>`` at the end.
+PARTIAL_BACKUP = ".partial"
+
+
+def torn_backups(store: MotionStore) -> list[Path]:
+    """Backups a killed repair left half-written (their temporary names)."""
+    return list(store.sidecar_files(f"backup-*{PARTIAL_BACKUP}*").values())
+
+
 def leftover_young(file: Path, now: float) -> bool:
     """Whether a temporary index file is young enough to belong to a save in progress."""
     return now - file.stat().st_mtime < LEFTOVER_AGE_S
@@ -138,4 +148,7 @@ def index_findings(store: MotionStore, scan: Scan) -> list[Finding]:
         findings.append(Finding(NOTE, "leftover", f"{file.name} is left from an interrupted index save"
                                 + (" (or one in progress)" if leftover_young(file, now) else "; --repair removes it"),
                                 path=str(file)))
+    for file in torn_backups(store):
+        findings.append(Finding(NOTE, "leftover", f"{file.name} is a backup left half-written by an interrupted"
+                                " repair (or one in progress); --repair removes it", path=str(file)))
     return findings

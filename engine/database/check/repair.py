@@ -13,7 +13,7 @@ from pathlib import Path
 
 from engine.codebook.quantize import quantize
 from engine.settings import Settings
-from engine.database.check.index_files import check_index, check_window_index, leftover_young, window_indexes
+from engine.database.check.index_files import PARTIAL_BACKUP, torn_backups, check_index, check_window_index, leftover_young, window_indexes
 from engine.database.check.report import PROBLEM, CheckReport
 from engine.database.check.scan import Scan, snapshot_scan
 from engine.database.index_cache import IndexCache, index_file, read_saved, saved_indexes, saved_leftovers
@@ -50,17 +50,23 @@ def _backup_path(store: MotionStore) -> Path:
 
 
 def _write_backup(store: MotionStore) -> Path:
+    """Write the backup under a temporary name and rename it when complete: a repair killed
+    midway leaves no file that looks like a backup. Called under the repair's write lock, so
+    no other repair is writing one (:func:`repair_database` removes torn ones first)."""
     while True:
         target = _backup_path(store)
+        partial = target.with_name(target.name + PARTIAL_BACKUP)
         try:  # claim the name: two repairs in the same second never share a file
-            os.close(os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            os.close(os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
             break
         except FileExistsError:
             continue
     try:
-        store.repair_backup(target)
+        store.repair_backup(partial)
+        os.replace(partial, target)
     except BaseException:
-        target.unlink(missing_ok=True)
+        for file in (partial, partial.with_name(partial.name + "-journal")):
+            file.unlink(missing_ok=True)
         raise
     return target
 
@@ -75,6 +81,10 @@ def repair_database(store: MotionStore, scan: Scan, settings: Settings, report: 
     if scan.refuse:
         report.actions.append(f"nothing was removed or changed: cannot decide the database layout ({scan.refuse})")
         return
+    for torn in torn_backups(store):  # under the write lock: no repair is writing it
+        if write:
+            torn.unlink(missing_ok=True)
+        report.actions.append(f"removed {torn.name}, a backup left half-written by an interrupted repair")
     changed = False
     if scan.remove or scan.orphan_codebooks or scan.orphan_codewords or scan.orphan_rigs or scan.orphan_sources \
             or scan.orphan_windows:
