@@ -384,6 +384,12 @@ class PostgresStore(SQLStore):
             except psycopg.Error:
                 pass  # the connection is gone: so is the cursor
 
+    def repair_reindex(self) -> None:
+        """PostgreSQL reindexes a table at a time inside a transaction (not the whole database)."""
+        for table in _TABLES:
+            if self._has_table(self._db, table):
+                self._run(self._db, f"REINDEX TABLE {table}")
+
     # -- files of the store (index files, backups) ----------------------------------------------
     def files_folder(self) -> Path:
         """This database's folder of files on this machine: ``cache_folder()/postgres/<database id>``."""

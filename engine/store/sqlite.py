@@ -180,6 +180,13 @@ def reader_uri(path: str | os.PathLike) -> str:
     return base + "?mode=ro"
 
 
+def _log_missing_beside_shm(path: str | os.PathLike) -> bool:
+    """Whether the ``-shm`` file of WAL mode is there but its write-ahead log is gone (or was
+    made again empty): the shared memory then names log frames no file holds."""
+    wal, shm = Path(f"{path}-wal"), Path(f"{path}-shm")
+    return shm.exists() and (not wal.exists() or wal.stat().st_size == 0)
+
+
 class _NeedsReadOnly(Exception):
     """Opening for writing failed because the file or its folder is write-protected."""
 
@@ -295,6 +302,13 @@ class SQLiteStore(SQLStore):
                 raise _NeedsReadOnly() from None
             if "malformed" in str(exc):
                 raise self._translate(exc) from None
+            if not memory and "disk I/O error" in str(exc) and _log_missing_beside_shm(self.path):
+                raise CorruptDatabaseError(
+                    f"database {self.path} cannot be read: its write-ahead log {Path(self.path).name}-wal is missing"
+                    f" beside its shared-memory file {Path(self.path).name}-shm (deleted while the database was"
+                    " open?); nothing was changed. The writes it held since the last checkpoint are lost unless it"
+                    " is put back; to open the database as last checkpointed, stop every process using it and"
+                    f" remove {Path(self.path).name}-shm") from None
             raise NotADatabaseError(f"{self.path} is not a motion database ({exc})") from None
         if version == 0 and tables == 0 and app == 0:
             if not (create or memory):

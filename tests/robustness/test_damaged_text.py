@@ -128,3 +128,62 @@ def test_a_repair_killed_while_writing_its_backup_leaves_no_backup_and_the_next_
     assert left == [Path(repaired.backup).name]
     with closing(sqlite3.connect(repaired.backup)) as copy:  # the backup is whole
         assert copy.execute("SELECT count(*) FROM animation").fetchone()[0] == N
+
+
+# -- dead ends in recovery -------------------------------------------------------------------------
+def damage_index(path: Path, motion_id: int = 5) -> None:
+    """Change a motion's content hash while SQLite cannot see the hash index: the table is
+    sound, its index misses the row."""
+    with closing(sqlite3.connect(path, isolation_level=None)) as db:
+        db.execute("PRAGMA writable_schema = ON")
+        index = db.execute("SELECT type, name, tbl_name, rootpage, sql FROM sqlite_master"
+                           " WHERE name = 'animation_by_hash'").fetchone()
+        db.execute("DELETE FROM sqlite_master WHERE name = 'animation_by_hash'")
+    with closing(sqlite3.connect(path, isolation_level=None)) as db:
+        db.execute("UPDATE animation SET content_hash = 'f' || substr(content_hash, 2) WHERE number_animation = ?",
+                   (motion_id,))
+    with closing(sqlite3.connect(path, isolation_level=None)) as db:
+        db.execute("PRAGMA writable_schema = ON")
+        db.execute("INSERT INTO sqlite_master VALUES (?, ?, ?, ?, ?)", index)
+
+
+def test_a_damaged_index_btree_is_rebuilt_without_loss(library):
+    damage_index(library)
+    assert sql(library, "PRAGMA integrity_check") == [("row 5 missing from index animation_by_hash",)]
+    rows = sql(library, "SELECT * FROM animation ORDER BY 1")
+    report = check_database(library)
+    assert not report.healthy and "animation_by_hash" in report.problems[0].message
+    dry = check_database(library, repair=True, dry_run=True)
+    assert any("REINDEX" in action for action in dry.actions) and not dry.healthy
+    repaired = check_database(library, repair=True)
+    assert repaired.healthy and any("REINDEX" in action for action in repaired.actions), repaired.actions
+    assert repaired.backup is None
+    assert sql(library, "PRAGMA integrity_check") == [("ok",)]
+    assert sql(library, "SELECT * FROM animation ORDER BY 1") == rows
+
+
+def test_check_of_a_truncated_file_does_not_send_you_to_check(library):
+    library.write_bytes(library.read_bytes()[:20000])
+    with pytest.raises(CorruptDatabaseError) as caught:
+        check_database(library)
+    message = str(caught.value)
+    assert "biped check" not in message and "nothing was changed" in message and ".recover" in message
+    code, out, err = cli_run("check", library)
+    assert code != 0 and one_line_error(err) and "biped check" not in err, err
+
+
+def test_a_missing_write_ahead_log_beside_its_shared_memory_file_is_named(library):
+    with MotionDatabase.open(library):
+        pass  # the library's files are in WAL mode
+    holder = sqlite3.connect(library, isolation_level=None)  # another process holding the database open
+    try:
+        holder.execute("PRAGMA wal_autocheckpoint = 0")
+        holder.execute("UPDATE animation SET label = 'changed'")
+        Path(f"{library}-wal").unlink()
+        with pytest.raises(CorruptDatabaseError) as caught:
+            MotionDatabase.open(library)
+        message = str(caught.value)
+        assert "write-ahead log" in message and "-shm" in message and "remove" in message, message
+        assert "not a motion database" not in message
+    finally:
+        holder.close()

@@ -50,10 +50,10 @@ from pathlib import Path
 
 from engine.settings import Settings
 from engine.database.check.index_files import index_findings
-from engine.database.check.repair import CANNOT_MEND, predict_files, repair_database, repair_files
+from engine.database.check.repair import CANNOT_MEND, REINDEXED, predict_files, repair_database, repair_files
 from engine.database.check.report import CheckReport, Finding
 from engine.database.check.scan import Scan, scan_snapshot, snapshot_scan
-from engine.errors import MotionError
+from engine.errors import CorruptDatabaseError, MotionError
 from engine.store import MotionStore, is_server_location, open_store, shown_location
 
 __all__ = ["CheckReport", "Finding", "check_database"]
@@ -90,7 +90,10 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
     if str(path) == ":memory:":
         raise MotionError("biped check needs a database file; an in-memory database has nothing to check")
     path = str(path) if is_server_location(path) else Path(path)
-    store = open_store(path)  # refuses what is not a motion database, changing nothing
+    try:
+        store = open_store(path)  # refuses what is not a motion database, changing nothing
+    except CorruptDatabaseError as exc:
+        raise CorruptDatabaseError(_unreadable(shown_location(path), str(exc))) from None
     report = CheckReport(shown_location(path))
     try:
         first = snapshot_scan(store)
@@ -99,11 +102,17 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
             _fill(report, first, store)
             repair_database(store, first, settings, report, write=False)
             predict_files(store, first, backends, report)
-        elif repair and first.integrity_ok:
+        elif repair and (first.integrity_ok or first.only_indexes_damaged):
             with store.repair() as snapshot:
                 scan = scan_snapshot(snapshot)  # again, under the write lock: the state the repair acts on
                 _fill(report, scan, store)
+                reindexed = scan.only_indexes_damaged
+                if reindexed:
+                    store.repair_reindex()
+                    report.actions.append(REINDEXED)
+                    scan = scan_snapshot(snapshot)
                 repair_database(store, scan, settings, report, write=True)
+                report.database_changed |= reindexed
             report.repaired = True
         else:
             _fill(report, first, store)
@@ -120,6 +129,17 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
     report.system = again.system
     report.motions, report.codewords, report.generation = again.motions, again.codewords, again.generation
     return report
+
+
+def _unreadable(shown: str, message: str) -> str:
+    """What a check says of a store too damaged to open: the store's own words without its hint
+    to run this very check, and what can be done instead."""
+    if "see what is damaged with" not in message:
+        return message
+    said = message.split("; nothing was changed", 1)[0]
+    salvage = "" if is_server_location(shown) else f", or salvage what is left with: sqlite3 {shown} .recover"
+    return (f"{said}; a check cannot read it (its schema or first pages are lost); nothing was changed;"
+            f" restore a backup{salvage}")
 
 
 def _fill(report: CheckReport, scan: Scan, store: MotionStore) -> None:

@@ -23,6 +23,8 @@ from engine.store import MotionStore, open_store
 CANNOT_MEND = ("nothing changed in the database: SQLite reports corruption, which a check cannot mend"
                 " (restore a backup, or salvage with: sqlite3 DB .recover)")
 
+REINDEXED = "rebuilt the table indexes from their tables (REINDEX): they disagreed with the tables, which hold the data"
+
 
 def _saved_tokens(store: MotionStore) -> list[tuple[str, int]]:
     """(database id, generation) of every readable index file beside the database."""
@@ -75,9 +77,11 @@ def repair_database(store: MotionStore, scan: Scan, settings: Settings, report: 
                      write: bool) -> None:
     """Apply the fixes of one scan inside its write transaction (``write`` false: a dry run,
     which says the same and writes nothing)."""
-    if not scan.integrity_ok:
+    if not scan.integrity_ok and not scan.only_indexes_damaged:
         report.actions.append(CANNOT_MEND)
         return
+    if not scan.integrity_ok:  # a dry run: the repair rebuilds the indexes first (check_database)
+        report.actions.append(REINDEXED)
     if scan.refuse:
         report.actions.append(f"nothing was removed or changed: cannot decide the database layout ({scan.refuse})")
         return
@@ -164,7 +168,7 @@ def predict_files(store: MotionStore, scan: Scan, backends: tuple[str, ...], rep
     for file in saved_leftovers(store):
         if not leftover_young(file, now):
             report.actions.append(f"removed {file.name}, left from an interrupted index save")
-    if not scan.integrity_ok or scan.refuse or scan.kept:
+    if (not scan.integrity_ok and not scan.only_indexes_damaged) or scan.refuse or scan.kept:
         report.actions.append("no index rebuilt: the database still has problems")
         return
     empty = scan.motions - len(scan.remove) - len(scan.kept) <= 0

@@ -21,6 +21,8 @@ from engine.store.text import read_text
 from engine.store import WINDOW_DIGEST_KEY, MotionStore, Snapshot, SnapshotReadError, pack_array, unpack_array
 
 _DISTORTION_RTOL = 1e-6
+#: SQLite's integrity messages about an index whose table is sound.
+_INDEX_DAMAGE = re.compile(r"(row \d+ missing from|wrong # of entries in|non-unique entry in) index \w+")
 _LAYOUT_KEYS = {"skeleton", "layout_hash", "dof", "feature", "dimension"}
 
 
@@ -59,6 +61,13 @@ class Scan:
     @property
     def integrity_ok(self) -> bool:
         return self.integrity == ["ok"]
+
+    @property
+    def only_indexes_damaged(self) -> bool:
+        """Whether every integrity message is about a table index (its entries, not its table):
+        rebuilding the indexes from their tables (REINDEX) mends that without loss."""
+        return not self.integrity_ok and bool(self.integrity) and all(
+            _INDEX_DAMAGE.fullmatch(message) for message in self.integrity)
 
 
 class _Broken(Exception):
