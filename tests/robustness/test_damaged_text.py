@@ -187,3 +187,54 @@ def test_a_missing_write_ahead_log_beside_its_shared_memory_file_is_named(librar
         assert "not a motion database" not in message
     finally:
         holder.close()
+
+
+# -- a motion rebuilt from its source file ---------------------------------------------------------
+@pytest.fixture(scope="module")
+def bvh_files(tmp_path_factory) -> list[Path]:
+    from support import write_bvh_files
+
+    return write_bvh_files(tmp_path_factory.mktemp("bvh"), 3)
+
+
+def library_of_files(folder: Path, bvh_files: list[Path]) -> tuple[Path, list[Path]]:
+    """A new database in ``folder`` and copies of the BVH files there (to add, change or delete)."""
+    files = []
+    for file in bvh_files:
+        files.append(folder / file.name)
+        files[-1].write_bytes(file.read_bytes())
+    path = folder / "files.db"
+    assert cli_run("init", path)[0] == 0
+    return path, files
+
+
+@pytest.mark.parametrize("kept", [False, True], ids=["file-on-disk", "bytes-kept"])
+def test_a_motion_with_damaged_state_vectors_is_rebuilt_from_its_source_file(tmp_path, bvh_files, kept):
+    path, files = library_of_files(tmp_path, bvh_files)
+    code, out, err = cli_run("add", path, *files, *(["--keep-files"] if kept else []))
+    assert code == 0, err
+    pristine = sql(path, "SELECT * FROM animation ORDER BY 1")
+    codebooks = sql(path, "SELECT * FROM representation ORDER BY 1, 2")
+    break_one_motion(path, 2)
+    if kept:
+        files[1].unlink()  # only the kept bytes are left
+    report = check_database(path)
+    (finding,) = report.problems
+    assert finding.motion_id == 2 and "rebuilds it" in finding.message
+    repaired = check_database(path, repair=True)
+    assert repaired.healthy, repaired.remaining
+    assert any("rebuilt the keyframes and state vectors" in a for a in repaired.actions)
+    assert sql(path, "SELECT * FROM animation ORDER BY 1") == pristine  # the motion as it was added
+    assert sql(path, "SELECT * FROM representation ORDER BY 1, 2") == codebooks
+
+
+def test_a_motion_whose_source_file_changed_is_still_removed(tmp_path, bvh_files):
+    path, files = library_of_files(tmp_path, bvh_files)
+    assert cli_run("add", path, *files)[0] == 0
+    break_one_motion(path, 2)
+    (source,) = sql(path, "SELECT file_animation FROM animation WHERE number_animation = 2")[0]
+    Path(source).write_bytes(Path(source).read_bytes().replace(b"\n", b" \n", 1))
+    report = check_database(path)
+    assert "has changed since it was added" in report.problems[0].message
+    repaired = check_database(path, repair=True)
+    assert repaired.healthy and [row[0] for row in sql(path, "SELECT number_animation FROM animation ORDER BY 1")] == [1, 3]

@@ -90,12 +90,12 @@ def repair_database(store: MotionStore, scan: Scan, settings: Settings, report: 
             torn.unlink(missing_ok=True)
         report.actions.append(f"removed {torn.name}, a backup left half-written by an interrupted repair")
     changed = False
-    if scan.remove or scan.orphan_codebooks or scan.orphan_codewords or scan.orphan_rigs or scan.orphan_sources \
+    if scan.remove or scan.rebuild or scan.orphan_codebooks or scan.orphan_codewords or scan.orphan_rigs or scan.orphan_sources \
             or scan.orphan_windows:
         # before anything is deleted: a copy of the state the repair acts on
         target = _write_backup(store) if write else _backup_path(store)
         report.backup = str(target)
-        report.actions.append(f"wrote a backup of the database to {target} before deleting anything")
+        report.actions.append(f"wrote a backup of the database to {target} before deleting or rebuilding anything")
     if scan.layout_fix is not None:
         if write:
             store.repair_set_meta("layout", json.dumps(scan.layout_fix, sort_keys=True))
@@ -133,6 +133,12 @@ def repair_database(store: MotionStore, scan: Scan, settings: Settings, report: 
         if write:
             store.repair_remove_motion(motion_id)
         report.actions.append(f"removed motion {motion_id} ({name!r}), which could not be made whole")
+        changed = True
+    for motion_id, (what, rebuilt) in sorted(scan.rebuild.items()):
+        if write:
+            store.repair_replace_states(motion_id, rebuilt.times_s, rebuilt.state_vectors)
+        report.actions.append(f"rebuilt the keyframes and state vectors of {what} from its source file"
+                              f" {rebuilt.source}{' (kept in the database)' if rebuilt.kept else ''}")
         changed = True
     for motion_id, (what, params) in scan.requantize.items():
         used = params or settings.quantizer

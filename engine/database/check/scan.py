@@ -13,6 +13,8 @@ import numpy as np
 
 from engine.body.skeleton import Skeleton
 from engine.settings import FeatureSpec, QuantizerParams
+from engine.settings.recipe import RECIPE_KEY, parse as parse_recipe
+from engine.database.check.rebuild import Rebuilt, rebuild_from_source
 from engine.database.check.report import PROBLEM, Finding
 from engine.ingest.encoding import MAX_ABS_STATE
 from engine.errors import ConfigError, MotionError, NotADatabaseError
@@ -53,6 +55,7 @@ class Scan:
     system: str = "SQLite"
     codebooks: dict[int, np.ndarray] = field(default_factory=dict)  # what an index built now would hold
     recipe: QuantizerParams | None = None      # the quantizer of the database's recorded recipe
+    rebuild: dict[int, tuple[str, Rebuilt]] = field(default_factory=dict)  # motions remade from their source file
     text_fix: dict[tuple[int, str], str | bytes] = field(default_factory=dict)  # (motion, column) -> value to store
 
     def problem(self, kind: str, message: str, motion_id: int | None = None) -> None:
@@ -186,6 +189,8 @@ def _scan_motions(db: Snapshot, scan: Scan) -> None:
     scan.motions = len(rows)
     meta_hash = scan.layout.get("layout_hash") if scan.layout else None
     parsed = []
+    recipe = parse_recipe(db.meta().get(RECIPE_KEY))
+    keyframes = recipe.get("keyframes") if recipe else None  # what a rebuild from a source file selects by
     skeletons: dict[object, Skeleton | _Broken] = {}  # motions share a few definitions: parse each once
     features: dict[object, dict | _Broken] = {}
     for row in rows:
@@ -247,9 +252,19 @@ def _scan_motions(db: Snapshot, scan: Scan) -> None:
                 raise _Broken(f"its state vectors have {state.shape[1]} numbers, but its skeleton and feature give"
                               f" {width}")
         except _Broken as broken:
-            scan.problem("motion", f"{what} cannot be made whole: {broken}; --repair removes it", motion_id)
-            scan.remove[motion_id] = name
-            continue
+            known = features.get(feature)
+            rebuilt = rebuild_from_source(db, motion_id, known, skeleton, keyframes) if isinstance(known, dict) \
+                else "its feature is not known"
+            if isinstance(rebuilt, str):
+                scan.problem("motion", f"{what} cannot be made whole: {broken}, and {rebuilt}; --repair removes it",
+                             motion_id)
+                scan.remove[motion_id] = name
+                continue
+            scan.problem("motion", f"{what}: {broken}; its source file {rebuilt.source}"
+                                   f"{' (kept in the database)' if rebuilt.kept else ''} has the same SHA-256:"
+                                   " --repair rebuilds it from the file", motion_id)
+            scan.rebuild[motion_id] = (what, rebuilt)
+            feature_dict, state = known, rebuilt.state_vectors
         parsed.append((motion_id, name, skeleton, feature_dict, state))
 
     chosen = _decide_layout(scan, parsed)
