@@ -35,6 +35,7 @@ from __future__ import annotations
 import os
 import re
 import sqlite3
+import time
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
@@ -62,6 +63,11 @@ LOCK_TIMEOUT_MS = 5000
 CONNECT_TIMEOUT_S = 10
 """How long opening waits for the server before saying it cannot be reached (a URL's own
 ``connect_timeout`` wins)."""
+RECONNECT_ATTEMPTS = 6
+"""How often a store whose connection the server dropped tries to connect again."""
+RECONNECT_FIRST_WAIT_S = 0.25
+"""The wait after the first failed try, doubled after each: six tries span about 8 s, what a
+server restart (stop, then start with recovery of its log) takes on a small cluster."""
 _INIT_LOCK = 0x42495044  # "BIPD": the advisory lock creating and migrating the schema take
 
 _TABLES = ("biped_schema", "skeleton", "animation", "codebook", "representation", "meta", "rig", "motion_window",
@@ -160,6 +166,11 @@ _BACKUP_COPIES = (
      "INSERT INTO source(number_animation, data) VALUES (?, ?)"),
     ("SELECT key, value FROM meta ORDER BY 1", "INSERT INTO meta(key, value) VALUES (?, ?)"),
 )
+
+
+def _waited(attempts: int) -> float:
+    """The seconds :meth:`PostgresStore._reconnected` waits in all over ``attempts`` tries."""
+    return RECONNECT_FIRST_WAIT_S * (2 ** (attempts - 1) - 1)
 
 
 # -- locations ---------------------------------------------------------------------------------
@@ -324,9 +335,49 @@ class PostgresStore(SQLStore):
 
     # -- what PostgreSQL supplies to the shared logic -------------------------------------------
     def _begin_write(self) -> None:
+        """Take the writer lock; on a connection the server dropped (a restart), first connect
+        again (:meth:`_reconnected`): nothing of this transaction was sent yet."""
+        if self._db.closed or self._db.broken:
+            self._reconnected()
+        try:
+            self._lock_for_write()
+        except psycopg.OperationalError:
+            if not self._reconnected():
+                raise
+            self._lock_for_write()
+
+    def _lock_for_write(self) -> None:
         self._db.execute("BEGIN")
         self._db.execute("SELECT set_config('lock_timeout', %s, true)", (f"{LOCK_TIMEOUT_MS}ms",))
         self._db.execute("LOCK TABLE meta IN SHARE ROW EXCLUSIVE MODE")
+
+    def _reconnected(self) -> bool:
+        """When the server dropped this connection (a restart, a terminated backend), connect
+        again: up to :data:`RECONNECT_ATTEMPTS` tries, waiting twice as long after each, so a
+        restart is ridden out and a server that stays down is told in one line."""
+        if not (self._db.closed or self._db.broken):
+            return False
+        wait = RECONNECT_FIRST_WAIT_S
+        for attempt in range(RECONNECT_ATTEMPTS):
+            try:
+                connection = connect(self._url)
+                break
+            except (DatabaseAuthError, DatabaseNotFoundError, BadLocationError):
+                raise
+            except DatabaseError:  # refused, starting up or shutting down: the restart is under way
+                if attempt == RECONNECT_ATTEMPTS - 1:
+                    raise DatabaseUnreachableError(
+                        f"lost the connection to the PostgreSQL server of {self.path} and could not connect again"
+                        f" ({RECONNECT_ATTEMPTS} tries in {_waited(RECONNECT_ATTEMPTS):.0f} s); what was not"
+                        " committed was not stored") from None
+                time.sleep(wait)
+                wait *= 2
+        try:
+            self._db.close()
+        except psycopg.Error:
+            pass  # it is gone already
+        self._db = connection
+        return True
 
     def _rollback(self) -> None:
         if self._db.closed or self._db.info.transaction_status == TransactionStatus.IDLE:
@@ -371,11 +422,12 @@ class PostgresStore(SQLStore):
         """The rows of one statement through a server-side cursor (``WITH HOLD``: it outlives
         the statement's own transaction), a batch at a time, so a large store is never held
         whole by the client."""
-        try:
+        def opened() -> psycopg.Cursor:
             cursor = self._db.cursor(name=f"biped_{uuid.uuid4().hex[:12]}", withhold=True)
             cursor.execute(self._q(sql), params)
-        except psycopg.Error as exc:
-            raise self._translate(exc) from None
+            return cursor
+
+        cursor = self._reading(opened)
         try:
             yield from self._batches(cursor)
         finally:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -162,12 +162,27 @@ class SQLStore:
         except self.driver_errors as exc:
             raise self._translate(exc) from None
 
-    def _fetch(self, sql: str, params: tuple = ()) -> list[tuple]:
-        """Every row of one statement, driver errors (also those met while stepping) translated."""
+    def _reading(self, read: Callable[[], Any]) -> Any:
+        """``read()`` (a read outside any transaction), run once more on a new connection when
+        the connection was lost (:meth:`_reconnected`); driver errors translated."""
         try:
-            return self._run(self._db, sql, params).fetchall()
+            try:
+                return read()
+            except self.driver_errors:
+                if not self._reconnected():
+                    raise
+                return read()
         except self.driver_errors as exc:
             raise self._translate(exc) from None
+
+    def _fetch(self, sql: str, params: tuple = ()) -> list[tuple]:
+        """Every row of one statement, driver errors (also those met while stepping) translated."""
+        return self._reading(lambda: self._run(self._db, sql, params).fetchall())
+
+    def _reconnected(self) -> bool:
+        """Whether the connection was lost and a new one is made (a store on a server; a file's
+        connection is never lost). A failure to connect again raises its one-line error."""
+        return False
 
     def _fetch_one(self, sql: str, params: tuple = ()) -> tuple | None:
         rows = self._fetch(sql, params)
@@ -459,10 +474,7 @@ class SQLStore:
     def _present(self, table: str) -> bool:
         """Whether ``table`` exists (a read-only file of an older schema may lack one), driver
         errors translated."""
-        try:
-            return self._has_table(self._db, table)
-        except self.driver_errors as exc:
-            raise self._translate(exc) from None
+        return self._reading(lambda: self._has_table(self._db, table))
 
     def window_count(self) -> int:
         if not self._windowed():
@@ -527,10 +539,7 @@ class SQLStore:
 
     def layout(self) -> Layout | None:
         """The skeleton layout and feature all motions share (None while empty)."""
-        try:
-            return self._layout(self._db)
-        except self.driver_errors as exc:
-            raise self._translate(exc) from None
+        return self._reading(lambda: self._layout(self._db))
 
     def count(self) -> int:
         return int(self._fetch_one("SELECT count(*) FROM animation")[0])

@@ -238,3 +238,41 @@ def test_a_motion_whose_source_file_changed_is_still_removed(tmp_path, bvh_files
     assert "has changed since it was added" in report.problems[0].message
     repaired = check_database(path, repair=True)
     assert repaired.healthy and [row[0] for row in sql(path, "SELECT number_animation FROM animation ORDER BY 1")] == [1, 3]
+
+
+# -- a PostgreSQL server restarted under a writer --------------------------------------------------
+def test_a_writer_reconnects_after_the_postgresql_server_restarts(postgres_cluster, postgres_url):
+    motions = generate_many(4, seed=3)
+    with MotionDatabase.open(postgres_url, create=True) as db:
+        db.add_many(motions[:2])
+        postgres_cluster._run("pg_ctl", "-D", str(postgres_cluster.data), "-l", str(postgres_cluster.log),
+                              "-m", "fast", "-w", "restart")  # every connection is dropped
+        assert db.add(motions[2]) and db.add(motions[3])  # connected again, nothing lost
+        assert len(db.list()) == 4
+        assert db.query(generate("walk", seed=7), k=2).hits
+
+
+def test_a_server_that_stays_away_is_told_in_one_line(postgres_cluster, postgres_url, monkeypatch):
+    import psycopg
+
+    from engine.errors import DatabaseUnreachableError
+    from engine.store import postgres
+
+    with MotionDatabase.open(postgres_url, create=True) as db:
+        db.add(generate("walk", seed=1))
+        with closing(psycopg.connect(postgres_cluster.url(), autocommit=True)) as admin:
+            admin.execute("SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = %s",
+                          (postgres_url.rsplit("/", 1)[1],))
+
+        def refused(url):
+            raise DatabaseUnreachableError("cannot reach the PostgreSQL server: Connection refused")
+
+        tries = []
+        monkeypatch.setattr(postgres, "connect", lambda url: tries.append(url) or refused(url))
+        monkeypatch.setattr(postgres, "RECONNECT_FIRST_WAIT_S", 0.01)
+        with pytest.raises(DatabaseUnreachableError) as caught:
+            db.add(generate("run", seed=2))
+        assert len(tries) == postgres.RECONNECT_ATTEMPTS
+        assert "could not connect again" in str(caught.value) and "\n" not in str(caught.value)
+        monkeypatch.undo()  # the server is back
+        assert len(db.list()) == 1
