@@ -15,10 +15,11 @@ from engine.store.digest import DIGEST_KEY, WINDOW_DIGEST_KEY, motion_digest
 from engine.store.protocol import (Layout, MotionRecord, MotionRow, MotionStore, RawCodebook, RawMotion, Snapshot,
                                    SnapshotReadError, StoredMotion, StoredSource, WindowRow)
 from engine.store import sqlite
+from engine.store.sql import DAMAGED_SUFFIX
 from engine.store.sqlite import SQLiteStore
 from engine.store.text import shown_text
 
-__all__ = ["DIGEST_KEY", "WINDOW_DIGEST_KEY", "Layout", "MotionRecord", "MotionRow", "MotionStore", "RawCodebook", "RawMotion",
+__all__ = ["DAMAGED_SUFFIX", "DIGEST_KEY", "WINDOW_DIGEST_KEY", "Layout", "MotionRecord", "MotionRow", "MotionStore", "RawCodebook", "RawMotion",
            "SQLiteStore", "Snapshot", "SnapshotReadError", "StoredMotion", "StoredSource", "WindowRow", "is_server_location",
            "motion_digest", "open_store", "pack_array", "shown_location", "shown_text", "sidecar_files",
            "unpack_array"]

@@ -29,8 +29,8 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from engine.body.skeleton import Skeleton
-from engine.errors import (DatabaseBusyError, DatabaseError, DatabaseReadOnlyError, DuplicateMotionError, NotADatabaseError,
-                           SkeletonMismatchError, UnknownMotionError)
+from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseError, DatabaseReadOnlyError,
+                           DuplicateMotionError, NotADatabaseError, SkeletonMismatchError, UnknownMotionError)
 from engine.store.arrays import pack_array, unpack_array
 from engine.store.digest import DIGEST_KEY, DIGEST_MODULUS, WINDOW_DIGEST_KEY, digest_text, digest_value, motion_digest
 from engine.store.protocol import (Layout, MotionRecord, MotionRow, RawCodebook, RawMotion, SnapshotReadError,
@@ -42,6 +42,11 @@ from engine.store.text import shown_text
 STREAM_BATCH_ROWS = 4096
 
 _WHOLE_MOTIONS = "SELECT number_animation FROM codebook JOIN animation USING (number_animation)"
+
+DAMAGED_SUFFIX = "integrity-errors"
+"""The file kept for a store (``DB.integrity-errors``) while ``biped check`` has found integrity
+errors in it: the database's id, then the first error. Writes that change motions are refused
+while it is there; a check that finds the integrity sound again removes it."""
 
 WINDOWS_KEY = "windows"
 """The ``meta`` key of the window spec (JSON ``{"window_s", "hop_s"}``) a database's windows were cut by."""
@@ -218,6 +223,23 @@ class SQLStore:
             self._rollback()
             raise self._translate(exc) from None
 
+    def _refuse_if_damaged(self) -> None:
+        """Refuse a write that adds to or removes from a database ``biped check`` found integrity
+        errors in (:data:`DAMAGED_SUFFIX`): a write would build on damaged pages, and a repair
+        would have more to undo. One stat of a file per write; the marker names the database
+        by its id, so one left by another database of the same name is ignored."""
+        marker = self.sidecar_path(DAMAGED_SUFFIX)
+        if marker is None or not marker.is_file():
+            return
+        try:
+            database_id, _, said = marker.read_text(encoding="utf-8", errors="replace")[:1000].partition("\n")
+        except OSError:
+            return
+        if database_id.strip() == self.database_id:
+            raise CorruptDatabaseError(f"database {self.path} has integrity errors ({said.strip() or 'biped check'}"
+                                       " found them); nothing was changed; repair it first: biped check"
+                                       f" {self.path} --repair")
+
     # -- meta ---------------------------------------------------------------------------------
     def meta(self, key: str) -> str | None:
         row = self._fetch_one("SELECT value FROM meta WHERE key = ?", (key,))
@@ -331,6 +353,7 @@ class SQLStore:
         is stored already (also by another writer a moment ago) raises DuplicateMotionError.
         Records that carry windows have them stored in the same transaction;
         ``window_spec`` (JSON) is recorded as the database's window spec when it has none yet."""
+        self._refuse_if_damaged()
         with self.transaction() as db:
             digest = self._digest_in(db)
             ids = []
@@ -394,6 +417,7 @@ class SQLStore:
 
     def remove(self, motion_id: int) -> None:
         """Delete a motion and (by cascade) its codebook, codewords, rig, windows and kept file."""
+        self._refuse_if_damaged()
         with self.transaction() as db:
             digest = self._digest_in(db)
             whole = self._run(db, f"{_WHOLE_MOTIONS} WHERE number_animation = ?", (int(motion_id),)).fetchone()
@@ -416,6 +440,7 @@ class SQLStore:
     def add_windows(self, windows: dict, window_spec: str) -> None:
         """Store the windows of motions already stored (motion id -> window records) and record
         ``window_spec``, in one transaction (a database that starts keeping windows)."""
+        self._refuse_if_damaged()
         with self.transaction() as db:
             missing = [m for m in windows if self._run(db, "SELECT 1 FROM animation WHERE number_animation = ?",
                                                        (int(m),)).fetchone() is None]

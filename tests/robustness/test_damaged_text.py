@@ -276,3 +276,22 @@ def test_a_server_that_stays_away_is_told_in_one_line(postgres_cluster, postgres
         assert "could not connect again" in str(caught.value) and "\n" not in str(caught.value)
         monkeypatch.undo()  # the server is back
         assert len(db.list()) == 1
+
+
+def test_writes_into_a_database_check_found_integrity_errors_in_are_refused_until_it_is_repaired(library):
+    damage_index(library)
+    before = sql(library, "SELECT * FROM animation ORDER BY 1")
+    assert not check_database(library).healthy
+    with MotionDatabase.open(library) as db:  # reads still work
+        assert len(db.list()) == N
+        with pytest.raises(CorruptDatabaseError, match="integrity errors.*--repair"):
+            db.add(generate("walk", seed=99))
+        with pytest.raises(CorruptDatabaseError):
+            db.remove(1)
+    code, out, err = cli_run("add", library, "--synthetic", "walk")
+    assert code != 0 and one_line_error(err) and "--repair" in err, err
+    assert sql(library, "SELECT * FROM animation ORDER BY 1") == before
+    assert check_database(library, repair=True).healthy
+    with MotionDatabase.open(library) as db:
+        db.add(generate("walk", seed=99))
+        assert len(db.list()) == N + 1

@@ -54,7 +54,7 @@ from engine.database.check.repair import CANNOT_MEND, REINDEXED, predict_files, 
 from engine.database.check.report import CheckReport, Finding
 from engine.database.check.scan import Scan, scan_snapshot, snapshot_scan
 from engine.errors import CorruptDatabaseError, MotionError
-from engine.store import MotionStore, is_server_location, open_store, shown_location
+from engine.store import DAMAGED_SUFFIX, MotionStore, is_server_location, open_store, shown_location
 
 __all__ = ["CheckReport", "Finding", "check_database"]
 
@@ -97,6 +97,8 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
     report = CheckReport(shown_location(path))
     try:
         first = snapshot_scan(store)
+        if not dry_run:
+            _mark_integrity(store, first)
         if repair and dry_run:
             report.dry_run = True
             _fill(report, first, store)
@@ -129,6 +131,22 @@ def check_database(path: str | os.PathLike, *, repair: bool = False, settings: S
     report.system = again.system
     report.motions, report.codewords, report.generation = again.motions, again.codewords, again.generation
     return report
+
+
+def _mark_integrity(store: MotionStore, scan: Scan) -> None:
+    """Keep the store's integrity marker (:data:`~engine.store.DAMAGED_SUFFIX`) as the check found
+    it: present, naming the first error, while the integrity is damaged (writes that change
+    motions are refused), gone once it is sound. A folder that cannot be written keeps none."""
+    marker = store.sidecar_path(DAMAGED_SUFFIX)
+    if marker is None:
+        return
+    try:
+        if scan.integrity_ok:
+            marker.unlink(missing_ok=True)
+        else:
+            marker.write_text(f"{scan.database_id or ''}\n{scan.integrity[0][:200]}\n", encoding="utf-8")
+    except OSError:
+        pass  # the refusal is a safeguard; the check's report says the same
 
 
 def _unreadable(shown: str, message: str) -> str:
