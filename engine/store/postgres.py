@@ -43,6 +43,7 @@ from typing import Iterator
 
 import psycopg
 from psycopg import errors as pg_errors
+from psycopg.adapt import Loader
 from psycopg.pq import TransactionStatus
 
 from engine.errors import (BadLocationError, CorruptDatabaseError, DatabaseAuthError, DatabaseBusyError,
@@ -50,7 +51,7 @@ from engine.errors import (BadLocationError, CorruptDatabaseError, DatabaseAuthE
                            NotADatabaseError, SchemaVersionError)
 from engine.store.digest import DIGEST_KEY, digest_text
 from engine.store.sql import Dialect, SQLSnapshot, SQLStore, path_bytes, path_text
-from engine.store.text import shown_text
+from engine.store.text import is_utf8, read_text, shown_text
 
 SCHEMA_VERSION = 4
 """The schema version (counted as SQLite's: 4 is every table of today). The first PostgreSQL
@@ -240,9 +241,27 @@ def connect(url: str) -> psycopg.Connection:
     if "connect_timeout" not in parts:
         options["connect_timeout"] = CONNECT_TIMEOUT_S
     try:
-        return psycopg.connect(url, **options)
+        connection = psycopg.connect(url, **options)
+        if connection.info.parameter_status("server_encoding") == "SQL_ASCII":
+            _read_any_bytes(connection)
+        return connection
     except psycopg.Error as exc:
         raise _connect_error(exc, shown, str(parts["dbname"]), parts.get("password")) from None
+
+
+class _ShownTextLoader(Loader):
+    """Text as :func:`~engine.store.text.read_text` reads it: a value that is not UTF-8 is shown escaped."""
+
+    def load(self, data: bytes | bytearray | memoryview) -> str:
+        return read_text(bytes(data))
+
+
+def _read_any_bytes(connection: psycopg.Connection) -> None:
+    """A ``SQL_ASCII`` database checks no encoding, so its text may hold any bytes (psycopg
+    would hand them over as ``bytes``, and the server refuses to send them as UTF-8): read every
+    text value leniently, as the SQLite store does."""
+    for name in ("text", "varchar", "bpchar", "name"):
+        connection.adapters.register_loader(name, _ShownTextLoader)
 
 
 class PostgresStore(SQLStore):
@@ -516,6 +535,17 @@ class PostgresStore(SQLStore):
 
 class PostgresSnapshot(SQLSnapshot):
     """The :class:`~engine.store.protocol.Snapshot` of one PostgreSQL read (or repair) transaction."""
+
+    def damaged_text(self) -> list[tuple[int, str, bytes]]:
+        """Only a ``SQL_ASCII`` database can hold text that is not UTF-8 (a UTF8 one refuses it on
+        write): there each value's bytes (``textsend``) are checked. Source paths are ``bytea``."""
+        if self._rows("SELECT current_setting('server_encoding')")[0][0] != "SQL_ASCII":
+            return []
+        columns = [c for c in PostgresStore.REPAIRABLE_TEXT if c != "file_animation"]
+        rows = self._rows("SELECT number_animation, " + ", ".join(f"textsend({c})" for c in columns)
+                          + " FROM animation ORDER BY number_animation")
+        return [(int(motion_id), column, value) for motion_id, *values in rows
+                for column, value in zip(columns, values) if not is_utf8(value)]
 
     def _has_table(self, name: str) -> bool:
         return bool(self._rows("SELECT to_regclass(?) IS NOT NULL", (name,))[0][0])

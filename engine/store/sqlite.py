@@ -53,7 +53,7 @@ from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseErro
 from engine.store.digest import DIGEST_KEY, digest_text
 from engine.store.sql import Dialect, SQLSnapshot, SQLStore, path_bytes
 from engine.store.protocol import SnapshotReadError
-from engine.store.text import read_text, shown_text
+from engine.store.text import is_utf8, read_text, shown_text
 
 SCHEMA_VERSION = 4
 """1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping);
@@ -477,14 +477,6 @@ class SQLiteStore(SQLStore):
             source.close()
 
 
-def _is_utf8(data: bytes) -> bool:
-    try:
-        data.decode("utf-8")
-        return True
-    except UnicodeDecodeError:
-        return False
-
-
 def _has_table(db: sqlite3.Connection, name: str) -> bool:
     return db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)).fetchone() is not None
 
@@ -511,7 +503,7 @@ class SQLiteSnapshot(SQLSnapshot):
         found = []
         for motion_id, *values in rows:
             for column, value in zip(columns, values):
-                if isinstance(value, bytes) and not _is_utf8(value):
+                if isinstance(value, bytes) and not is_utf8(value):
                     found.append((int(motion_id), column, value))
         return found
 

@@ -28,3 +28,12 @@ def read_text(data: bytes) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError:
         return shown_text(data.decode("utf-8", "surrogateescape"))
+
+
+def is_utf8(data: bytes) -> bool:
+    """Whether stored bytes are valid UTF-8 text."""
+    try:
+        data.decode("utf-8")
+        return True
+    except UnicodeDecodeError:
+        return False

@@ -21,26 +21,19 @@ import pytest
 
 from engine import MotionDatabase
 from engine.database.check import check_database
-from engine.errors import CorruptDatabaseError, DatabaseError
+from engine.errors import CorruptDatabaseError
 from engine.synthetic import generate, generate_many
 from support import cli_run, one_line_error
 
 N = 6
 
 
-@pytest.fixture(scope="module")
-def pristine(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("pristine") / "library.db"
+@pytest.fixture
+def library(tmp_path) -> Path:
+    """A new database of a few generated motions."""
+    path = tmp_path / "library.db"
     with MotionDatabase.open(path, create=True) as db:
         db.add_many(generate_many(N, seed=1))
-    return path
-
-
-@pytest.fixture
-def library(pristine, tmp_path) -> Path:
-    """A fresh copy of a small database (without its index files)."""
-    path = tmp_path / "library.db"
-    path.write_bytes(pristine.read_bytes())
     return path
 
 
@@ -295,3 +288,27 @@ def test_writes_into_a_database_check_found_integrity_errors_in_are_refused_unti
     with MotionDatabase.open(library) as db:
         db.add(generate("walk", seed=99))
         assert len(db.list()) == N + 1
+
+
+def test_a_postgresql_database_that_checks_no_encoding_is_read_found_and_mended(postgres_cluster, monkeypatch,
+                                                                                  tmp_path):
+    """A UTF8 database refuses such text on write; a ``SQL_ASCII`` one takes any bytes."""
+    import psycopg
+
+    monkeypatch.setenv("BIPED_CACHE_DIR", str(tmp_path / "cache"))
+    name = "ascii_" + os.urandom(6).hex()
+    with closing(psycopg.connect(postgres_cluster.url(), autocommit=True)) as admin:
+        admin.execute(f"CREATE DATABASE {name} ENCODING 'SQL_ASCII' TEMPLATE template0 LC_COLLATE 'C' LC_CTYPE 'C'")
+    url = postgres_cluster.url(name)
+    try:
+        with MotionDatabase.open(url, create=True) as db:
+            db.add_many(generate_many(3, seed=1))
+        with closing(psycopg.connect(url, autocommit=True)) as raw:
+            raw.execute("UPDATE animation SET label = E'A\\303' WHERE number_animation = 2")
+        with MotionDatabase.open(url) as db:
+            assert [row.label for row in db.list()][1] == "A\\xc3"
+        (finding,) = check_database(url).problems
+        assert finding.motion_id == 2 and "label" in finding.message
+        assert check_database(url, repair=True).healthy
+    finally:
+        postgres_cluster.drop_database(url)
