@@ -27,6 +27,12 @@ named by the database's id (:func:`cache_folder`), checked exactly as beside a f
 id, generation and codebook digest), so a stale or foreign one is rebuilt from the database.
 A repair's backup is written there as a SQLite motion database holding the same rows.
 
+A connection the server dropped (a restart) is made again before the next read or write
+transaction (:meth:`PostgresStore._reconnected`: a few tries, backing off); the transaction it
+dropped was not committed and is reported once. A UTF8 database refuses text that is not
+UTF-8 on write; a ``SQL_ASCII`` one takes any bytes, so its text is read leniently
+(:func:`~engine.store.text.read_text`), as the SQLite store reads.
+
 Messages show the URL without its password (:func:`shown_location`).
 """
 

@@ -26,7 +26,8 @@ Tables (docs/architecture.md draws them):
 Text: a source path that is not valid UTF-8 (a file name of other bytes, which Python holds
 with ``surrogateescape``) is stored losslessly as a BLOB of its bytes in ``file_animation`` and
 read back as the same ``str``; names and labels are stored as shown (:func:`shown_text`,
-``caf\\xe9``). A database that cannot be written (the file, or the folder its write-ahead log
+``caf\\xe9``). Every TEXT value is read through :func:`~engine.store.text.read_text`: one
+that is not UTF-8 (a flipped byte, outside SQL) is read as shown instead of failing the read. A database that cannot be written (the file, or the folder its write-ahead log
 needs) is opened read-only; writes to it raise :class:`DatabaseReadOnlyError`.
 
 Arrays are BLOBs (:mod:`engine.store.arrays`), never pickles. Every write is one ``BEGIN

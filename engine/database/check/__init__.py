@@ -14,6 +14,8 @@
 * **codebook parameters** — the quantizer JSON makes valid parameters, the stored distortion
   is the one the stored codewords give the stored state vectors, and every keyframe's
   codeword is a nearest one (what every quantizer guarantees when it stores a codebook);
+* **text** — every ``animation`` text value is UTF-8 (a flipped byte, or outside SQL, can
+  leave one that is not; reads show it escaped instead of failing);
 * **meta** — database id, generation counter, and the layout (skeleton, feature, dimension)
   every motion must share;
 * **index files** kept beside the database (``DB.<backend>.index``) — readable (magic, version,
@@ -30,12 +32,22 @@ next opened; a temporary file left by a killed save is ignored).
 ``repair=True`` fixes what it can in one write transaction (``BEGIN IMMEDIATE``): a motion
 whose state vectors are sound but whose codebook is broken or missing is quantized again
 (with its stored parameters when they are valid: the codebook comes back bit for bit, as
-quantizing is deterministic); a motion whose own data is broken (times, state vectors,
-skeleton, feature) cannot be made whole and is removed with its codebook; orphan rows are
-deleted; a missing layout or generation is restored. Then every index file that is not
-current and equal to the database is rebuilt, leftover temporary files are removed, and the
-check runs again: :attr:`CheckReport.remaining` is what is still wrong (SQLite-level
-corruption is never "repaired" here: restore a backup or use ``sqlite3 DB .recover``).
+quantizing is deterministic); a motion whose keyframe times or state vectors are broken is
+rebuilt from its source file (kept in the database, or at its recorded path) when that still
+has the motion's SHA-256 (:mod:`engine.database.check.rebuild`); a motion whose own data
+is broken otherwise (or whose file is gone or changed) cannot be made whole and is removed
+with its codebook; a text value that is not UTF-8 is mended in its row alone; orphan rows are
+deleted; a missing layout or generation is restored; table indexes that disagree with their
+tables (and nothing else the integrity check names) are rebuilt first (``REINDEX``). A backup
+(written as ``DB.backup-<time>.partial``, renamed when complete) is taken before anything
+is deleted or rebuilt. Then every index file that is not current and equal to the database
+is rebuilt, leftover temporary files are removed, and the check runs again:
+:attr:`CheckReport.remaining` is what is still wrong (other SQLite-level corruption is never
+"repaired" here: restore a backup or use ``sqlite3 DB .recover``).
+
+While a check has found integrity errors, the file ``DB.integrity-errors``
+(:data:`~engine.store.DAMAGED_SUFFIX`) says so and the store refuses writes that add or remove
+motions; a check that finds the integrity sound removes it.
 
 Every read goes through the store: one consistent :class:`~engine.store.protocol.Snapshot`
 (``store.snapshot()``, or ``store.repair()`` under the repair's write lock) with typed

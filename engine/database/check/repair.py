@@ -113,6 +113,8 @@ def repair_database(store: MotionStore, scan: Scan, settings: Settings, report: 
         report.actions.append(f"recomputed the layout hash of skeleton row {skeleton_id} from its definition")
         changed = True
     for (motion_id, column), value in sorted(scan.text_fix.items()):
+        if motion_id in scan.remove:
+            continue  # the whole row goes
         if write:
             store.repair_text(motion_id, column, value)
         report.actions.append(f"mended the {column} of motion {motion_id}, which was not valid UTF-8 text")

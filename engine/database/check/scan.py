@@ -25,6 +25,7 @@ from engine.store import WINDOW_DIGEST_KEY, MotionStore, Snapshot, SnapshotReadE
 _DISTORTION_RTOL = 1e-6
 #: SQLite's integrity messages about an index whose table is sound.
 _INDEX_DAMAGE = re.compile(r"(row \d+ missing from|wrong # of entries in|non-unique entry in) index \w+")
+_SHOWN_TEXT = 60  # characters of a damaged text value a finding shows: a line stays readable
 _LAYOUT_KEYS = {"skeleton", "layout_hash", "dof", "feature", "dimension"}
 
 
@@ -67,10 +68,13 @@ class Scan:
 
     @property
     def only_indexes_damaged(self) -> bool:
-        """Whether every integrity message is about a table index (its entries, not its table):
-        rebuilding the indexes from their tables (REINDEX) mends that without loss."""
+        """Whether every integrity message is about a table index (its entries, not its table)
+        and every row read is sound: the index disagrees with a sound table, and rebuilding the
+        indexes from their tables (REINDEX) mends that without loss. (A row garbled in place,
+        an overflow page of random bytes, also makes its index disagree: that is not mended.)"""
         return not self.integrity_ok and bool(self.integrity) and all(
-            _INDEX_DAMAGE.fullmatch(message) for message in self.integrity)
+            _INDEX_DAMAGE.fullmatch(message) for message in self.integrity) and all(
+            finding.kind == "integrity" for finding in self.findings if finding.severity == PROBLEM)
 
 
 class _Broken(Exception):
@@ -175,13 +179,14 @@ def _scan_text(db: Snapshot, scan: Scan) -> None:
     escapes marking the bytes that were not text."""
     for motion_id, column, data in db.damaged_text():
         shown = read_text(data)
+        said = shown if len(shown) <= _SHOWN_TEXT else shown[:_SHOWN_TEXT] + "..."
         if column == "file_animation":
             scan.text_fix[(motion_id, column)] = data
             how = "--repair keeps its bytes as a source path that is not UTF-8"
         else:
             scan.text_fix[(motion_id, column)] = shown
-            how = f"--repair stores it as the shown text '{shown}'"
-        scan.problem("text", f"motion {motion_id}: its {column} is not valid UTF-8 text ('{shown}'); {how}", motion_id)
+            how = "--repair stores it as the shown text"
+        scan.problem("text", f"motion {motion_id}: its {column} is not valid UTF-8 text ('{said}'); {how}", motion_id)
 
 
 def _scan_motions(db: Snapshot, scan: Scan) -> None:
