@@ -27,6 +27,12 @@ named by the database's id (:func:`cache_folder`), checked exactly as beside a f
 id, generation and codebook digest), so a stale or foreign one is rebuilt from the database.
 A repair's backup is written there as a SQLite motion database holding the same rows.
 
+A connection the server dropped (a restart) is made again before the next read or write
+transaction (:meth:`PostgresStore._reconnected`: a few tries, backing off); the transaction it
+dropped was not committed and is reported once. A UTF8 database refuses text that is not
+UTF-8 on write; a ``SQL_ASCII`` one takes any bytes, so its text is read leniently
+(:func:`~engine.store.text.read_text`), as the SQLite store reads.
+
 Messages show the URL without its password (:func:`shown_location`).
 """
 
@@ -35,6 +41,7 @@ from __future__ import annotations
 import os
 import re
 import sqlite3
+import time
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
@@ -42,6 +49,7 @@ from typing import Iterator
 
 import psycopg
 from psycopg import errors as pg_errors
+from psycopg.adapt import Loader
 from psycopg.pq import TransactionStatus
 
 from engine.errors import (BadLocationError, CorruptDatabaseError, DatabaseAuthError, DatabaseBusyError,
@@ -49,7 +57,7 @@ from engine.errors import (BadLocationError, CorruptDatabaseError, DatabaseAuthE
                            NotADatabaseError, SchemaVersionError)
 from engine.store.digest import DIGEST_KEY, digest_text
 from engine.store.sql import Dialect, SQLSnapshot, SQLStore, path_bytes, path_text
-from engine.store.text import shown_text
+from engine.store.text import is_utf8, read_text, shown_text
 
 SCHEMA_VERSION = 4
 """The schema version (counted as SQLite's: 4 is every table of today). The first PostgreSQL
@@ -62,6 +70,11 @@ LOCK_TIMEOUT_MS = 5000
 CONNECT_TIMEOUT_S = 10
 """How long opening waits for the server before saying it cannot be reached (a URL's own
 ``connect_timeout`` wins)."""
+RECONNECT_ATTEMPTS = 6
+"""How often a store whose connection the server dropped tries to connect again."""
+RECONNECT_FIRST_WAIT_S = 0.25
+"""The wait after the first failed try, doubled after each: six tries span about 8 s, what a
+server restart (stop, then start with recovery of its log) takes on a small cluster."""
 _INIT_LOCK = 0x42495044  # "BIPD": the advisory lock creating and migrating the schema take
 
 _TABLES = ("biped_schema", "skeleton", "animation", "codebook", "representation", "meta", "rig", "motion_window",
@@ -162,6 +175,11 @@ _BACKUP_COPIES = (
 )
 
 
+def _waited(attempts: int) -> float:
+    """The seconds :meth:`PostgresStore._reconnected` waits in all over ``attempts`` tries."""
+    return RECONNECT_FIRST_WAIT_S * (2 ** (attempts - 1) - 1)
+
+
 # -- locations ---------------------------------------------------------------------------------
 def shown_location(url: str) -> str:
     """``url`` as messages may show it: without a password (in the user part or a
@@ -229,9 +247,27 @@ def connect(url: str) -> psycopg.Connection:
     if "connect_timeout" not in parts:
         options["connect_timeout"] = CONNECT_TIMEOUT_S
     try:
-        return psycopg.connect(url, **options)
+        connection = psycopg.connect(url, **options)
+        if connection.info.parameter_status("server_encoding") == "SQL_ASCII":
+            _read_any_bytes(connection)
+        return connection
     except psycopg.Error as exc:
         raise _connect_error(exc, shown, str(parts["dbname"]), parts.get("password")) from None
+
+
+class _ShownTextLoader(Loader):
+    """Text as :func:`~engine.store.text.read_text` reads it: a value that is not UTF-8 is shown escaped."""
+
+    def load(self, data: bytes | bytearray | memoryview) -> str:
+        return read_text(bytes(data))
+
+
+def _read_any_bytes(connection: psycopg.Connection) -> None:
+    """A ``SQL_ASCII`` database checks no encoding, so its text may hold any bytes (psycopg
+    would hand them over as ``bytes``, and the server refuses to send them as UTF-8): read every
+    text value leniently, as the SQLite store does."""
+    for name in ("text", "varchar", "bpchar", "name"):
+        connection.adapters.register_loader(name, _ShownTextLoader)
 
 
 class PostgresStore(SQLStore):
@@ -324,9 +360,49 @@ class PostgresStore(SQLStore):
 
     # -- what PostgreSQL supplies to the shared logic -------------------------------------------
     def _begin_write(self) -> None:
+        """Take the writer lock; on a connection the server dropped (a restart), first connect
+        again (:meth:`_reconnected`): nothing of this transaction was sent yet."""
+        if self._db.closed or self._db.broken:
+            self._reconnected()
+        try:
+            self._lock_for_write()
+        except psycopg.OperationalError:
+            if not self._reconnected():
+                raise
+            self._lock_for_write()
+
+    def _lock_for_write(self) -> None:
         self._db.execute("BEGIN")
         self._db.execute("SELECT set_config('lock_timeout', %s, true)", (f"{LOCK_TIMEOUT_MS}ms",))
         self._db.execute("LOCK TABLE meta IN SHARE ROW EXCLUSIVE MODE")
+
+    def _reconnected(self) -> bool:
+        """When the server dropped this connection (a restart, a terminated backend), connect
+        again: up to :data:`RECONNECT_ATTEMPTS` tries, waiting twice as long after each, so a
+        restart is ridden out and a server that stays down is told in one line."""
+        if not (self._db.closed or self._db.broken):
+            return False
+        wait = RECONNECT_FIRST_WAIT_S
+        for attempt in range(RECONNECT_ATTEMPTS):
+            try:
+                connection = connect(self._url)
+                break
+            except (DatabaseAuthError, DatabaseNotFoundError, BadLocationError):
+                raise
+            except DatabaseError:  # refused, starting up or shutting down: the restart is under way
+                if attempt == RECONNECT_ATTEMPTS - 1:
+                    raise DatabaseUnreachableError(
+                        f"lost the connection to the PostgreSQL server of {self.path} and could not connect again"
+                        f" ({RECONNECT_ATTEMPTS} tries in {_waited(RECONNECT_ATTEMPTS):.0f} s); what was not"
+                        " committed was not stored") from None
+                time.sleep(wait)
+                wait *= 2
+        try:
+            self._db.close()
+        except psycopg.Error:
+            pass  # it is gone already
+        self._db = connection
+        return True
 
     def _rollback(self) -> None:
         if self._db.closed or self._db.info.transaction_status == TransactionStatus.IDLE:
@@ -371,11 +447,12 @@ class PostgresStore(SQLStore):
         """The rows of one statement through a server-side cursor (``WITH HOLD``: it outlives
         the statement's own transaction), a batch at a time, so a large store is never held
         whole by the client."""
-        try:
+        def opened() -> psycopg.Cursor:
             cursor = self._db.cursor(name=f"biped_{uuid.uuid4().hex[:12]}", withhold=True)
             cursor.execute(self._q(sql), params)
-        except psycopg.Error as exc:
-            raise self._translate(exc) from None
+            return cursor
+
+        cursor = self._reading(opened)
         try:
             yield from self._batches(cursor)
         finally:
@@ -383,6 +460,12 @@ class PostgresStore(SQLStore):
                 cursor.close()
             except psycopg.Error:
                 pass  # the connection is gone: so is the cursor
+
+    def repair_reindex(self) -> None:
+        """PostgreSQL reindexes a table at a time inside a transaction (not the whole database)."""
+        for table in _TABLES:
+            if self._has_table(self._db, table):
+                self._run(self._db, f"REINDEX TABLE {table}")
 
     # -- files of the store (index files, backups) ----------------------------------------------
     def files_folder(self) -> Path:
@@ -458,6 +541,17 @@ class PostgresStore(SQLStore):
 
 class PostgresSnapshot(SQLSnapshot):
     """The :class:`~engine.store.protocol.Snapshot` of one PostgreSQL read (or repair) transaction."""
+
+    def damaged_text(self) -> list[tuple[int, str, bytes]]:
+        """Only a ``SQL_ASCII`` database can hold text that is not UTF-8 (a UTF8 one refuses it on
+        write): there each value's bytes (``textsend``) are checked. Source paths are ``bytea``."""
+        if self._rows("SELECT current_setting('server_encoding')")[0][0] != "SQL_ASCII":
+            return []
+        columns = [c for c in PostgresStore.REPAIRABLE_TEXT if c != "file_animation"]
+        rows = self._rows("SELECT number_animation, " + ", ".join(f"textsend({c})" for c in columns)
+                          + " FROM animation ORDER BY number_animation")
+        return [(int(motion_id), column, value) for motion_id, *values in rows
+                for column, value in zip(columns, values) if not is_utf8(value)]
 
     def _has_table(self, name: str) -> bool:
         return bool(self._rows("SELECT to_regclass(?) IS NOT NULL", (name,))[0][0])

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from engine.codebook.quantize import quantize
 from engine.settings import Settings
-from engine.database.check.index_files import check_index, check_window_index, leftover_young, window_indexes
+from engine.database.check.index_files import PARTIAL_BACKUP, torn_backups, check_index, check_window_index, leftover_young, window_indexes
 from engine.database.check.report import PROBLEM, CheckReport
 from engine.database.check.scan import Scan, snapshot_scan
 from engine.database.index_cache import IndexCache, index_file, read_saved, saved_indexes, saved_leftovers
@@ -22,6 +22,8 @@ from engine.store import MotionStore, open_store
 
 CANNOT_MEND = ("nothing changed in the database: SQLite reports corruption, which a check cannot mend"
                 " (restore a backup, or salvage with: sqlite3 DB .recover)")
+
+REINDEXED = "rebuilt the table indexes from their tables (REINDEX): they disagreed with the tables, which hold the data"
 
 
 def _saved_tokens(store: MotionStore) -> list[tuple[str, int]]:
@@ -50,17 +52,23 @@ def _backup_path(store: MotionStore) -> Path:
 
 
 def _write_backup(store: MotionStore) -> Path:
+    """Write the backup under a temporary name and rename it when complete: a repair killed
+    midway leaves no file that looks like a backup. Called under the repair's write lock, so
+    no other repair is writing one (:func:`repair_database` removes torn ones first)."""
     while True:
         target = _backup_path(store)
+        partial = target.with_name(target.name + PARTIAL_BACKUP)
         try:  # claim the name: two repairs in the same second never share a file
-            os.close(os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            os.close(os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
             break
         except FileExistsError:
             continue
     try:
-        store.repair_backup(target)
+        store.repair_backup(partial)
+        os.replace(partial, target)
     except BaseException:
-        target.unlink(missing_ok=True)
+        for file in (partial, partial.with_name(partial.name + "-journal")):
+            file.unlink(missing_ok=True)
         raise
     return target
 
@@ -69,19 +77,25 @@ def repair_database(store: MotionStore, scan: Scan, settings: Settings, report: 
                      write: bool) -> None:
     """Apply the fixes of one scan inside its write transaction (``write`` false: a dry run,
     which says the same and writes nothing)."""
-    if not scan.integrity_ok:
+    if not scan.integrity_ok and not scan.only_indexes_damaged:
         report.actions.append(CANNOT_MEND)
         return
+    if not scan.integrity_ok:  # a dry run: the repair rebuilds the indexes first (check_database)
+        report.actions.append(REINDEXED)
     if scan.refuse:
         report.actions.append(f"nothing was removed or changed: cannot decide the database layout ({scan.refuse})")
         return
+    for torn in torn_backups(store):  # under the write lock: no repair is writing it
+        if write:
+            torn.unlink(missing_ok=True)
+        report.actions.append(f"removed {torn.name}, a backup left half-written by an interrupted repair")
     changed = False
-    if scan.remove or scan.orphan_codebooks or scan.orphan_codewords or scan.orphan_rigs or scan.orphan_sources \
+    if scan.remove or scan.rebuild or scan.orphan_codebooks or scan.orphan_codewords or scan.orphan_rigs or scan.orphan_sources \
             or scan.orphan_windows:
         # before anything is deleted: a copy of the state the repair acts on
         target = _write_backup(store) if write else _backup_path(store)
         report.backup = str(target)
-        report.actions.append(f"wrote a backup of the database to {target} before deleting anything")
+        report.actions.append(f"wrote a backup of the database to {target} before deleting or rebuilding anything")
     if scan.layout_fix is not None:
         if write:
             store.repair_set_meta("layout", json.dumps(scan.layout_fix, sort_keys=True))
@@ -97,6 +111,13 @@ def repair_database(store: MotionStore, scan: Scan, settings: Settings, report: 
         if write:
             store.repair_skeleton_hash(skeleton_id, layout_hash)
         report.actions.append(f"recomputed the layout hash of skeleton row {skeleton_id} from its definition")
+        changed = True
+    for (motion_id, column), value in sorted(scan.text_fix.items()):
+        if motion_id in scan.remove:
+            continue  # the whole row goes
+        if write:
+            store.repair_text(motion_id, column, value)
+        report.actions.append(f"mended the {column} of motion {motion_id}, which was not valid UTF-8 text")
         changed = True
     tokens = _saved_tokens(store)
     if scan.database_id is None:
@@ -114,6 +135,12 @@ def repair_database(store: MotionStore, scan: Scan, settings: Settings, report: 
         if write:
             store.repair_remove_motion(motion_id)
         report.actions.append(f"removed motion {motion_id} ({name!r}), which could not be made whole")
+        changed = True
+    for motion_id, (what, rebuilt) in sorted(scan.rebuild.items()):
+        if write:
+            store.repair_replace_states(motion_id, rebuilt.times_s, rebuilt.state_vectors)
+        report.actions.append(f"rebuilt the keyframes and state vectors of {what} from its source file"
+                              f" {rebuilt.source}{' (kept in the database)' if rebuilt.kept else ''}")
         changed = True
     for motion_id, (what, params) in scan.requantize.items():
         used = params or settings.quantizer
@@ -149,7 +176,7 @@ def predict_files(store: MotionStore, scan: Scan, backends: tuple[str, ...], rep
     for file in saved_leftovers(store):
         if not leftover_young(file, now):
             report.actions.append(f"removed {file.name}, left from an interrupted index save")
-    if not scan.integrity_ok or scan.refuse or scan.kept:
+    if (not scan.integrity_ok and not scan.only_indexes_damaged) or scan.refuse or scan.kept:
         report.actions.append("no index rebuilt: the database still has problems")
         return
     empty = scan.motions - len(scan.remove) - len(scan.kept) <= 0
