@@ -24,13 +24,13 @@ from __future__ import annotations
 import json
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from engine.body.skeleton import Skeleton
-from engine.errors import (DatabaseBusyError, DatabaseError, DatabaseReadOnlyError, DuplicateMotionError, NotADatabaseError,
-                           SkeletonMismatchError, UnknownMotionError)
+from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseError, DatabaseReadOnlyError,
+                           DuplicateMotionError, NotADatabaseError, SkeletonMismatchError, UnknownMotionError)
 from engine.store.arrays import pack_array, unpack_array
 from engine.store.digest import DIGEST_KEY, DIGEST_MODULUS, WINDOW_DIGEST_KEY, digest_text, digest_value, motion_digest
 from engine.store.protocol import (Layout, MotionRecord, MotionRow, RawCodebook, RawMotion, SnapshotReadError,
@@ -42,6 +42,11 @@ from engine.store.text import shown_text
 STREAM_BATCH_ROWS = 4096
 
 _WHOLE_MOTIONS = "SELECT number_animation FROM codebook JOIN animation USING (number_animation)"
+
+DAMAGED_SUFFIX = "integrity-errors"
+"""The file kept for a store (``DB.integrity-errors``) while ``biped check`` has found integrity
+errors in it: the database's id, then the first error. Writes that change motions are refused
+while it is there; a check that finds the integrity sound again removes it."""
 
 WINDOWS_KEY = "windows"
 """The ``meta`` key of the window spec (JSON ``{"window_s", "hop_s"}``) a database's windows were cut by."""
@@ -162,12 +167,27 @@ class SQLStore:
         except self.driver_errors as exc:
             raise self._translate(exc) from None
 
-    def _fetch(self, sql: str, params: tuple = ()) -> list[tuple]:
-        """Every row of one statement, driver errors (also those met while stepping) translated."""
+    def _reading(self, read: Callable[[], Any]) -> Any:
+        """``read()`` (a read outside any transaction), run once more on a new connection when
+        the connection was lost (:meth:`_reconnected`); driver errors translated."""
         try:
-            return self._run(self._db, sql, params).fetchall()
+            try:
+                return read()
+            except self.driver_errors:
+                if not self._reconnected():
+                    raise
+                return read()
         except self.driver_errors as exc:
             raise self._translate(exc) from None
+
+    def _fetch(self, sql: str, params: tuple = ()) -> list[tuple]:
+        """Every row of one statement, driver errors (also those met while stepping) translated."""
+        return self._reading(lambda: self._run(self._db, sql, params).fetchall())
+
+    def _reconnected(self) -> bool:
+        """Whether the connection was lost and a new one is made (a store on a server; a file's
+        connection is never lost). A failure to connect again raises its one-line error."""
+        return False
 
     def _fetch_one(self, sql: str, params: tuple = ()) -> tuple | None:
         rows = self._fetch(sql, params)
@@ -202,6 +222,23 @@ class SQLStore:
         except self.driver_errors as exc:
             self._rollback()
             raise self._translate(exc) from None
+
+    def _refuse_if_damaged(self) -> None:
+        """Refuse a write that adds to or removes from a database ``biped check`` found integrity
+        errors in (:data:`DAMAGED_SUFFIX`): a write would build on damaged pages, and a repair
+        would have more to undo. One stat of a file per write; the marker names the database
+        by its id, so one left by another database of the same name is ignored."""
+        marker = self.sidecar_path(DAMAGED_SUFFIX)
+        if marker is None or not marker.is_file():
+            return
+        try:
+            database_id, _, said = marker.read_text(encoding="utf-8", errors="replace")[:1000].partition("\n")
+        except OSError:
+            return
+        if database_id.strip() == self.database_id:
+            raise CorruptDatabaseError(f"database {self.path} has integrity errors ({said.strip() or 'biped check'}"
+                                       " found them); nothing was changed; repair it first: biped check"
+                                       f" {self.path} --repair")
 
     # -- meta ---------------------------------------------------------------------------------
     def meta(self, key: str) -> str | None:
@@ -316,6 +353,7 @@ class SQLStore:
         is stored already (also by another writer a moment ago) raises DuplicateMotionError.
         Records that carry windows have them stored in the same transaction;
         ``window_spec`` (JSON) is recorded as the database's window spec when it has none yet."""
+        self._refuse_if_damaged()
         with self.transaction() as db:
             digest = self._digest_in(db)
             ids = []
@@ -379,6 +417,7 @@ class SQLStore:
 
     def remove(self, motion_id: int) -> None:
         """Delete a motion and (by cascade) its codebook, codewords, rig, windows and kept file."""
+        self._refuse_if_damaged()
         with self.transaction() as db:
             digest = self._digest_in(db)
             whole = self._run(db, f"{_WHOLE_MOTIONS} WHERE number_animation = ?", (int(motion_id),)).fetchone()
@@ -401,6 +440,7 @@ class SQLStore:
     def add_windows(self, windows: dict, window_spec: str) -> None:
         """Store the windows of motions already stored (motion id -> window records) and record
         ``window_spec``, in one transaction (a database that starts keeping windows)."""
+        self._refuse_if_damaged()
         with self.transaction() as db:
             missing = [m for m in windows if self._run(db, "SELECT 1 FROM animation WHERE number_animation = ?",
                                                        (int(m),)).fetchone() is None]
@@ -459,10 +499,7 @@ class SQLStore:
     def _present(self, table: str) -> bool:
         """Whether ``table`` exists (a read-only file of an older schema may lack one), driver
         errors translated."""
-        try:
-            return self._has_table(self._db, table)
-        except self.driver_errors as exc:
-            raise self._translate(exc) from None
+        return self._reading(lambda: self._has_table(self._db, table))
 
     def window_count(self) -> int:
         if not self._windowed():
@@ -527,10 +564,7 @@ class SQLStore:
 
     def layout(self) -> Layout | None:
         """The skeleton layout and feature all motions share (None while empty)."""
-        try:
-            return self._layout(self._db)
-        except self.driver_errors as exc:
-            raise self._translate(exc) from None
+        return self._reading(lambda: self._layout(self._db))
 
     def count(self) -> int:
         return int(self._fetch_one("SELECT count(*) FROM animation")[0])
@@ -690,6 +724,23 @@ class SQLStore:
         for table in self._motion_tables():
             self._run(self._db, f"DELETE FROM {table} WHERE number_animation = ?", (int(motion_id),))
 
+    #: The ``animation`` columns a repair may rewrite as text (:meth:`repair_text`).
+    REPAIRABLE_TEXT = ("name", "label", "file_animation", "added_at", "content_hash")
+
+    def repair_text(self, motion_id: int, column: str, value: str | bytes) -> None:
+        if column not in self.REPAIRABLE_TEXT:
+            raise ValueError(f"{column!r} is not a text column a repair rewrites")
+        self._run(self._db, f"UPDATE animation SET {column} = ? WHERE number_animation = ?", (value, int(motion_id)))
+
+    def repair_replace_states(self, motion_id: int, keyframe_times: np.ndarray, state_vectors: np.ndarray) -> None:
+        self._run(self._db, "UPDATE animation SET n_keyframes = ?, keyframe_times = ?, state_vectors = ?"
+                            " WHERE number_animation = ?",
+                  (len(keyframe_times), pack_array(np.asarray(keyframe_times, dtype=np.float64)),
+                   pack_array(np.asarray(state_vectors, dtype=np.float64)), int(motion_id)))
+
+    def repair_reindex(self) -> None:
+        self._run(self._db, "REINDEX")
+
     def repair_bump_generation(self) -> None:
         """The repair is a write like any other: saved indexes become stale (the window digest
         is recomputed too: the repair may have deleted windows)."""
@@ -771,3 +822,17 @@ class SQLSnapshot:
     def orphan_sources(self) -> list[int]:
         """Motions that have a kept file (``source`` row) but no ``animation`` row."""
         return self._orphans("source")
+
+    def damaged_text(self) -> list[tuple[int, str, bytes]]:
+        """None here: a system that checks text on write (PostgreSQL's UTF8) holds no such value."""
+        return []
+
+    def source_of(self, motion_id: int) -> tuple[str, str, bytes | None]:
+        keeps = self._has_table("source")
+        rows = self._rows("SELECT a.file_animation, a.content_hash"
+                          + (", s.data FROM animation a LEFT JOIN source s USING (number_animation)" if keeps
+                             else ", NULL FROM animation a") + " WHERE a.number_animation = ?", (int(motion_id),))
+        if not rows:
+            return "", "", None
+        file, content_hash, data = rows[0]
+        return path_text(file), str(content_hash), data

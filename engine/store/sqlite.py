@@ -26,7 +26,8 @@ Tables (docs/architecture.md draws them):
 Text: a source path that is not valid UTF-8 (a file name of other bytes, which Python holds
 with ``surrogateescape``) is stored losslessly as a BLOB of its bytes in ``file_animation`` and
 read back as the same ``str``; names and labels are stored as shown (:func:`shown_text`,
-``caf\\xe9``). A database that cannot be written (the file, or the folder its write-ahead log
+``caf\\xe9``). Every TEXT value is read through :func:`~engine.store.text.read_text`: one
+that is not UTF-8 (a flipped byte, outside SQL) is read as shown instead of failing the read. A database that cannot be written (the file, or the folder its write-ahead log
 needs) is opened read-only; writes to it raise :class:`DatabaseReadOnlyError`.
 
 Arrays are BLOBs (:mod:`engine.store.arrays`), never pickles. Every write is one ``BEGIN
@@ -53,7 +54,7 @@ from engine.errors import (CorruptDatabaseError, DatabaseBusyError, DatabaseErro
 from engine.store.digest import DIGEST_KEY, digest_text
 from engine.store.sql import Dialect, SQLSnapshot, SQLStore, path_bytes
 from engine.store.protocol import SnapshotReadError
-from engine.store.text import shown_text
+from engine.store.text import is_utf8, read_text, shown_text
 
 SCHEMA_VERSION = 4
 """1: the paper's tables; 2: adds ``rig`` (each clip's rig and canonical mapping);
@@ -180,6 +181,13 @@ def reader_uri(path: str | os.PathLike) -> str:
     return base + "?mode=ro"
 
 
+def _log_missing_beside_shm(path: str | os.PathLike) -> bool:
+    """Whether the ``-shm`` file of WAL mode is there but its write-ahead log is gone (or was
+    made again empty): the shared memory then names log frames no file holds."""
+    wal, shm = Path(f"{path}-wal"), Path(f"{path}-shm")
+    return shm.exists() and (not wal.exists() or wal.stat().st_size == 0)
+
+
 class _NeedsReadOnly(Exception):
     """Opening for writing failed because the file or its folder is write-protected."""
 
@@ -268,6 +276,7 @@ class SQLiteStore(SQLStore):
         try:
             connection = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=BUSY_TIMEOUT_MS / 1000,
                                          check_same_thread=False)
+            connection.text_factory = read_text
         except sqlite3.Error as exc:
             if not memory and not create and _read_only_failure(exc):
                 raise _NeedsReadOnly() from None
@@ -294,6 +303,13 @@ class SQLiteStore(SQLStore):
                 raise _NeedsReadOnly() from None
             if "malformed" in str(exc):
                 raise self._translate(exc) from None
+            if not memory and "disk I/O error" in str(exc) and _log_missing_beside_shm(self.path):
+                raise CorruptDatabaseError(
+                    f"database {self.path} cannot be read: its write-ahead log {Path(self.path).name}-wal is missing"
+                    f" beside its shared-memory file {Path(self.path).name}-shm (deleted while the database was"
+                    " open?); nothing was changed. The writes it held since the last checkpoint are lost unless it"
+                    " is put back; to open the database as last checkpointed, stop every process using it and"
+                    f" remove {Path(self.path).name}-shm") from None
             raise NotADatabaseError(f"{self.path} is not a motion database ({exc})") from None
         if version == 0 and tables == 0 and app == 0:
             if not (create or memory):
@@ -412,6 +428,7 @@ class SQLiteStore(SQLStore):
         try:
             db = self._db if memory else sqlite3.connect(reader_uri(self.path), uri=True, isolation_level=None,
                                                          timeout=BUSY_TIMEOUT_MS / 1000)
+            db.text_factory = read_text
         except sqlite3.Error as exc:
             raise DatabaseError(f"cannot read database {self.path}: {exc}") from None
         try:
@@ -477,6 +494,19 @@ class SQLiteSnapshot(SQLSnapshot):
 
     def _has_table(self, name: str) -> bool:
         return bool(self._rows("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)))
+
+    def damaged_text(self) -> list[tuple[int, str, bytes]]:
+        """Read as bytes (a source path kept as a BLOB is not text), each checked for UTF-8."""
+        columns = [c for c in SQLiteStore.REPAIRABLE_TEXT]
+        rows = self._rows("SELECT number_animation, " + ", ".join(
+            f"CASE WHEN typeof({c}) = 'text' THEN CAST({c} AS BLOB) END" for c in columns) + " FROM animation"
+            " ORDER BY number_animation")
+        found = []
+        for motion_id, *values in rows:
+            for column, value in zip(columns, values):
+                if isinstance(value, bytes) and not is_utf8(value):
+                    found.append((int(motion_id), column, value))
+        return found
 
     def integrity(self, limit: int = 20) -> list[str]:
         rows = [str(row[0]) for row in self._rows(f"PRAGMA integrity_check({int(limit)})")]

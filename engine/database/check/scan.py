@@ -13,13 +13,19 @@ import numpy as np
 
 from engine.body.skeleton import Skeleton
 from engine.settings import FeatureSpec, QuantizerParams
+from engine.settings.recipe import RECIPE_KEY, parse as parse_recipe
+from engine.database.check.rebuild import Rebuilt, rebuild_from_source
 from engine.database.check.report import PROBLEM, Finding
 from engine.ingest.encoding import MAX_ABS_STATE
 from engine.errors import ConfigError, MotionError, NotADatabaseError
 from engine.features import state_dimension
+from engine.store.text import read_text
 from engine.store import WINDOW_DIGEST_KEY, MotionStore, Snapshot, SnapshotReadError, pack_array, unpack_array
 
 _DISTORTION_RTOL = 1e-6
+#: SQLite's integrity messages about an index whose table is sound.
+_INDEX_DAMAGE = re.compile(r"(row \d+ missing from|wrong # of entries in|non-unique entry in) index \w+")
+_SHOWN_TEXT = 60  # characters of a damaged text value a finding shows: a line stays readable
 _LAYOUT_KEYS = {"skeleton", "layout_hash", "dof", "feature", "dimension"}
 
 
@@ -50,6 +56,8 @@ class Scan:
     system: str = "SQLite"
     codebooks: dict[int, np.ndarray] = field(default_factory=dict)  # what an index built now would hold
     recipe: QuantizerParams | None = None      # the quantizer of the database's recorded recipe
+    rebuild: dict[int, tuple[str, Rebuilt]] = field(default_factory=dict)  # motions remade from their source file
+    text_fix: dict[tuple[int, str], str | bytes] = field(default_factory=dict)  # (motion, column) -> value to store
 
     def problem(self, kind: str, message: str, motion_id: int | None = None) -> None:
         self.findings.append(Finding(PROBLEM, kind, message, motion_id))
@@ -57,6 +65,16 @@ class Scan:
     @property
     def integrity_ok(self) -> bool:
         return self.integrity == ["ok"]
+
+    @property
+    def only_indexes_damaged(self) -> bool:
+        """Whether every integrity message is about a table index (its entries, not its table)
+        and every row read is sound: the index disagrees with a sound table, and rebuilding the
+        indexes from their tables (REINDEX) mends that without loss. (A row garbled in place,
+        an overflow page of random bytes, also makes its index disagree: that is not mended.)"""
+        return not self.integrity_ok and bool(self.integrity) and all(
+            _INDEX_DAMAGE.fullmatch(message) for message in self.integrity) and all(
+            finding.kind == "integrity" for finding in self.findings if finding.severity == PROBLEM)
 
 
 class _Broken(Exception):
@@ -117,6 +135,7 @@ def scan_snapshot(db: Snapshot) -> Scan:
             scan.problem("integrity", f"{scan.system} integrity check: {len(scan.integrity) - shown} more message(s)")
     try:
         _scan_meta(db, scan)
+        _scan_text(db, scan)
         scan.recipe = _recipe_quantizer(db, scan)
         _scan_motions(db, scan)
         _scan_orphans(db, scan)
@@ -153,11 +172,30 @@ def _scan_meta(db: Snapshot, scan: Scan) -> None:
             scan.layout_error = f"meta layout is not valid ({exc})"
 
 
+def _scan_text(db: Snapshot, scan: Scan) -> None:
+    """Text values that are not UTF-8 (a flipped byte, outside SQL): each read as shown (the
+    reads never fail on them) and mended as stored. A source path keeps its very bytes (stored
+    as a path that is not UTF-8 is); any other column keeps the shown text, its ``\\xNN``
+    escapes marking the bytes that were not text."""
+    for motion_id, column, data in db.damaged_text():
+        shown = read_text(data)
+        said = shown if len(shown) <= _SHOWN_TEXT else shown[:_SHOWN_TEXT] + "..."
+        if column == "file_animation":
+            scan.text_fix[(motion_id, column)] = data
+            how = "--repair keeps its bytes as a source path that is not UTF-8"
+        else:
+            scan.text_fix[(motion_id, column)] = shown
+            how = "--repair stores it as the shown text"
+        scan.problem("text", f"motion {motion_id}: its {column} is not valid UTF-8 text ('{said}'); {how}", motion_id)
+
+
 def _scan_motions(db: Snapshot, scan: Scan) -> None:
     rows = db.motions()
     scan.motions = len(rows)
     meta_hash = scan.layout.get("layout_hash") if scan.layout else None
     parsed = []
+    recipe = parse_recipe(db.meta().get(RECIPE_KEY))
+    keyframes = recipe.get("keyframes") if recipe else None  # what a rebuild from a source file selects by
     skeletons: dict[object, Skeleton | _Broken] = {}  # motions share a few definitions: parse each once
     features: dict[object, dict | _Broken] = {}
     for row in rows:
@@ -219,9 +257,19 @@ def _scan_motions(db: Snapshot, scan: Scan) -> None:
                 raise _Broken(f"its state vectors have {state.shape[1]} numbers, but its skeleton and feature give"
                               f" {width}")
         except _Broken as broken:
-            scan.problem("motion", f"{what} cannot be made whole: {broken}; --repair removes it", motion_id)
-            scan.remove[motion_id] = name
-            continue
+            known = features.get(feature)
+            rebuilt = rebuild_from_source(db, motion_id, known, skeleton, keyframes) if isinstance(known, dict) \
+                else "its feature is not known"
+            if isinstance(rebuilt, str):
+                scan.problem("motion", f"{what} cannot be made whole: {broken}, and {rebuilt}; --repair removes it",
+                             motion_id)
+                scan.remove[motion_id] = name
+                continue
+            scan.problem("motion", f"{what}: {broken}; its source file {rebuilt.source}"
+                                   f"{' (kept in the database)' if rebuilt.kept else ''} has the same SHA-256:"
+                                   " --repair rebuilds it from the file", motion_id)
+            scan.rebuild[motion_id] = (what, rebuilt)
+            feature_dict, state = known, rebuilt.state_vectors
         parsed.append((motion_id, name, skeleton, feature_dict, state))
 
     chosen = _decide_layout(scan, parsed)
