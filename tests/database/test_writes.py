@@ -48,16 +48,23 @@ def test_every_way_in_stores_the_same_records(tmp_path, files):
     assert one_by_one == ingested == from_bytes
 
 
-def test_a_batch_encoded_for_another_state_is_refused(tmp_path):
+def test_a_batch_encoded_for_another_state_is_refused(tmp_path, files):
     with MotionDatabase.open(tmp_path / "m.db", create=True) as db:
         state = writes.target(db)
         batch = state.encode([generate("walk", 1)], [None])
-        db.add(generate("run", 2))  # the database is no longer empty: the batch was made for an empty one
+        db.add_file(files[0])  # another skeleton fixed the layout meanwhile: the batch was made for an empty database
         with pytest.raises(writes.EncodedForAnotherState, match="layout changed while the motion was encoded"):
             writes.add_encoded(db, batch)
         assert issubclass(writes.EncodedForAnotherState, InvalidMotionError) and len(db) == 1
-        again = writes.target(db).encode([generate("walk", 1)], [None])
-        assert writes.add_encoded(db, again) == [2]
+
+
+def test_a_batch_encoded_for_the_empty_database_is_stored_under_the_layout_it_made(tmp_path):
+    with MotionDatabase.open(tmp_path / "m.db", create=True) as db:
+        batch = writes.target(db).encode([generate("walk", 1)], [None])
+        db.add(generate("run", 2))  # another writer's first motion fixed the very layout the batch made
+        assert writes.add_encoded(db, batch) == [2]
+        again = writes.target(db).encode([generate("walk", 3)], [None])
+        assert writes.add_encoded(db, again) == [3]
 
 
 def test_the_bytes_of_a_stored_file_answer_as_found_and_are_kept_when_asked(tmp_path, files):

@@ -77,9 +77,11 @@ def test_a_query_is_answered_while_an_upload_is_encoded(tmp_path, monkeypatch):
     assert after.json()["hits"][0]["id"] == added.json()["id"]
 
 
-def test_an_add_encoded_for_a_layout_that_changed_is_encoded_again(tmp_path, monkeypatch):
-    """The database is emptied and refilled while the upload encodes: the add encodes again
-    for the layout now stored (what add_encoded would refuse is never stored)."""
+def test_an_add_encoded_while_the_database_was_refilled_is_stored_once_it_fits(tmp_path, monkeypatch):
+    """The database is emptied and refilled while the upload encodes: the upload, encoded for
+    the empty database, is stored under the layout the refill fixed because it is the layout
+    the upload made (a layout that really differs is encoded again, see
+    tests/robustness/test_processes.py)."""
     from bench.accuracy import render_synthetic
 
     first, new = render_synthetic(tmp_path, 2, seed=77)
@@ -103,8 +105,8 @@ def test_an_add_encoded_for_a_layout_that_changed_is_encoded_again(tmp_path, mon
         shared = SharedDatabase(db)
         added = asyncio.run(run(db))
         assert added.status_code == 201, added.text
-        # the upload encoded for the empty database, the other writer's add, the upload again for its layout
-        assert layouts == [None, None, db.layout]
+        # the upload encoded for the empty database, then the other writer's add; no second encoding
+        assert layouts == [None, None]
         assert sorted(r.name for r in db.list()) == sorted([first.stem, new.stem])
         assert db.query_file(new, k=1).hits[0].id == added.json()["id"]
 
