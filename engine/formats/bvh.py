@@ -11,8 +11,9 @@ The reader is tolerant on layout (tabs, runs of spaces, CRLF, blank lines, any c
 of keywords and channel names, names with spaces, colons and dots: the rest of the line after
 ``ROOT``/``JOINT`` is the name) and strict on content: every problem is a
 :class:`~engine.errors.FormatError` whose message starts with ``"FILE line N:"``. The MOTION
-block is parsed by numpy's C reader in one pass (so that long captures read quickly);
-only when that fails is the block re-read line by line to say where and why.
+block is parsed by numpy's C reader in chunks straight into the clip's arrays, allocated
+once from ``Frames:`` (so that long captures read quickly and in memory about the size of
+their values); only a chunk the C reader refuses is read line by line, to say where and why.
 
 Tolerances: the writer prints OFFSETs and the frame time exactly (shortest round-trip text)
 and frame values with ``digits=10`` significant digits, so reading a written file back gives
@@ -42,7 +43,7 @@ from engine.formats.clip import (
     format_exact,
 )
 from engine.formats.files import DEFAULT_MAX_BYTES, label_and_stem, load_source, replace_file
-from engine.formats.text import LineReader, NumberError, parse_number, shown
+from engine.formats.text import LineReader, NumberError, cut, parse_float, parse_int, parse_number, shown
 
 _CHANNEL_BY_LOWER = {c.lower(): c for c in CHANNELS}
 _WRITE_CHUNK_ROWS = 4096
@@ -63,7 +64,7 @@ def _parse_channels(lines: LineReader, line: int, fields: list[str], joint: _Joi
     if not fields:
         raise lines.error(line, f"CHANNELS of joint {joint.name!r} needs a count")
     try:
-        count = int(fields[0])
+        count = parse_int(fields[0])
     except ValueError:
         raise lines.error(line, f"CHANNELS count {shown(fields[0])} is not a whole number") from None
     names = fields[1:]
@@ -180,7 +181,7 @@ def _parse_motion_header(lines: LineReader) -> tuple[int, float, int]:
         value = value.strip()
         if colon and key == "frames" and frames is None:
             try:
-                frames = int(value)
+                frames = parse_int(value)
             except ValueError:
                 raise lines.error(line, f"Frames: {shown(value)} is not a whole number") from None
             if frames <= 0:
@@ -188,12 +189,12 @@ def _parse_motion_header(lines: LineReader) -> tuple[int, float, int]:
             frames_line = line
         elif colon and key == "frame time" and frame_time is None:
             try:
-                frame_time = float(value)
+                frame_time = parse_float(value)
             except ValueError:
                 raise lines.error(line, f"Frame Time: {shown(value)} is not a number") from None
             low, high = FRAME_TIME_S
             if not low <= frame_time <= high:  # NaN fails too
-                raise lines.error(line, f"Frame Time: {value}; expected a positive number of seconds"
+                raise lines.error(line, f"Frame Time: {cut(value)}; expected a positive number of seconds"
                                         f" from {low:g} to {high:g} (a physical frame time)")
         else:
             missing = "Frames:" if frames is None else "Frame Time:"
@@ -201,15 +202,49 @@ def _parse_motion_header(lines: LineReader) -> tuple[int, float, int]:
     return frames, frame_time, frames_line
 
 
-def _parse_motion_data(lines: LineReader, frames: int, frames_line: int, n_channels: int) -> np.ndarray:
-    """All frame values as (frames, n_channels): numpy's C reader first, then, only if it
-    fails or the shape is wrong, :func:`_diagnose_motion_data` names the line."""
-    block = memoryview(lines.data)[lines.pos:]
-    values = _load_values(block)
-    if values is not None and values.shape == (frames, n_channels) and _in_range(values):
-        return values
-    _diagnose_motion_data(lines, block, frames, frames_line, n_channels)
-    raise lines.error(lines.line + 1, "cannot parse the MOTION data")  # not reached in practice
+#: Bytes of MOTION data read at once: numpy's C reader reads each chunk into rows that go
+#: straight into the clip's arrays, so reading costs the memory of one chunk beyond them.
+_CHUNK_BYTES = 1 << 20
+
+
+def _read_motion_data(lines: LineReader, frames: int, frames_line: int, n_channels: int, store) -> None:
+    """Read the MOTION data, ``frames`` rows of ``n_channels`` values, passing each run of
+    rows to ``store(first_frame, rows)``; raise the FormatError naming the first bad line.
+
+    The data is cut at line breaks into chunks of about :data:`_CHUNK_BYTES`; each is read by
+    numpy's C reader and counted (lines and frames) without a Python loop, and a chunk that
+    does not read cleanly (a bad number, a wrong count, too many frames) is read line by line,
+    which names the line or, when every line is fine, gives its rows. A carriage return is
+    read as a space (CRLF and CR CR LF line ends), as the line-by-line reader does."""
+    data, base = lines.data, lines.pos
+    size = len(data) - base
+    line, found = lines.line, 0
+    start = 0
+    while start < size:
+        stop = min(start + _CHUNK_BYTES, size)
+        if stop < size:
+            newline = data.find(b"\n", base + stop)
+            stop = size if newline < 0 else newline - base + 1
+        chunk = memoryview(data)[base + start: base + stop]
+        if b"\r" in chunk:
+            chunk = bytes(chunk).replace(b"\r", b" ")
+        values = _load_values(chunk)
+        clean = (values is not None and _in_range(values) and found + len(values) <= frames
+                 and (len(values) == 0 or values.shape[1] == n_channels))
+        if clean:  # lines as pieces between line breaks: the last chunk has one after its last break
+            line += data.count(b"\n", base + start, base + stop) + (stop >= size)
+            if len(values):
+                store(found, values)
+            found += len(values)
+        else:
+            line, found = _read_lines(lines, bytes(chunk), line, found, frames, frames_line, n_channels,
+                                      last=stop >= size, store=store)
+        start = stop
+    if found < frames:
+        if size and data.endswith(b"\n"):
+            line -= 1  # the empty piece after the last line break is not a line
+        raise lines.error(max(line, 1), f"the file ends after {found} of {frames} frames (declared on line {frames_line}):"
+                                f" expected {frames * n_channels} values, found {found * n_channels}")
 
 
 def _load_values(block) -> np.ndarray | None:
@@ -226,52 +261,15 @@ def _in_range(values: np.ndarray) -> bool:
     return bool(values.size == 0 or (np.isfinite(values).all() and np.abs(values).max() <= MAX_ABS_VALUE))
 
 
-#: Bytes of MOTION data checked at once when a file is refused: the C reader passes over the
-#: chunks that are fine, and only the first chunk that is not is read line by line.
-_DIAGNOSE_CHUNK = 1 << 20
-
-
-def _diagnose_motion_data(lines: LineReader, block, frames: int, frames_line: int, n_channels: int) -> None:
-    """Raise the FormatError naming the first bad line of the MOTION data ``block``.
-
-    The block is cut at line breaks into chunks of about :data:`_DIAGNOSE_CHUNK` bytes; each
-    is read by numpy's C reader and counted (lines and frames) without a Python loop, and the
-    first chunk that does not read cleanly (a bad number, a wrong count, too many frames) is
-    read line by line. Refusing a file so costs about one more read of it, and the memory of
-    one chunk, wherever the bad value lies."""
-    line, found = lines.line, 0
-    start = 0
-    size = len(block)
-    while start < size:
-        stop = min(start + _DIAGNOSE_CHUNK, size)
-        if stop < size:
-            newline = lines.data.find(b"\n", lines.pos + stop)
-            stop = size if newline < 0 else newline - lines.pos + 1
-        chunk = block[start:stop]
-        values = _load_values(chunk)
-        clean = (values is not None and _in_range(values) and found + len(values) <= frames
-                 and (len(values) == 0 or values.shape[1] == n_channels))
-        if clean:  # lines as pieces between line breaks: the last chunk has one after its last break
-            line += bytes(chunk).count(b"\n") + (stop >= size)
-            found += len(values)
-        else:
-            line, found = _diagnose_lines(lines, bytes(chunk), line, found, frames, frames_line, n_channels,
-                                          last=stop >= size)
-        start = stop
-    if found < frames:
-        if size and block[size - 1: size] == b"\n":
-            line -= 1  # the empty piece after the last line break is not a line
-        raise lines.error(max(line, 1), f"the file ends after {found} of {frames} frames (declared on line {frames_line}):"
-                                f" expected {frames * n_channels} values, found {found * n_channels}")
-
-
-def _diagnose_lines(lines: LineReader, chunk: bytes, line: int, found: int, frames: int, frames_line: int,
-                    n_channels: int, last: bool) -> tuple[int, int]:
-    """Check ``chunk`` line by line (its first line is number ``line + 1``, ``found`` frames
-    before it); raise the error of its first bad line, else return the updated counts."""
+def _read_lines(lines: LineReader, chunk: bytes, line: int, found: int, frames: int, frames_line: int,
+                n_channels: int, last: bool, store) -> tuple[int, int]:
+    """Read ``chunk`` line by line (its first line is number ``line + 1``, ``found`` frames
+    before it); raise the error of its first bad line, else store its rows and return the
+    updated counts."""
     pieces = chunk.split(b"\n")
     if not last:
         pieces = pieces[:-1]  # a middle chunk ends with its line break
+    first, rows = found, []
     for raw in pieces:
         line += 1
         tokens = raw.split()
@@ -282,17 +280,21 @@ def _diagnose_lines(lines: LineReader, chunk: bytes, line: int, found: int, fram
             raise lines.error(line, f"more frame lines than the {frames} declared by 'Frames:' on line {frames_line}")
         if len(tokens) != n_channels:
             raise lines.error(line, f"expected {n_channels} values per frame, found {len(tokens)}")
+        row = []
         for k, token in enumerate(tokens):
             text = token.decode("latin-1")
             try:
-                parse_number(text, underscores=False)
+                row.append(parse_number(text, underscores=False))
             except NumberError as exc:
                 if exc.problem == "syntax":
                     raise lines.error(line, f"value {k + 1} of frame {found}, {shown(text)}, is not a number") from None
                 if exc.problem == "not finite":
-                    raise lines.error(line, f"value {k + 1} of frame {found} is {text}; values must be finite") from None
-                raise lines.error(line, f"value {k + 1} of frame {found} is {text}; values must be within"
+                    raise lines.error(line, f"value {k + 1} of frame {found} is {cut(text)}; values must be finite") from None
+                raise lines.error(line, f"value {k + 1} of frame {found} is {cut(text)}; values must be within"
                                         f" ±{MAX_ABS_VALUE:g}") from None
+        rows.append(row)
+    if rows:
+        store(first, np.array(rows, dtype=np.float64))
     return line, found
 
 
@@ -337,10 +339,10 @@ def parse_bvh(data: bytes, name: str = "", *, source: str = "") -> Clip:
         raise lines.error(frames_line, "no joint has any channel, so there is no motion data")
     if not any(c in ROTATION_CHANNELS for e in entries for c in e.channels):
         raise lines.error(entries[0].line, "no joint has a rotation channel, so the clip has no degrees of freedom")
-    values = _parse_motion_data(lines, frames, frames_line, n_channels)
-
+    # Each file column goes straight to its place in the clip: a rotation column, or an axis
+    # of the root's or another joint's translation.
     rotation_columns: list[int] = []
-    root_positions = np.zeros((frames, 3))
+    targets: list[tuple[int, np.ndarray, int]] = []
     positions: dict[str, np.ndarray] = {}
     column = 0
     for index, entry in enumerate(entries):
@@ -348,17 +350,34 @@ def parse_bvh(data: bytes, name: str = "", *, source: str = "") -> Clip:
             if channel in ROTATION_CHANNELS:
                 rotation_columns.append(column)
             else:
-                axis = POSITION_CHANNELS.index(channel)
-                target = root_positions if index == 0 else positions.setdefault(entry.name, np.zeros((frames, 3)))
-                target[:, axis] = values[:, column]
+                targets.append((column, entry.name, POSITION_CHANNELS.index(channel)))
             column += 1
+    if frames <= data.count(b"\n", lines.pos) + 1:  # else the file ends early: an error, nothing to keep
+        rotations = np.empty((frames, len(rotation_columns)))
+        root_positions = np.zeros((frames, 3))
+        for _, joint, _ in targets:
+            if joint != entries[0].name:
+                positions.setdefault(joint, np.zeros((frames, 3)))
+    else:
+        rotations = root_positions = None
+    root_name = entries[0].name
+
+    def store(first: int, rows: np.ndarray) -> None:
+        if rotations is None:
+            return
+        end = first + len(rows)
+        rotations[first:end] = rows[:, rotation_columns]
+        for column, joint, axis in targets:
+            (root_positions if joint == root_name else positions[joint])[first:end, axis] = rows[:, column]
+
+    _read_motion_data(lines, frames, frames_line, n_channels, store)
     joints = tuple(
         Joint(e.name, None if e.parent < 0 else entries[e.parent].name,
               "".join(c[0] for c in e.channels if c in ROTATION_CHANNELS), e.offset)
         for e in entries)
     try:
         skeleton = Skeleton(name or entries[0].name, joints)
-        return Clip(skeleton=skeleton, frame_time_s=frame_time, rotations_deg=values[:, rotation_columns],
+        return Clip(skeleton=skeleton, frame_time_s=frame_time, rotations_deg=rotations,
                     root_positions=root_positions, positions_channels=positions,
                     channel_layout=tuple(e.channels for e in entries),
                     end_sites={e.name: e.end_site for e in entries if e.end_site is not None},

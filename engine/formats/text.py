@@ -25,8 +25,49 @@ def decode_line(raw: bytes) -> str:
 
 
 def shown(text: str, limit: int = 40) -> str:
-    """``text`` quoted for a message, cut after ``limit`` characters."""
-    return repr(text if len(text) <= limit else text[:limit] + "...")
+    """``text`` quoted for a message, cut after ``limit`` characters (saying how long it was)."""
+    if len(text) <= limit:
+        return repr(text)
+    return f"{text[:limit] + '...'!r} ({len(text)} characters)"
+
+
+def cut(text: str, limit: int = 40) -> str:
+    """``text`` as it is for a message, cut after ``limit`` characters (saying how long it was)."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
+#: Longest message a reader raises: file content quoted in one is cut (:func:`shown`), and a
+#: message still longer (a long name repeated) is cut here, so an error stays one readable line.
+MAX_MESSAGE_CHARS = 500
+
+
+def cut_message(message: str) -> str:
+    """``message`` cut to :data:`MAX_MESSAGE_CHARS`, saying how long it was."""
+    if len(message) <= MAX_MESSAGE_CHARS:
+        return message
+    return f"{message[:MAX_MESSAGE_CHARS]}... (a message of {len(message)} characters, cut)"
+
+
+def is_ascii_digits(text: str) -> bool:
+    """Whether ``text`` is one or more ASCII digits (``str.isdigit`` also takes ``"²"`` and
+    other scripts' digits, which no file format means as numbers)."""
+    return text.isascii() and text.isdigit()
+
+
+def parse_int(text: str) -> int:
+    """The int a token spells in ASCII (``int()`` also reads other scripts' digits);
+    ValueError otherwise."""
+    if not text.isascii():
+        raise ValueError(text)
+    return int(text)
+
+
+def parse_float(text: str) -> float:
+    """The float a token spells in ASCII (``float()`` also reads other scripts' digits);
+    ValueError otherwise. :func:`parse_number` adds the bounds of a file's values."""
+    if not text.isascii():
+        raise ValueError(text)
+    return float(text)
 
 
 class NumberError(ValueError):
@@ -45,7 +86,7 @@ def parse_number(text: str, *, underscores: bool = True) -> float:
     try:
         if not underscores and "_" in text:
             raise ValueError(text)
-        value = float(text)
+        value = parse_float(text)
     except ValueError:
         raise NumberError("syntax") from None
     if not math.isfinite(value):
@@ -77,7 +118,7 @@ class LineReader:
                 raise self._binary(data.count(b"\n", 0, nul) + 1)
 
     def error(self, line: int, message: str) -> FormatError:
-        return FormatError(f"{self.label} line {line}: {message}")
+        return FormatError(cut_message(f"{self.label} line {line}: {message}"))
 
     def _binary(self, line: int) -> FormatError:
         return self.error(line, f"binary data (NUL bytes); this is not a {self.format_name} text file")
@@ -146,6 +187,6 @@ class LineReader:
                 if exc.problem == "syntax":
                     raise self.error(line, f"{what}: {shown(item)} is not a number") from None
                 if exc.problem == "not finite":
-                    raise self.error(line, f"{what}: {item} is not a finite number") from None
-                raise self.error(line, f"{what}: {item} is out of range (beyond ±{MAX_ABS_VALUE:g})") from None
+                    raise self.error(line, f"{what}: {cut(item)} is not a finite number") from None
+                raise self.error(line, f"{what}: {cut(item)} is out of range (beyond ±{MAX_ABS_VALUE:g})") from None
         return values
