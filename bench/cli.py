@@ -29,6 +29,7 @@ BENCHMARKS = {
     "segments": ("bench.segments", "segment search in long takes: planted ground truth, then a million windows"),
     "ingest": ("bench.ingest", "clips per second of the file ingest: serial, local processes and Ray"),
     "serve": ("bench.serve", "biped serve under concurrent queries, a writer, and SIGKILL during writes"),
+    "memory": ("bench.memory", "peak memory of reading BVH, AMC and Milkshape files against their size"),
 }
 
 
