@@ -49,7 +49,7 @@ from engine.body.skeleton import Joint, Skeleton
 from engine.errors import FormatError
 from engine.formats.clip import MAX_JOINTS, Clip
 from engine.formats.files import DEFAULT_MAX_BYTES, label_and_stem, read_limited
-from engine.formats.text import LineReader
+from engine.formats.text import LineReader, cut_message, is_ascii_digits, shown
 
 DEFAULT_AMC_FPS = 120.0
 """Frame rate of AMC motions, which do not carry one: CMU records at 120 fps."""
@@ -96,6 +96,15 @@ class AmcMotion:
     """Bone (and ``root``) -> (frames, its dof count), as in the file."""
 
 
+def _error(message: str) -> FormatError:
+    """A reader's error, cut to a readable length whatever file content it quotes."""
+    return FormatError(cut_message(message))
+
+
+#: Most digits of an AMC frame number: ten digits number more frames than a file can hold.
+_MAX_FRAME_DIGITS = 10
+
+
 def _lines(reader: LineReader):
     """``(number, text)`` of every line with something before its ``#`` comment."""
     while reader.more():
@@ -130,11 +139,11 @@ def read_asf(data: bytes, name: str = "") -> AsfSkeleton:
             pending_limits -= 1
             continue
         if pending_limits:
-            raise FormatError(f"{name} line {line}: bone {bone.name!r} has {len(bone.dof)} dof but"
+            raise _error(f"{name} line {line}: bone {bone.name!r} has {len(bone.dof)} dof but"
                               f" {len(bone.limits)} limits")
         if text.startswith(":"):
             if bone is not None:
-                raise FormatError(f"{name} line {line}: bone {bone.name!r} has no 'end' before {fields[0]}")
+                raise _error(f"{name} line {line}: bone {bone.name!r} has no 'end' before {fields[0]}")
             section = key
             if section == ":name" and len(fields) > 1:
                 asf.name = " ".join(fields[1:])
@@ -143,20 +152,20 @@ def read_asf(data: bytes, name: str = "") -> AsfSkeleton:
             if key in ("mass", "length"):
                 value = reader.numbers_in(line, fields[1:], f"units {key}", 1)[0]
                 if not value > 0:
-                    raise FormatError(f"{name} line {line}: units {key} must be positive, got {fields[1]}")
+                    raise _error(f"{name} line {line}: units {key} must be positive, got {fields[1]}")
                 setattr(asf, key, value)
             elif key == "angle":
                 unit = fields[1].lower() if len(fields) > 1 else ""
                 if unit not in ("deg", "rad"):
-                    raise FormatError(f"{name} line {line}: units angle must be deg or rad, got {unit!r}")
+                    raise _error(f"{name} line {line}: units angle must be deg or rad, got {unit!r}")
                 asf.angle = unit
             else:
-                raise FormatError(f"{name} line {line}: unknown unit {fields[0]!r}; expected mass, length or angle")
+                raise _error(f"{name} line {line}: unknown unit {fields[0]!r}; expected mass, length or angle")
         elif section == ":root":
             if key == "order":
                 order = tuple(f.lower() for f in fields[1:])
                 if set(order) - set(_ROT) - _TRANS or len(set(order)) != len(order):
-                    raise FormatError(f"{name} line {line}: root order {' '.join(fields[1:])!r}: expected distinct"
+                    raise _error(f"{name} line {line}: root order {' '.join(fields[1:])!r}: expected distinct"
                                       " TX TY TZ RX RY RZ")
                 asf.root_order = order
             elif key == "axis":
@@ -166,21 +175,21 @@ def read_asf(data: bytes, name: str = "") -> AsfSkeleton:
             elif key == "orientation":
                 asf.root_orientation = tuple(reader.numbers_in(line, fields[1:], "root orientation", 3))
             else:
-                raise FormatError(f"{name} line {line}: unknown root entry {fields[0]!r}")
+                raise _error(f"{name} line {line}: unknown root entry {fields[0]!r}")
         elif section == ":bonedata":
             if key == "begin":
                 if bone is not None:
-                    raise FormatError(f"{name} line {line}: 'begin' inside bone {bone.name!r}")
+                    raise _error(f"{name} line {line}: 'begin' inside bone {bone.name!r}")
                 bone = AsfBone("", (0.0, 0.0, 0.0), 0.0, line=line)
             elif bone is None:
-                raise FormatError(f"{name} line {line}: {fields[0]!r} outside a bone's begin ... end")
+                raise _error(f"{name} line {line}: {fields[0]!r} outside a bone's begin ... end")
             elif key == "end":
                 if not bone.name:
-                    raise FormatError(f"{name} line {bone.line}: a bone without a name")
+                    raise _error(f"{name} line {bone.line}: a bone without a name")
                 if bone.name in asf.bones or bone.name == "root":
-                    raise FormatError(f"{name} line {bone.line}: bone name {bone.name!r} is repeated")
+                    raise _error(f"{name} line {bone.line}: bone name {bone.name!r} is repeated")
                 if len(asf.bones) >= MAX_JOINTS:
-                    raise FormatError(f"{name} line {line}: more than {MAX_JOINTS} bones")
+                    raise _error(f"{name} line {line}: more than {MAX_JOINTS} bones")
                 asf.bones[bone.name] = bone
                 bone = None
             elif key == "id":
@@ -193,57 +202,57 @@ def read_asf(data: bytes, name: str = "") -> AsfSkeleton:
                 bone.length = reader.numbers_in(line, fields[1:], "length", 1)[0]
             elif key == "axis":
                 if len(fields) != 5:
-                    raise FormatError(f"{name} line {line}: axis needs 3 angles and an order, e.g. 'axis 0 0 20 XYZ'")
+                    raise _error(f"{name} line {line}: axis needs 3 angles and an order, e.g. 'axis 0 0 20 XYZ'")
                 bone.axis = tuple(reader.numbers_in(line, fields[1:4], "axis", 3))
                 bone.axis_order = _axis_order(name, line, fields[4])
             elif key == "dof":
                 dof = tuple(f.lower() for f in fields[1:])
                 bad = [d for d in dof if d not in _ROT]
                 if bad:
-                    raise FormatError(f"{name} line {line}: dof {bad[0]!r} of bone {bone.name!r} is not supported"
+                    raise _error(f"{name} line {line}: dof {bad[0]!r} of bone {bone.name!r} is not supported"
                                       " (rotations rx, ry, rz only)")
                 if len(set(dof)) != len(dof):
-                    raise FormatError(f"{name} line {line}: a dof is listed twice in bone {bone.name!r}")
+                    raise _error(f"{name} line {line}: a dof is listed twice in bone {bone.name!r}")
                 bone.dof = dof
             elif key == "limits":
                 pending_limits = len(bone.dof)
                 if not pending_limits:
-                    raise FormatError(f"{name} line {line}: limits for bone {bone.name!r}, which has no dof")
+                    raise _error(f"{name} line {line}: limits for bone {bone.name!r}, which has no dof")
                 body = text[len("limits"):].replace("(", " ").replace(")", " ").split()
                 bone.limits.append(tuple(reader.numbers_in(line, body, f"limits of bone {bone.name!r}", 2)))
                 pending_limits -= 1
             elif key in ("bodymass", "cofmass"):
                 pass
             else:
-                raise FormatError(f"{name} line {line}: unknown bone entry {fields[0]!r}")
+                raise _error(f"{name} line {line}: unknown bone entry {fields[0]!r}")
         elif section == ":hierarchy":
             if key == "begin":
                 in_hierarchy = True
             elif key == "end":
                 in_hierarchy = False
             elif not in_hierarchy:
-                raise FormatError(f"{name} line {line}: hierarchy lines must be between begin and end")
+                raise _error(f"{name} line {line}: hierarchy lines must be between begin and end")
             else:
                 parent = fields[0]
                 if parent != "root" and parent not in asf.bones:
-                    raise FormatError(f"{name} line {line}: hierarchy names unknown bone {parent!r}")
+                    raise _error(f"{name} line {line}: hierarchy names unknown bone {parent!r}")
                 for child in fields[1:]:
                     if child not in asf.bones:
-                        raise FormatError(f"{name} line {line}: hierarchy names unknown bone {child!r}")
+                        raise _error(f"{name} line {line}: hierarchy names unknown bone {child!r}")
                     if child in asf.parents:
-                        raise FormatError(f"{name} line {line}: bone {child!r} has two parents")
+                        raise _error(f"{name} line {line}: bone {child!r} has two parents")
                     asf.parents[child] = parent
                     children.setdefault(parent, []).append(child)
         elif section in (":version", ":documentation", ":name"):
             pass
         elif section is None:
-            raise FormatError(f"{name} line {line}: not an ASF skeleton: it starts with {text[:40]!r}")
+            raise _error(f"{name} line {line}: not an ASF skeleton: it starts with {shown(text)}")
         else:
             pass  # unknown sections are read past
     if bone is not None:
-        raise FormatError(f"{name} line {last}: the file ends inside bone {bone.name or '(unnamed)'!r}")
+        raise _error(f"{name} line {last}: the file ends inside bone {bone.name or '(unnamed)'!r}")
     if not asf.bones:
-        raise FormatError(f"{name} line {max(last, 1)}: no :bonedata bones; this is not an ASF skeleton")
+        raise _error(f"{name} line {max(last, 1)}: no :bonedata bones; this is not an ASF skeleton")
     order: list[str] = []
     stack = list(reversed(children.get("root", [])))
     while stack:
@@ -252,7 +261,7 @@ def read_asf(data: bytes, name: str = "") -> AsfSkeleton:
         stack.extend(reversed(children.get(b, [])))
     lost = [b for b in asf.bones if b not in set(order)]
     if lost:
-        raise FormatError(f"{name} line {asf.bones[lost[0]].line}: bone {lost[0]!r} is not reachable from the"
+        raise _error(f"{name} line {asf.bones[lost[0]].line}: bone {lost[0]!r} is not reachable from the"
                           " root in :hierarchy")
     asf.order = order
     if asf.angle == "rad":
@@ -266,7 +275,7 @@ def read_asf(data: bytes, name: str = "") -> AsfSkeleton:
 def _axis_order(label, line, text) -> str:
     order = text.upper()
     if len(order) != 3 or set(order) != set("XYZ"):
-        raise FormatError(f"{label} line {line}: axis order {text!r}: expected a permutation of XYZ")
+        raise _error(f"{label} line {line}: axis order {text!r}: expected a permutation of XYZ")
     return order
 
 
@@ -276,7 +285,11 @@ def read_amc(data: bytes, name: str, asf: AsfSkeleton) -> AmcMotion:
     reader = LineReader(data, name, "ASF/AMC", scan_binary=True)
     dof = {b: len(bone.dof) for b, bone in asf.bones.items() if bone.dof}
     dof["root"] = len(asf.root_order)
-    rows: dict[str, list] = {b: [] for b in dof}
+    # Every frame is its number's line and one line per bone with dof, so the file's lines
+    # bound the frames: the arrays are allocated once, and only the rows written are touched.
+    capacity = data.count(b"\n") // (len(dof) + 1) + 1
+    rows = {b: np.empty((capacity, n)) for b, n in dof.items()}
+    count = 0
     degrees = asf.angle == "deg"
     frame = None
     seen: set[str] = set()
@@ -286,7 +299,7 @@ def read_amc(data: bytes, name: str, asf: AsfSkeleton) -> AmcMotion:
     def close(line: int) -> None:
         missing = [b for b in dof if b not in seen]
         if missing:
-            raise FormatError(f"{name} line {frame_line}: frame {frame} has no values for bone(s)"
+            raise _error(f"{name} line {frame_line}: frame {frame} has no values for bone(s)"
                               f" {', '.join(missing[:5])}")
 
     last = 0
@@ -295,38 +308,41 @@ def read_amc(data: bytes, name: str, asf: AsfSkeleton) -> AmcMotion:
         if text.startswith(":"):
             word = text.split()[0].upper()
             if frame is not None:
-                raise FormatError(f"{name} line {line}: {word} after the first frame")
+                raise _error(f"{name} line {line}: {word} after the first frame")
             if word == ":DEGREES":
                 degrees = True
             elif word == ":RADIANS":
                 degrees = False
             continue
         fields = text.split()
-        if len(fields) == 1 and fields[0].isdigit():
+        if len(fields) == 1 and is_ascii_digits(fields[0]):
+            if len(fields[0]) > _MAX_FRAME_DIGITS:
+                raise _error(f"{name} line {line}: frame number {shown(fields[0])} has more than"
+                             f" {_MAX_FRAME_DIGITS} digits")
             number = int(fields[0])
             if frame is not None:
                 close(line)
             if expected is not None and number != expected:
-                raise FormatError(f"{name} line {line}: frame {number} follows frame {frame}; frames must be numbered"
+                raise _error(f"{name} line {line}: frame {number} follows frame {frame}; frames must be numbered"
                                   " one after another")
             frame, frame_line, expected, seen = number, line, number + 1, set()
+            count += 1
             continue
         if frame is None:
-            raise FormatError(f"{name} line {line}: not an AMC motion: expected a frame number, found {text[:40]!r}")
+            raise _error(f"{name} line {line}: not an AMC motion: expected a frame number, found {shown(text)}")
         bone = fields[0]
         if bone not in dof:
             if bone in asf.bones:
-                raise FormatError(f"{name} line {line}: bone {bone!r} has no dof in the ASF but has values here")
-            raise FormatError(f"{name} line {line}: unknown bone {bone!r} (not in the ASF skeleton {asf.name!r})")
+                raise _error(f"{name} line {line}: bone {bone!r} has no dof in the ASF but has values here")
+            raise _error(f"{name} line {line}: unknown bone {bone!r} (not in the ASF skeleton {asf.name!r})")
         if bone in seen:
-            raise FormatError(f"{name} line {line}: bone {bone!r} is given twice in frame {frame}")
-        rows[bone].append(reader.numbers_in(line, fields[1:], f"bone {bone!r}", dof[bone]))
+            raise _error(f"{name} line {line}: bone {bone!r} is given twice in frame {frame}")
+        rows[bone][count - 1] = reader.numbers_in(line, fields[1:], f"bone {bone!r}", dof[bone])
         seen.add(bone)
     if frame is None:
-        raise FormatError(f"{name} line {max(last, 1)}: no frames; this AMC motion is empty")
+        raise _error(f"{name} line {max(last, 1)}: no frames; this AMC motion is empty")
     close(last)
-    values = {b: np.array(v, dtype=np.float64).reshape(len(v), dof[b]) for b, v in rows.items()}
-    return AmcMotion(degrees, len(values["root"]), values)
+    return AmcMotion(degrees, count, {b: v[:count] for b, v in rows.items()})
 
 
 def _euler(angles_deg, order: str) -> np.ndarray:
@@ -337,6 +353,10 @@ def _euler(angles_deg, order: str) -> np.ndarray:
     return r
 
 
+def _is_identity(c: np.ndarray) -> bool:
+    return bool(np.allclose(c, np.eye(3), atol=1e-9))
+
+
 def asfamc_to_clip(asf: AsfSkeleton, amc: AmcMotion, *, fps: float = DEFAULT_AMC_FPS, name: str = "",
                    source: str = "") -> Clip:
     """The clip of an ASF skeleton and its AMC motion (see the module's conversion notes)."""
@@ -345,26 +365,29 @@ def asfamc_to_clip(asf: AsfSkeleton, amc: AmcMotion, *, fps: float = DEFAULT_AMC
     to_deg = 1.0 if amc.degrees else 180.0 / math.pi
     frames = amc.frames
     joints: list[Joint] = []
-    columns: list[np.ndarray] = []
     root_rot = [d for d in asf.root_order if d in _ROT]
     root_values = amc.values["root"]
     root_c = _euler(asf.root_orientation, asf.root_axis)
 
-    def channels(order: list[str], values: np.ndarray, c: np.ndarray) -> tuple[str, np.ndarray]:
-        letters = [_ROT[d] for d in order]
-        if not letters:
-            return "", np.zeros((frames, 0))
-        if np.allclose(c, np.eye(3), atol=1e-9):
-            return "".join(reversed(letters)), values[:, ::-1]
-        local = np.broadcast_to(np.eye(3), (frames, 3, 3)).copy()
-        for k, axis in enumerate(letters):
-            local = axis_rotation(axis, values[:, k]) @ local
-        return "ZYX", matrices_to_euler_deg(c @ local @ c.T, "ZYX")
+    def axes_of(order: list[str], c: np.ndarray) -> str:
+        """The joint's axes: its own dof when its axis frame is the identity, else ZYX."""
+        if not order:
+            return ""
+        return "".join(_ROT[d] for d in reversed(order)) if _is_identity(c) else "ZYX"
 
+    def angles(order: list[str], values: np.ndarray, c: np.ndarray, own_axes: bool) -> np.ndarray:
+        if own_axes:
+            return values[:, ::-1]
+        local = np.broadcast_to(np.eye(3), (frames, 3, 3)).copy()
+        for k, d in enumerate(order):
+            local = axis_rotation(_ROT[d], values[:, k]) @ local
+        return matrices_to_euler_deg(c @ local @ c.T, "ZYX")
+
+    # Each bone's angles go straight into their columns of one array: per joint its dof
+    # names, its axis frame and its values.
     rot_idx = [asf.root_order.index(d) for d in root_rot]
-    axes, vals = channels(root_rot, root_values[:, rot_idx] * to_deg, root_c)
-    joints.append(Joint("root", None, axes, (0.0, 0.0, 0.0)))
-    columns.append(vals)
+    parts = [(root_rot, root_c, root_values[:, rot_idx])]
+    joints.append(Joint("root", None, axes_of(root_rot, root_c), (0.0, 0.0, 0.0)))
     scale = 1.0 / asf.length
     end_of = {b: np.array(bone.direction) * bone.length * scale for b, bone in asf.bones.items()}
     for b in asf.order:
@@ -372,10 +395,15 @@ def asfamc_to_clip(asf: AsfSkeleton, amc: AmcMotion, *, fps: float = DEFAULT_AMC
         parent = asf.parents[b]
         offset = (0.0, 0.0, 0.0) if parent == "root" else tuple(float(v) for v in end_of[parent])
         c = _euler(bone.axis, bone.axis_order)
-        values = amc.values.get(b, np.zeros((frames, 0))) * to_deg
-        axes, vals = channels(list(bone.dof), values, c)
-        joints.append(Joint(b, parent, axes, offset))
-        columns.append(vals)
+        joints.append(Joint(b, parent, axes_of(list(bone.dof), c), offset))
+        parts.append((list(bone.dof), c, amc.values.get(b, np.zeros((frames, 0)))))
+    rotations = np.empty((frames, sum(len(j.axes) for j in joints)))
+    column = 0
+    for joint, (order, c, values) in zip(joints, parts):
+        width = len(joint.axes)
+        if width:
+            rotations[:, column:column + width] = angles(order, values * to_deg, c, _is_identity(c))
+        column += width
     skeleton = Skeleton(asf.name or "asf", tuple(joints))
     leaves = set(asf.order) - set(asf.parents.values())
     end_sites = {b: tuple(float(v) for v in end_of[b]) for b in leaves}
@@ -383,7 +411,7 @@ def asfamc_to_clip(asf: AsfSkeleton, amc: AmcMotion, *, fps: float = DEFAULT_AMC
     for k, d in enumerate(asf.root_order):
         if d in _TRANS:
             trans[:, "xyz".index(d[1])] = root_values[:, k] * scale
-    return Clip(skeleton=skeleton, frame_time_s=1.0 / fps, rotations_deg=np.hstack(columns), root_positions=trans,
+    return Clip(skeleton=skeleton, frame_time_s=1.0 / fps, rotations_deg=rotations, root_positions=trans,
                 end_sites=end_sites, name=name, source=source)
 
 

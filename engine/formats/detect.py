@@ -10,6 +10,7 @@ matter: a suffix only decides which files of a folder are tried (:data:`MOTION_S
 from __future__ import annotations
 
 from engine.errors import FormatError
+from engine.formats.text import is_ascii_digits
 
 FORMATS = ("bvh", "milkshape", "asf", "amc")
 #: Suffixes of the files taken from a folder, with what such files usually are (for
@@ -67,7 +68,7 @@ def _asf_or_amc(lines: list[bytes]) -> str | None:
         word = text.split()[0].lower()
         if word in _ASF_SECTIONS:
             return "asf"
-        if word in _AMC_HEADERS or word.isdigit():
+        if word in _AMC_HEADERS or is_ascii_digits(word):
             return "amc"
         return None
     return None
