@@ -39,18 +39,24 @@ from pathlib import Path
 
 import numpy as np
 
+from scipy.spatial.transform import Rotation
+
 from engine.body.rotations import interpolate_rotations, joint_rotations, matrices_to_euler_deg
 from engine.body.skeleton import Joint, Skeleton
 from engine.errors import FormatError, InvalidMotionError, SkeletonError
 from engine.formats.clip import MAX_JOINTS, POSITION_CHANNELS, Clip, format_exact
 from engine.formats.files import DEFAULT_MAX_BYTES, label_and_stem, load_source, replace_file
-from engine.formats.text import LineReader, shown
+from engine.formats.text import LineReader, parse_int, shown
 
 MILKSHAPE_FPS = 30.0
-#: Most bone poses (frames x bones) :func:`milkshape_to_clip` samples. Sampling takes about
-#: 300 bytes per pose, so this keeps a conversion under ~600 MB whatever ``Frames:`` claims
-#: (BVH needs no such limit: its values are in the file, whose size is capped).
+#: Most bone poses (frames x bones) :func:`milkshape_to_clip` samples. A clip keeps 48 bytes
+#: per pose (angles and a translation) and makes one copy of them, so this keeps a conversion
+#: to about 200 MB whatever ``Frames:`` claims (BVH needs no such limit: its values are in
+#: the file, whose size is capped).
 MAX_SAMPLED_POSES = 2_000_000
+#: Frames of one bone sampled at once: its rotation matrices (72 bytes a frame) and their
+#: conversion to angles stay within tens of MB.
+_SAMPLE_CHUNK = 1 << 16
 _NO_KEYS = np.zeros((0, 4))
 _NO_KEYS.setflags(write=False)
 
@@ -194,7 +200,7 @@ class _Cursor(LineReader):
 
     def _int(self, line: int, text: str, what: str) -> int:
         try:
-            value = int(text)
+            value = parse_int(text)
         except ValueError:
             raise self.error(line, f"{what}: expected a whole number, found {shown(text)}") from None
         if value < 0:
@@ -236,7 +242,7 @@ def _skip_meshes(cursor: _Cursor, count: int) -> None:
             raise cursor.error(line, f'expected a mesh header "<name>" <flags> <material index>, found {shown(text)}')
         for item in match.groups()[1:]:
             try:
-                int(item)
+                parse_int(item)
             except ValueError:
                 raise cursor.error(line, f"mesh {match.group(1)!r}: {shown(item)} is not a whole number") from None
         name = match.group(1)
@@ -381,21 +387,32 @@ def sample_pose(model: MilkshapeModel, times) -> SampledPose:
     rotations = np.empty((len(times), count, 3, 3))
     positions = np.empty((len(times), count, 3))
     for b, bone in enumerate(model.bones):
-        rest_rotation = milkshape_rotation_matrices(np.array(bone.rest_rotation_rad))
-        rest_position = np.array(bone.rest_position)
-        if len(bone.rotation_keys):
-            keys = bone.rotation_keys
-            key_rotations = interpolate_rotations(keys[:, 0], milkshape_rotation_matrices(keys[:, 1:]), times)
-            rotations[:, b] = rest_rotation @ key_rotations
-        else:
-            rotations[:, b] = rest_rotation
-        if len(bone.position_keys):
-            keys = bone.position_keys
-            moved = np.stack([np.interp(times, keys[:, 0], keys[:, 1 + axis]) for axis in range(3)], axis=-1)
-            positions[:, b] = rest_position + moved @ rest_rotation.T
-        else:
-            positions[:, b] = rest_position
+        rotations[:, b], positions[:, b] = _sample_bone(bone, _key_rotations(bone), times)
     return SampledPose(model.bone_names, times, rotations, positions)
+
+
+def _key_rotations(bone: MilkshapeBone) -> Rotation | None:
+    """A bone's rotation keys as rotations (None without keys), made once per bone."""
+    if not len(bone.rotation_keys):
+        return None
+    return Rotation.from_matrix(milkshape_rotation_matrices(bone.rotation_keys[:, 1:]))
+
+
+def _sample_bone(bone: MilkshapeBone, key_rotations: Rotation | None, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One bone's local rotations (times, 3, 3) and positions (times, 3) at ``times``."""
+    rest_rotation = milkshape_rotation_matrices(np.array(bone.rest_rotation_rad))
+    rest_position = np.array(bone.rest_position)
+    if key_rotations is not None:
+        rotations = rest_rotation @ interpolate_rotations(bone.rotation_keys[:, 0], key_rotations, times)
+    else:
+        rotations = np.broadcast_to(rest_rotation, (len(times), 3, 3))
+    if len(bone.position_keys):
+        keys = bone.position_keys
+        moved = np.stack([np.interp(times, keys[:, 0], keys[:, 1 + axis]) for axis in range(3)], axis=-1)
+        positions = rest_position + moved @ rest_rotation.T
+    else:
+        positions = np.broadcast_to(rest_position, (len(times), 3))
+    return rotations, positions
 
 
 def keyframe_times(model: MilkshapeModel) -> np.ndarray:
@@ -463,15 +480,28 @@ def milkshape_to_clip(model: MilkshapeModel, times=None, *, axes: str = "ZYX", f
                                            [Joint(b.name, b.parent, axes, b.rest_position) for b in model.bones])
     except SkeletonError as exc:
         raise FormatError(f"{label}: {exc}") from None
-    pose = sample_pose(model, sample_times)
+    # Bone by bone, a chunk of times at a time, straight into the clip's arrays: the
+    # conversion holds the clip's angles and translations and one chunk's matrices.
     order = [model.bone_names.index(j.name) for j in skeleton.joints]
-    angles = matrices_to_euler_deg(pose.rotations[:, order], axes).reshape(len(sample_times), -1)
-    positions = {model.bones[i].name: pose.positions[:, i] for i in order[1:] if len(model.bones[i].position_keys)}
+    frames = len(sample_times)
+    angles = np.empty((frames, 3 * len(order)))
+    root_positions = np.empty((frames, 3))
+    positions = {model.bones[i].name: np.empty((frames, 3)) for i in order[1:] if len(model.bones[i].position_keys)}
+    for k, i in enumerate(order):
+        bone = model.bones[i]
+        key_rotations = _key_rotations(bone)
+        target = root_positions if k == 0 else positions.get(bone.name)
+        for start in range(0, frames, _SAMPLE_CHUNK):
+            stop = min(start + _SAMPLE_CHUNK, frames)
+            rotations, moved = _sample_bone(bone, key_rotations, sample_times[start:stop])
+            angles[start:stop, 3 * k:3 * k + 3] = matrices_to_euler_deg(rotations, axes)
+            if target is not None:
+                target[start:stop] = moved
     rotation_channels = tuple(f"{axis}rotation" for axis in axes)
     layout = tuple((POSITION_CHANNELS if k == 0 or j.name in positions else ()) + rotation_channels
                    for k, j in enumerate(skeleton.joints))
     return Clip(skeleton=skeleton, frame_time_s=frame_time, rotations_deg=angles,
-                root_positions=pose.positions[:, order[0]], positions_channels=positions,
+                root_positions=root_positions, positions_channels=positions,
                 channel_layout=layout, name=model.name, source=model.source)
 
 
