@@ -104,12 +104,12 @@ def write_amc_files(folder: Path, size_bytes: int) -> Path:
     return path
 
 
-def write_milkshape_file(path: Path, size_bytes: int) -> None:
+def write_milkshape_file(path: Path, size_bytes: int, frames: int | None = None) -> None:
     """A valid Milkshape 3D ASCII file of about ``size_bytes``: every bone keyed at fractional
-    times over as many frames as the pose limit lets a clip be sampled at."""
+    times over ``frames`` frames (default: as many as the pose limit lets a clip be sampled at)."""
     from engine.formats.milkshape import MAX_SAMPLED_POSES
 
-    frames = MAX_SAMPLED_POSES // _JOINTS
+    frames = MAX_SAMPLED_POSES // _JOINTS if frames is None else frames
     line_bytes = 44  # one key line: a time and three values
     keys = max(2, size_bytes // (2 * _JOINTS * line_bytes))
     times = np.linspace(1, frames, keys)

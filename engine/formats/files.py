@@ -45,7 +45,9 @@ def read_limited(path: str | os.PathLike, max_bytes: int = DEFAULT_MAX_BYTES) ->
                 f"{label}: the file is {_format_size(size)}, larger than the limit of"
                 f" {_format_size(max_bytes)} (max_bytes={max_bytes})")
         with open(path, "rb") as handle:
-            data = handle.read(max_bytes + 1)
+            data = handle.read(size + 1)  # a buffer of the file's size, not of the limit
+            if len(data) > size:  # the file grew between stat and read
+                data += handle.read(max_bytes + 1 - len(data))
     except OSError as exc:
         raise FormatError(f"{label}: cannot read the file: {exc.strerror or exc}") from None
     if len(data) > max_bytes:  # the file grew between stat and read

@@ -1,0 +1,174 @@
+"""Big and odd motion files: memory bounded by the file's size, error lines cut to a readable
+length, numbers in ASCII digits only, and CR CR LF line ends read as line ends.
+
+The memory bound is checked under a hard address-space cap in a fresh interpreter: the cap is
+what the interpreter holds once the engine is imported and warm, plus 3x the file's size and a
+small margin; a reader that holds the file's numbers as Python objects, or several copies of
+them, runs out of memory there. The measured numbers are ``bench memory``'s.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bench.memory import write_amc_files, write_bvh_file, write_milkshape_file
+from engine.errors import FormatError
+from engine.formats import read_clip
+from engine.formats.asfamc import read_asfamc
+
+ROOT = Path(__file__).resolve().parents[2]
+_MB = 2**20
+
+_CAPPED = """
+import resource, sys
+from pathlib import Path
+from engine.formats import read_clip
+read_clip(sys.argv[2])  # warm: every lazy import done, numpy's pools set up
+for line in Path("/proc/self/status").read_text().splitlines():
+    if line.startswith("VmSize:"):
+        held = int(line.split()[1]) * 1024
+size = Path(sys.argv[1]).stat().st_size
+limit = held + 3 * size + int(float(sys.argv[3]) * 2**20)
+resource.setrlimit(resource.RLIMIT_AS, (limit, resource.getrlimit(resource.RLIMIT_AS)[1]))
+clip = read_clip(sys.argv[1])
+print(clip.n_frames)
+"""
+
+
+def read_capped(path: Path, warm: Path, margin_mb: float) -> subprocess.CompletedProcess:
+    """Read ``path`` in a fresh interpreter capped at its warm size + 3x the file + ``margin_mb``."""
+    return subprocess.run([sys.executable, "-c", _CAPPED, str(path), str(warm), str(margin_mb)],
+                          capture_output=True, text=True, cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+                          timeout=120, check=False)
+
+
+def _pair(tmp_path: Path, name: str, write, size: int, suffix: str, **extra) -> tuple[Path, Path]:
+    """A big file and a tiny one of the same kind (to warm the capped interpreter)."""
+    big, small = tmp_path / f"big-{name}", tmp_path / f"small-{name}"
+    big.mkdir()
+    small.mkdir()
+    if suffix == ".amc":
+        return write(big, size), write(small, 20_000)
+    write(big / f"bench{suffix}", size, **extra)
+    write(small / f"bench{suffix}", 20_000, **({"frames": 100} if suffix == ".txt" else {}))
+    return big / f"bench{suffix}", small / f"bench{suffix}"
+
+
+@pytest.mark.parametrize("name, write, size_mb, suffix, margin_mb", [
+    ("bvh", write_bvh_file, 40, ".bvh", 60),
+    ("amc", write_amc_files, 8, ".amc", 30),
+])
+def test_a_big_file_reads_within_three_times_its_size(tmp_path, name, write, size_mb, suffix, margin_mb):
+    path, warm = _pair(tmp_path, name, write, size_mb * _MB, suffix)
+    done = read_capped(path, warm, margin_mb)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert int(done.stdout) > 0
+
+
+def test_milkshape_at_its_pose_limit_samples_in_bounded_memory(tmp_path):
+    path, warm = _pair(tmp_path, "ms", write_milkshape_file, 200_000, ".txt", frames=50_000)
+    done = read_capped(path, warm, 150)  # the clip's 48 MB of poses, its copy, and one chunk
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
+def _bvh_text(tmp_path: Path) -> bytes:
+    write_bvh_file(tmp_path / "one.bvh", 20_000)
+    return (tmp_path / "one.bvh").read_bytes()
+
+
+def test_a_huge_single_token_frame_line_gives_a_short_error(tmp_path):
+    data = _bvh_text(tmp_path)
+    head, _, _ = data.partition(b"Frame Time: 0.008333\n")
+    path = tmp_path / "token.bvh"
+    path.write_bytes(head + b"Frame Time: 0.008333\n" + b"1" * (5 * _MB) + b" 0" * 62 + b"\n")
+    with pytest.raises(FormatError) as caught:
+        read_clip(path)
+    message = str(caught.value)
+    assert len(message) < 600 and "\n" not in message
+    assert message.startswith("token.bvh line ") and "characters" in message
+
+
+def _asfamc(tmp_path: Path) -> Path:
+    return write_amc_files(tmp_path, 5_000)
+
+
+@pytest.mark.parametrize("digit", ["\u00b2", "\u0663", "\uff13"])  # superscript two, Arabic-Indic three, fullwidth three
+def test_a_non_ascii_digit_as_an_amc_frame_number_is_one_format_error(tmp_path, digit):
+    path = _asfamc(tmp_path)
+    text = path.read_text().replace("\n2\n", f"\n{digit}\n", 1)
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(FormatError, match=r"^bench\.amc line \d+: "):
+        read_asfamc(path)
+
+
+@pytest.mark.parametrize("where", ["Frames", "Frame Time", "CHANNELS", "OFFSET", "value"])
+def test_a_non_ascii_digit_in_any_bvh_number_is_refused(tmp_path, where):
+    data = _bvh_text(tmp_path).decode()
+    arabic_three = "\u0663"
+    if where == "Frames":
+        data = data.replace("Frames: ", f"Frames: {arabic_three}", 1)
+    elif where == "Frame Time":
+        data = data.replace("Frame Time: 0.008333", f"Frame Time: 0.00{arabic_three}", 1)
+    elif where == "CHANNELS":
+        data = data.replace("CHANNELS 3 ", f"CHANNELS {arabic_three} ", 1)
+    elif where == "OFFSET":
+        data = data.replace("OFFSET 0 1 0", f"OFFSET 0 {arabic_three} 0", 1)
+    else:
+        head, marker, frames = data.partition("Frame Time: 0.008333\n")
+        data = head + marker + frames.replace(" ", f" {arabic_three}", 1)
+    path = tmp_path / "digits.bvh"
+    path.write_text(data, encoding="utf-8")
+    with pytest.raises(FormatError, match=r"^digits\.bvh line \d+: "):
+        read_clip(path)
+
+
+@pytest.mark.parametrize("where", ["Bones", "key count", "key value", "flags"])
+def test_a_non_ascii_digit_in_any_milkshape_number_is_refused(tmp_path, where):
+    path = tmp_path / "digits.txt"
+    write_milkshape_file(path, 20_000, frames=100)
+    text = path.read_text()
+    arabic_one = "\u0661"
+    if where == "Bones":
+        text = text.replace("Bones: 20", f"Bones: 2{arabic_one}", 1)
+    elif where == "flags":
+        text = text.replace("\n8 0 1 0", f"\n{arabic_one} 0 1 0", 1)
+    elif where == "key count":
+        lines = text.split("\n")
+        index = lines.index("8 0 1 0 0 0 0") + 1
+        lines[index] = lines[index] + arabic_one
+        text = "\n".join(lines)
+    else:
+        text = text.replace("\n1.0000 ", f"\n{arabic_one}.0000 ", 1)
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(FormatError, match=r"^digits\.txt line \d+: "):
+        read_clip(path)
+
+
+def test_a_non_ascii_digit_in_an_asf_number_is_refused(tmp_path):
+    path = _asfamc(tmp_path)
+    asf = tmp_path / "bench.asf"
+    asf.write_text(asf.read_text().replace("length 2", "length \u0662", 1), encoding="utf-8")
+    with pytest.raises(FormatError, match=r"^bench\.asf line \d+: "):
+        read_asfamc(path)
+
+
+def _cr_cr_lf(path: Path) -> None:
+    path.write_bytes(path.read_bytes().replace(b"\n", b"\r\r\n"))
+
+
+def test_cr_cr_lf_line_ends_read_as_line_ends(tmp_path):
+    (tmp_path / "lf").mkdir()
+    (tmp_path / "crcrlf").mkdir()
+    for folder in ("lf", "crcrlf"):
+        write_bvh_file(tmp_path / folder / "a.bvh", 20_000)
+        write_milkshape_file(tmp_path / folder / "a.txt", 20_000, frames=100)
+        write_amc_files(tmp_path / folder, 20_000)
+    for name in ("a.bvh", "a.txt", "bench.amc", "bench.asf"):
+        _cr_cr_lf(tmp_path / "crcrlf" / name)
+    for name in ("a.bvh", "a.txt", "bench.amc"):
+        plain, odd = read_clip(tmp_path / "lf" / name), read_clip(tmp_path / "crcrlf" / name)
+        assert odd.allclose(plain, rtol=0), name
