@@ -412,7 +412,7 @@ def asfamc_to_clip(asf: AsfSkeleton, amc: AmcMotion, *, fps: float = DEFAULT_AMC
         if d in _TRANS:
             trans[:, "xyz".index(d[1])] = root_values[:, k] * scale
     return Clip(skeleton=skeleton, frame_time_s=1.0 / fps, rotations_deg=rotations, root_positions=trans,
-                end_sites=end_sites, name=name, source=source)
+                end_sites=end_sites, name=name, source=source, adopt_arrays=True)
 
 
 def find_asf(amc_path: str | Path) -> Path:

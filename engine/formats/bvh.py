@@ -381,7 +381,7 @@ def parse_bvh(data: bytes, name: str = "", *, source: str = "") -> Clip:
                     root_positions=root_positions, positions_channels=positions,
                     channel_layout=tuple(e.channels for e in entries),
                     end_sites={e.name: e.end_site for e in entries if e.end_site is not None},
-                    name=name, source=source)
+                    name=name, source=source, adopt_arrays=True)
     except MotionError as exc:
         raise FormatError(f"{label} line {entries[0].line}: {exc}") from None
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 
 import numpy as np
 
@@ -48,8 +48,12 @@ def default_channel_layout(skeleton: Skeleton, with_positions: set[str] | frozen
     return tuple(layout)
 
 
-def _frozen_array(values, shape: tuple[int, ...], what: str) -> np.ndarray:
-    array = np.array(values, dtype=np.float64, copy=True)
+def _frozen_array(values, shape: tuple[int, ...], what: str, adopt: bool = False) -> np.ndarray:
+    """``values`` as a read-only float64 array of ``shape`` with finite values: a copy, or, with
+    ``adopt``, ``values`` itself when it is already such an array that owns its memory."""
+    keep = (adopt and isinstance(values, np.ndarray) and values.dtype == np.float64 and values.shape == shape
+            and values.flags.owndata and values.flags.c_contiguous)
+    array = values if keep else np.array(values, dtype=np.float64, copy=True)
     if array.shape != shape:
         raise InvalidMotionError(f"clip {what} has shape {array.shape}; expected {shape}")
     if not np.all(np.isfinite(array)):
@@ -84,6 +88,10 @@ class Clip:
         Joint name -> offset of the joint's End Site (BVH leaves without channels).
     name, source
         A display name (the file stem) and the path read.
+    adopt_arrays
+        True when the caller hands its arrays over (a reader that made them): a float64 array
+        of the right shape that owns its memory is made read-only and kept instead of copied,
+        so a clip read from a big file is not held twice. Not stored.
 
     Equality is identity; use :meth:`allclose` to compare contents.
     """
@@ -97,8 +105,9 @@ class Clip:
     end_sites: Mapping[str, tuple[float, float, float]] = field(default_factory=dict)
     name: str = ""
     source: str = ""
+    adopt_arrays: InitVar[bool] = False
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, adopt_arrays: bool = False) -> None:
         skeleton = self.skeleton
         if not isinstance(skeleton, Skeleton):
             raise InvalidMotionError(f"clip skeleton must be an engine.body.Skeleton, not {type(skeleton).__name__}")
@@ -111,9 +120,12 @@ class Clip:
         if rotations.ndim != 2 or rotations.shape[0] == 0:
             raise InvalidMotionError(f"clip is empty: it needs at least one frame (rotations have shape {rotations.shape})")
         frames = rotations.shape[0]
-        object.__setattr__(self, "rotations_deg", _frozen_array(rotations, (frames, skeleton.dof), "rotations_deg"))
+        adopt = adopt_arrays or rotations is not self.rotations_deg  # handed over, or asarray's own copy
+        object.__setattr__(self, "rotations_deg",
+                           _frozen_array(rotations, (frames, skeleton.dof), "rotations_deg", adopt))
         root = np.zeros((frames, 3)) if self.root_positions is None else self.root_positions
-        object.__setattr__(self, "root_positions", _frozen_array(root, (frames, 3), "root_positions"))
+        object.__setattr__(self, "root_positions",
+                           _frozen_array(root, (frames, 3), "root_positions", adopt_arrays or self.root_positions is None))
 
         names = {j.name for j in skeleton.joints}
         root_name = skeleton.joints[0].name
@@ -123,7 +135,7 @@ class Clip:
                 raise InvalidMotionError(f"clip positions_channels names joint {joint_name!r}, which is not in the skeleton")
             if joint_name == root_name:
                 raise InvalidMotionError(f"clip positions_channels holds the root {joint_name!r}; use root_positions")
-            positions[joint_name] = _frozen_array(values, (frames, 3), f"positions_channels[{joint_name!r}]")
+            positions[joint_name] = _frozen_array(values, (frames, 3), f"positions_channels[{joint_name!r}]", adopt_arrays)
         object.__setattr__(self, "positions_channels", positions)
 
         layout = self.channel_layout

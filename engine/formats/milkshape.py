@@ -50,13 +50,13 @@ from engine.formats.text import LineReader, parse_int, shown
 
 MILKSHAPE_FPS = 30.0
 #: Most bone poses (frames x bones) :func:`milkshape_to_clip` samples. A clip keeps 48 bytes
-#: per pose (angles and a translation) and makes one copy of them, so this keeps a conversion
-#: to about 200 MB whatever ``Frames:`` claims (BVH needs no such limit: its values are in
-#: the file, whose size is capped).
+#: per pose (three float64 angles and a translation) and is handed the sampled arrays without
+#: a copy, so this keeps a sampled clip to about 100 MB whatever ``Frames:`` claims (BVH needs
+#: no such limit: its values are in the file, whose size is capped).
 MAX_SAMPLED_POSES = 2_000_000
-#: Frames of one bone sampled at once: its rotation matrices (72 bytes a frame) and their
-#: conversion to angles stay within tens of MB.
-_SAMPLE_CHUNK = 1 << 16
+#: Frames of one bone sampled at once: its rotation matrices (72 bytes a frame), the
+#: interpolation's temporaries and their conversion to angles stay within a few MB.
+_SAMPLE_CHUNK = 1 << 13
 _NO_KEYS = np.zeros((0, 4))
 _NO_KEYS.setflags(write=False)
 
@@ -502,7 +502,7 @@ def milkshape_to_clip(model: MilkshapeModel, times=None, *, axes: str = "ZYX", f
                    for k, j in enumerate(skeleton.joints))
     return Clip(skeleton=skeleton, frame_time_s=frame_time, rotations_deg=angles,
                 root_positions=root_positions, positions_channels=positions,
-                channel_layout=layout, name=model.name, source=model.source)
+                channel_layout=layout, name=model.name, source=model.source, adopt_arrays=True)
 
 
 def clip_to_milkshape(clip: Clip, *, fps: float | None = None) -> MilkshapeModel:

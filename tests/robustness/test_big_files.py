@@ -13,11 +13,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bench.memory import write_amc_files, write_bvh_file, write_milkshape_file
-from engine.errors import FormatError
-from engine.formats import read_clip
+from engine.body.skeleton import Joint, Skeleton
+from engine.errors import FormatError, InvalidMotionError
+from engine.formats import Clip, read_clip
 from engine.formats.asfamc import read_asfamc
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -59,7 +61,7 @@ def _pair(tmp_path: Path, name: str, write, size: int, suffix: str, **extra) -> 
 
 
 @pytest.mark.parametrize("name, write, size_mb, suffix, margin_mb", [
-    ("bvh", write_bvh_file, 40, ".bvh", 60),
+    ("bvh", write_bvh_file, 40, ".bvh", 5),  # the file, the clip's arrays and one chunk of rows
     ("amc", write_amc_files, 8, ".amc", 30),
 ])
 def test_a_big_file_reads_within_three_times_its_size(tmp_path, name, write, size_mb, suffix, margin_mb):
@@ -71,8 +73,28 @@ def test_a_big_file_reads_within_three_times_its_size(tmp_path, name, write, siz
 
 def test_milkshape_at_its_pose_limit_samples_in_bounded_memory(tmp_path):
     path, warm = _pair(tmp_path, "ms", write_milkshape_file, 200_000, ".txt", frames=50_000)
-    done = read_capped(path, warm, 150)  # the clip's 48 MB of poses, its copy, and one chunk
+    done = read_capped(path, warm, 75)  # the clip's 48 MB of poses (not a copy of them) and one chunk
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def _tiny_skeleton() -> Skeleton:
+    return Skeleton("s", (Joint("hips", None, "XZ"), Joint("knee", "hips", "X", (0.0, -40.0, 0.0))))
+
+
+def test_a_clip_copies_a_callers_arrays_unless_they_are_handed_over():
+    rotations, root = np.zeros((4, 3)), np.zeros((4, 3))
+    kept = Clip(skeleton=_tiny_skeleton(), frame_time_s=0.01, rotations_deg=rotations, root_positions=root)
+    rotations[0, 0] = root[0, 0] = 7.0  # the caller's arrays stay its own, and writable
+    assert kept.rotations_deg[0, 0] == 0 and kept.root_positions[0, 0] == 0
+    adopted = Clip(skeleton=_tiny_skeleton(), frame_time_s=0.01, rotations_deg=rotations, root_positions=root,
+                   adopt_arrays=True)
+    assert adopted.rotations_deg is rotations and not rotations.flags.writeable
+    view = np.zeros((8, 3))[::2]  # not an array of its own: copied even when handed over
+    assert Clip(skeleton=_tiny_skeleton(), frame_time_s=0.01, rotations_deg=view, adopt_arrays=True).rotations_deg is not view
+    bad = np.zeros((4, 3))
+    bad[2, 1] = np.nan
+    with pytest.raises(InvalidMotionError, match=r"non-finite value at index \(2, 1\)"):
+        Clip(skeleton=_tiny_skeleton(), frame_time_s=0.01, rotations_deg=bad, adopt_arrays=True)
 
 
 def _bvh_text(tmp_path: Path) -> bytes:
