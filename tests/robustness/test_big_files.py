@@ -127,45 +127,38 @@ def test_a_non_ascii_digit_as_an_amc_frame_number_is_one_format_error(tmp_path, 
         read_asfamc(path)
 
 
-@pytest.mark.parametrize("where", ["Frames", "Frame Time", "CHANNELS", "OFFSET", "value"])
-def test_a_non_ascii_digit_in_any_bvh_number_is_refused(tmp_path, where):
-    data = _bvh_text(tmp_path).decode()
-    arabic_three = "\u0663"
-    if where == "Frames":
-        data = data.replace("Frames: ", f"Frames: {arabic_three}", 1)
-    elif where == "Frame Time":
-        data = data.replace("Frame Time: 0.008333", f"Frame Time: 0.00{arabic_three}", 1)
-    elif where == "CHANNELS":
-        data = data.replace("CHANNELS 3 ", f"CHANNELS {arabic_three} ", 1)
-    elif where == "OFFSET":
-        data = data.replace("OFFSET 0 1 0", f"OFFSET 0 {arabic_three} 0", 1)
-    else:
-        head, marker, frames = data.partition("Frame Time: 0.008333\n")
-        data = head + marker + frames.replace(" ", f" {arabic_three}", 1)
+def _replaced(text: str, old: str, new: str) -> str:
+    assert old in text
+    return text.replace(old, new, 1)
+
+
+ARABIC_ONE, ARABIC_THREE = "\u0661", "\u0663"
+
+
+@pytest.mark.parametrize("old, new", [
+    ("Frames: ", f"Frames: {ARABIC_THREE}"),
+    ("Frame Time: 0.008333", f"Frame Time: 0.00{ARABIC_THREE}"),
+    ("CHANNELS 3 ", f"CHANNELS {ARABIC_THREE} "),
+    ("OFFSET 0 1 0", f"OFFSET 0 {ARABIC_THREE} 0"),
+    ("Frame Time: 0.008333\n", f"Frame Time: 0.008333\n{ARABIC_THREE}"),  # the first frame's first value
+], ids=["Frames", "Frame Time", "CHANNELS", "OFFSET", "value"])
+def test_a_non_ascii_digit_in_any_bvh_number_is_refused(tmp_path, old, new):
     path = tmp_path / "digits.bvh"
-    path.write_text(data, encoding="utf-8")
+    path.write_text(_replaced(_bvh_text(tmp_path).decode(), old, new), encoding="utf-8")
     with pytest.raises(FormatError, match=r"^digits\.bvh line \d+: "):
         read_clip(path)
 
 
-@pytest.mark.parametrize("where", ["Bones", "key count", "key value", "flags"])
-def test_a_non_ascii_digit_in_any_milkshape_number_is_refused(tmp_path, where):
+@pytest.mark.parametrize("old, new", [
+    ("Bones: 20", f"Bones: 2{ARABIC_ONE}"),
+    ("8 0 1 0 0 0 0\n", f"8 0 1 0 0 0 0\n{ARABIC_ONE}"),  # the first bone's count of position keys
+    ("\n1.0000 ", f"\n{ARABIC_ONE}.0000 "),
+    ("\n8 0 1 0", f"\n{ARABIC_ONE} 0 1 0"),
+], ids=["Bones", "key count", "key value", "flags"])
+def test_a_non_ascii_digit_in_any_milkshape_number_is_refused(tmp_path, old, new):
     path = tmp_path / "digits.txt"
     write_milkshape_file(path, 20_000, frames=100)
-    text = path.read_text()
-    arabic_one = "\u0661"
-    if where == "Bones":
-        text = text.replace("Bones: 20", f"Bones: 2{arabic_one}", 1)
-    elif where == "flags":
-        text = text.replace("\n8 0 1 0", f"\n{arabic_one} 0 1 0", 1)
-    elif where == "key count":
-        lines = text.split("\n")
-        index = lines.index("8 0 1 0 0 0 0") + 1
-        lines[index] = lines[index] + arabic_one
-        text = "\n".join(lines)
-    else:
-        text = text.replace("\n1.0000 ", f"\n{arabic_one}.0000 ", 1)
-    path.write_text(text, encoding="utf-8")
+    path.write_text(_replaced(path.read_text(), old, new), encoding="utf-8")
     with pytest.raises(FormatError, match=r"^digits\.txt line \d+: "):
         read_clip(path)
 
