@@ -4,7 +4,7 @@ The goal: reading a file takes at most about 3x its size plus a fixed 200 MB (th
 numpy and the engine are about 100 MB of it). For each size of ``--sizes`` (MB) and each format
 of ``--formats`` a valid file of about that size is written (the same block of frames repeated:
 what is measured is the reader, not the numbers), then read by :func:`engine.formats.read_clip`
-in a fresh interpreter, whose peak resident memory (``ru_maxrss``) is the row's measure.
+in a fresh interpreter, whose peak resident memory (``VmHWM``) is the row's measure.
 
 ``bvh``        20 joints, 63 channels, values with 4 decimals, as exporters write them;
 ``amc``        a CMU-like ASF of 20 bones (some with a rotated axis frame) and its AMC;
@@ -41,14 +41,22 @@ COLUMNS = [("format", "format", ""), ("file_mb", "file MB", ".1f"), ("peak_mb", 
            ("baseline_mb", "before MB", ".0f"), ("goal_mb", "goal MB", ".0f"), ("ratio", "peak/goal", ".2f"),
            ("seconds", "s", ".1f")]
 
+# The peak is /proc's VmHWM, this program's own high-water mark: ru_maxrss keeps the parent's
+# size across fork and exec, so a big parent (a test run) would set every row's peak.
 _CHILD = """
 import json, resource, sys, time
+from pathlib import Path
 from engine.formats import read_clip
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+def high_water_kb():
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1])
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+before = high_water_kb()
 start = time.perf_counter()
 clip = read_clip(sys.argv[1])
 seconds = time.perf_counter() - start
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+peak = high_water_kb()
 print(json.dumps({"before_kb": before, "peak_kb": peak, "frames": clip.n_frames, "seconds": seconds}))
 """
 
