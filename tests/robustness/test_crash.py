@@ -116,9 +116,11 @@ while True:
 '''
 
 
-def run_and_kill(context, script: str, delay_s: float, *, wait_ready: bool, **params) -> list[str]:
+def run_and_kill(context, script: str, delay_s: float, *, wait_ready: bool, after_line: str | None = None,
+                 **params) -> list[str]:
     """Start ``script`` in a new process, SIGKILL it ``delay_s`` after it is ready (or after
-    it started), wait for it to be gone, and return the lines it logged."""
+    it started; with ``after_line``, after it next logged that line), wait for it to be gone,
+    and return the lines it logged."""
     log = Path(params["LOG"])
     log.unlink(missing_ok=True)
     ready = context.Event()
@@ -128,6 +130,10 @@ def run_and_kill(context, script: str, delay_s: float, *, wait_ready: bool, **pa
     if wait_ready and not ready.wait(timeout=60):
         process.kill()
         pytest.fail(f"the script did not get ready: {log.read_text() if log.exists() else 'no log'}")
+    if after_line is not None:  # aim at a stretch of the script rather than at a moment after it started
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not log.read_text().endswith(after_line + "\n"):
+            time.sleep(0.0002)
     time.sleep(delay_s)
     os.kill(process.pid, signal.SIGKILL)
     process.join(timeout=60)
@@ -286,12 +292,15 @@ def test_killed_index_saves_never_leave_a_torn_file(tmp_path, monkeypatch):
     attempts = 0
     while counts["inside an index save"] < SAVE_KILLS:
         attempts += 1
-        # a bound on tries, not on luck: about a third of the kills land inside the save call
-        # on an idle machine, fewer under load
+        # a bound on tries, not on luck: half the kills are aimed at a save (a random moment of
+        # the few milliseconds after the script logged "save"), the rest land anywhere after ready
+        # (inside the writes too, which leave saved files stale)
         assert attempts <= 6 * SAVE_KILLS, f"too few kills landed inside a save: {counts}"
         backend = backends[attempts % len(backends)]
-        lines = run_and_kill(context, SAVE_SCRIPT, rng.uniform(0.002, 0.06), wait_ready=True, DB=str(path),
-                             LOG=str(tmp_path / "save.log"), BACKEND=backend, SEED=attempts % 3)
+        aimed = rng.random() < 0.5
+        lines = run_and_kill(context, SAVE_SCRIPT, rng.uniform(0.0, 0.004) if aimed else rng.uniform(0.002, 0.06),
+                             wait_ready=True, after_line="save" if aimed else None,
+                             DB=str(path), LOG=str(tmp_path / "save.log"), BACKEND=backend, SEED=attempts % 3)
         counts["kills"] += 1
         counts["inside an index save"] += lines[-1] == "save"
 
